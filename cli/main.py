@@ -18,6 +18,7 @@ from contrack.core.errors import UserError
 #: Subcommand modules, in the order ``contrack --help`` lists them.
 COMMAND_MODULES = [
     "contrack.cli.inspect_cmd",
+    "contrack.cli.robot_cmd",
 ]
 
 
