@@ -1,0 +1,98 @@
+"""``contrack demo``: the whole chain on built-in data, end to end, in minutes on a laptop CPU.
+
+The demo runs each stage that exists, in pipeline order, on a clip it generates itself, and prints
+plainly which stages are not built yet.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from contrack.cli.main import main as contrack_main
+
+
+@dataclass
+class DemoContext:
+    out: Path
+    clip: Path
+
+
+@dataclass(frozen=True)
+class DemoStep:
+    name: str
+    run: Callable[[DemoContext], None]
+
+
+def _run(*argv: str) -> None:
+    print(f"$ contrack {' '.join(argv)}", flush=True)
+    code = contrack_main(list(argv))
+    if code != 0:
+        raise SystemExit(f"demo: 'contrack {' '.join(argv)}' failed with exit code {code}")
+
+
+def _make_clip(ctx: DemoContext) -> None:
+    from contrack.datasets.clip import write_clip
+    from contrack.datasets.toy import make_toy_clip
+
+    write_clip(make_toy_clip(), ctx.clip)
+    print(f"wrote {ctx.clip} (generated: one right arm carrying a box)")
+
+
+def _inspect(ctx: DemoContext) -> None:
+    _run("inspect", str(ctx.clip))
+
+
+def _stats(ctx: DemoContext) -> None:
+    _run("stats", str(ctx.clip))
+
+
+def _fk(ctx: DemoContext) -> None:
+    _run("robot", "fk", str(ctx.clip), "--frame", "0")
+
+
+STEPS: list[DemoStep] = [
+    DemoStep("generate clip", _make_clip),
+    DemoStep("inspect", _inspect),
+    DemoStep("stats", _stats),
+    DemoStep("robot fk", _fk),
+]
+
+NOT_BUILT: list[str] = [
+    "synthetic human data + retarget (contrack synth grab, contrack retarget grab)",
+    "contacts (contrack contacts)",
+    "simulation replay (contrack replay)",
+    "training + evaluation (contrack train, contrack eval)",
+    "sampling baseline (contrack spider)",
+    "real-robot export, render (contrack export-real, contrack render)",
+]
+
+
+def _demo(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ctx = DemoContext(out=out, clip=out / "demo_clip.h5")
+    timings = {}
+    for i, step in enumerate(STEPS, 1):
+        print(f"\n=== [{i}/{len(STEPS)}] {step.name} ===", flush=True)
+        start = time.perf_counter()
+        step.run(ctx)
+        timings[step.name] = round(time.perf_counter() - start, 2)
+    print("\n=== demo finished ===")
+    print("stage timings (s): " + json.dumps(timings))
+    if NOT_BUILT:
+        print("not built yet (the demo skips them):")
+        for name in NOT_BUILT:
+            print(f"  - {name}")
+    print(f"outputs in {out}/")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="run the whole chain on built-in data (minutes on a CPU)")
+    p.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")
+    p.set_defaults(func=_demo)
