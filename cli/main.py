@@ -19,6 +19,7 @@ from contrack.core.errors import UserError
 COMMAND_MODULES = [
     "contrack.cli.inspect_cmd",
     "contrack.cli.robot_cmd",
+    "contrack.cli.synth_cmd",
     "contrack.cli.contacts_cmd",
     "contrack.cli.export_cmd",
     "contrack.cli.demo_cmd",
