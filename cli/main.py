@@ -10,7 +10,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+
+# Headless rendering: MuJoCo picks its GL backend when it is first imported. EGL (Mesa) works without a
+# display; set MUJOCO_GL=osmesa (or glfw on a desktop) to choose another.
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 from contrack import __version__
 from contrack.core.errors import UserError
@@ -20,6 +25,7 @@ COMMAND_MODULES = [
     "contrack.cli.inspect_cmd",
     "contrack.cli.robot_cmd",
     "contrack.cli.synth_cmd",
+    "contrack.cli.retarget_cmd",
     "contrack.cli.contacts_cmd",
     "contrack.cli.export_cmd",
     "contrack.cli.demo_cmd",

@@ -1,1 +1,16 @@
-"""contrack.retarget"""
+"""contrack.retarget: human hand motion -> xArm7 + XHAND1 joint trajectories (SPEC section 5).
+
+* :mod:`~contrack.retarget.config`: :class:`RetargetConfig`, the weights, tolerances and limits;
+* :mod:`~contrack.retarget.targets`: :class:`HandTargets` (palm pose + fingertips), checks;
+* :mod:`~contrack.retarget.human_map`: palm alignment, hand scale, fingertip targets from MANO keypoints;
+* :mod:`~contrack.retarget.placement`: arm bases (release defaults, shifted when out of reach);
+* :mod:`~contrack.retarget.ik`: per-frame differential IK with mink (:class:`MinkRetargeter`);
+* :mod:`~contrack.retarget.placo_ik`: the same with placo (:class:`PlacoRetargeter`), on
+  :mod:`~contrack.retarget.urdf` (a URDF generated from the model data);
+* :mod:`~contrack.retarget.smooth`: the whole-clip casadi / IPOPT program, on
+  :mod:`~contrack.retarget.casadi_fk` (symbolic forward kinematics);
+* :mod:`~contrack.retarget.diagnostics`, :mod:`~contrack.retarget.penetration`: per-frame quality and
+  hand-object penetration (python-fcl);
+* :mod:`~contrack.retarget.pipeline`: the stage end to end (:func:`retarget_motion`);
+* :mod:`~contrack.retarget.bench`: ``contrack bench retarget`` against dex-retargeting.
+"""

@@ -1,0 +1,248 @@
+"""``contrack retarget grab|arctic|keypoints ... --out CLIP`` and ``contrack bench retarget``.
+
+``retarget``: human hand-object motion (GRAB ``.npz``, ARCTIC ``.mano.npy``, or a keypoint ``.npz``) ->
+a clip file for the xArm7 + XHAND1 arms (:mod:`contrack.retarget.pipeline`): per-frame IK (mink, or
+``--solver placo``), optionally refined over the whole clip (``--smooth``, casadi + IPOPT), with per-frame
+diagnostics stored under ``robot/diagnostics/`` and summarised on the terminal. Every field of
+:class:`contrack.retarget.config.RetargetConfig` / :class:`contrack.retarget.smooth.SmoothConfig` can be
+overridden with ``--set NAME=VALUE``.
+
+``bench retarget``: our frames/s and median fingertip error against dex-retargeting on the same release
+fingertip targets, plus a 360-frame bimanual timing (:mod:`contrack.retarget.bench`); one JSON line with
+``--json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+import typing
+from typing import Any
+
+from contrack.core.errors import UserError
+
+# ---- argument helpers --------------------------------------------------------------------------------
+
+
+def parse_frames(text: str | None) -> tuple[int, int | None] | None:
+    """``"A:B"`` -> (A, B), ``"A:"`` -> (A, None), ``":B"`` -> (0, B); None -> None."""
+    if text is None:
+        return None
+    start, sep, end = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        return int(start) if start.strip() else 0, int(end) if end.strip() else None
+    except ValueError:
+        raise UserError(f"--frames: '{text}' (expected START:END raw frames, END exclusive, e.g. 0:240)") from None
+
+
+def _coerce(cls: type, name: str, raw: str) -> Any:
+    """``raw`` converted to the annotated type of field ``name`` of dataclass ``cls``."""
+    kind = typing.get_type_hints(cls)[name]
+    text = raw.strip()
+    args = typing.get_args(kind)
+    if type(None) in args:  # Optional[X]
+        if text.lower() in ("none", "null", ""):
+            return None
+        kind = next(a for a in args if a is not type(None))
+        args = typing.get_args(kind)
+    origin = typing.get_origin(kind)
+    try:
+        if origin is typing.Literal:
+            if text not in args:
+                raise ValueError
+            return text
+        if origin is tuple and args and args[0] in (float, int):
+            return tuple(args[0](v) for v in text.split(","))
+        if kind in (float, int, str):
+            return kind(text)
+    except ValueError:
+        raise UserError(f"--set {name}={raw}: not a valid {kind}") from None
+    raise UserError(f"--set {name}: cannot be set from the command line")
+
+
+def apply_overrides(config: Any, smooth: Any, items: list[str]) -> tuple[Any, Any]:
+    """Apply ``--set NAME=VALUE`` items to the retarget config (or the smoothing config)."""
+    from contrack.retarget.config import RetargetConfig
+    from contrack.retarget.smooth import SmoothConfig
+
+    changes: dict[str, Any] = {}
+    smooth_changes: dict[str, Any] = {}
+    fields = {f.name for f in dataclasses.fields(RetargetConfig)}
+    smooth_fields = {f.name for f in dataclasses.fields(SmoothConfig)}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip().replace("-", "_")
+        if not sep:
+            raise UserError(f"--set {item}: expected NAME=VALUE")
+        if name in fields:
+            changes[name] = _coerce(RetargetConfig, name, value)
+        elif name in smooth_fields:
+            smooth_changes[name] = _coerce(SmoothConfig, name, value)
+        else:
+            known = ", ".join(sorted(fields | smooth_fields))
+            raise UserError(f"--set {name}: unknown setting (known: {known})")
+    try:
+        config = dataclasses.replace(config, **changes)
+        if smooth_changes:
+            smooth = dataclasses.replace(smooth or SmoothConfig(), **smooth_changes)
+    except ValueError as exc:
+        raise UserError(f"--set: {exc}") from None
+    return config, smooth
+
+
+def _config_from_args(args: argparse.Namespace) -> tuple[Any, Any]:
+    from contrack.retarget.config import RetargetConfig
+    from contrack.retarget.smooth import SmoothConfig
+
+    if args.hand_scale is not None and not args.hand_scale > 0:
+        raise UserError(f"--hand-scale: {args.hand_scale} (expected a positive robot/human size ratio)")
+    if args.velocity_limit_scale is not None and args.velocity_limit_scale < 0:
+        raise UserError(f"--velocity-limit-scale: {args.velocity_limit_scale} (expected >= 0)")
+    config = RetargetConfig().replace(
+        solver=args.solver, hand_scale=args.hand_scale, velocity_limit_scale=args.velocity_limit_scale,
+        base_y=args.base_y,
+    )
+    smooth = SmoothConfig() if args.smooth else None
+    return apply_overrides(config, smooth, args.set or [])
+
+
+# ---- the command -------------------------------------------------------------------------------------
+
+
+def _read_motion(args: argparse.Namespace):
+    frames = parse_frames(args.frames)
+    if args.dataset == "grab":
+        from contrack.datasets.grab import read_grab
+
+        return read_grab(args.sequence, root=args.root, mano=args.mano_dir, frames=frames, ground=args.ground)
+    if args.dataset == "arctic":
+        from contrack.datasets.arctic import read_arctic
+
+        return read_arctic(args.sequence, root=args.root, mano=args.mano_dir, frames=frames, ground=args.ground,
+                           fix_left=args.fix_left)
+    from contrack.datasets.keypoints import read_keypoints
+
+    return read_keypoints(args.sequence, frames=frames)
+
+
+def _retarget(args: argparse.Namespace) -> int:
+    from contrack.datasets.clip import write_clip
+    from contrack.retarget.diagnostics import format_summary
+    from contrack.retarget.pipeline import retarget_motion
+
+    config, smooth = _config_from_args(args)
+    t0 = time.perf_counter()
+    motion = _read_motion(args)
+    quiet = args.json
+    log = (lambda _line: None) if quiet else (lambda line: print(line, flush=True))
+    log(f"read {motion.source} {motion.sequence_id}: {motion.n_frames} frames at {motion.fps:g} fps, "
+        f"hands {', '.join(motion.sides)}, objects {', '.join(o.name for o in motion.objects) or 'none'}")
+    params = {"dataset": args.dataset, "input": str(args.sequence), "frames": args.frames,
+              "mano_dir": getattr(args, "mano_dir", None)}
+    result = retarget_motion(motion, config, smooth, log=log, stage_params=params)
+    out = write_clip(result.clip, args.out)
+    summary = result.diagnostics.summary()
+    if args.json:
+        print(json.dumps({"out": str(out), "frames": motion.n_frames, "hands": motion.sides,
+                          "hand_scale": result.hand_scale,
+                          "base_translation": result.placement.base_translation.tolist(),
+                          "seconds": time.perf_counter() - t0, **summary}))
+    else:
+        print(format_summary(summary))
+        print(f"wrote {out} in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _add_common(p: argparse.ArgumentParser, mano: bool) -> None:
+    p.add_argument("--out", required=True, metavar="CLIP", help="output clip file (.h5), written atomically")
+    p.add_argument("--frames", metavar="A:B", help="raw frame range [A, B) of the sequence (default: all)")
+    if mano:
+        p.add_argument("--mano-dir", metavar="DIR", help="folder (or file) with MANO_RIGHT.pkl / MANO_LEFT.pkl")
+        p.add_argument("--root", metavar="DIR", help="dataset root, when SEQ is an id like s1/cubesmall_pass_1")
+    p.add_argument("--hand-scale", type=float, metavar="S",
+                   help="robot/human hand size (default: estimated per subject from the finger chains)")
+    p.add_argument("--solver", choices=("mink", "placo"), help="per-frame IK backend (default mink)")
+    p.add_argument("--smooth", action="store_true",
+                   help="refine the per-frame result with one whole-clip program (casadi + IPOPT)")
+    p.add_argument("--velocity-limit-scale", type=float, metavar="K",
+                   help="joint speeds within K x the URDF velocity limits (0: off; default 1)")
+    p.add_argument("--base-y", type=float, metavar="M", help="bimanual arm bases at y = -M (right) / +M (left); default 0.4")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="override any RetargetConfig / SmoothConfig field, e.g. --set tip_cost=2 (repeatable)")
+    p.add_argument("--json", action="store_true", help="print one JSON summary line instead of the table")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``retarget grab|arctic|keypoints`` to the ``contrack`` command line."""
+    p = subparsers.add_parser(
+        "retarget", help="human hand-object motion -> robot clip (mink IK; --smooth, --solver placo)",
+        description=__doc__.split("\n\n")[1] if __doc__ else None,
+    )
+    sub = p.add_subparsers(dest="dataset", metavar="DATASET")
+    p.set_defaults(func=lambda _args: (p.print_help(), 2)[1])
+
+    g = sub.add_parser("grab", help="a GRAB sequence (.npz)")
+    g.add_argument("sequence", metavar="SEQ", help="GRAB sequence .npz (or an id under --root)")
+    _add_common(g, mano=True)
+    g.add_argument("--ground", choices=("object", "table", "none"), default="object",
+                   help="z = 0 at the object's lowest point at the first frame (default), the table top, or no shift")
+    g.set_defaults(func=_retarget)
+
+    a = sub.add_parser("arctic", help="an ARCTIC sequence (.mano.npy + .object.npy)")
+    a.add_argument("sequence", metavar="SEQ", help="ARCTIC .mano.npy (or an id like s01/box_use_01 under --root)")
+    _add_common(a, mano=True)
+    a.add_argument("--ground", choices=("object", "none"), default="object",
+                   help="z = 0 at the object's lowest point at the first frame (default) or ARCTIC's own frame")
+    a.add_argument("--fix-left", action="store_true", help="apply the left-hand MANO shapedirs fix")
+    a.set_defaults(func=_retarget)
+
+    k = sub.add_parser("keypoints", help="a keypoint file (.npz: 21 keypoints + wrist pose per hand)")
+    k.add_argument("sequence", metavar="FILE", help="keypoint .npz (format: contrack.datasets.keypoints)")
+    _add_common(k, mano=False)
+    k.set_defaults(func=_retarget)
+
+
+# ---- the bench ---------------------------------------------------------------------------------------
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from contrack.retarget.bench import run_bench
+
+    log = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else print
+    record = run_bench(args.clip, args.hand, repeats=args.repeats, log=log)
+    if args.json:
+        print(json.dumps(record))
+    else:
+        keys = ("ours_fps", "ours_tip_err_mm", "peer_fps", "peer_tip_err_mm", "peer_default_fps",
+                "peer_default_tip_err_mm", "bimanual_frames", "bimanual_seconds", "peer_ftol_abs",
+                "fps_ratio_ours_over_peer", "meets_tip_target", "meets_fps_target", "meets_bimanual_target")
+        for key in keys:
+            value = record[key]
+            print(f"{key:28s} {value:.5g}" if isinstance(value, float) else f"{key:28s} {value}")
+    return 0
+
+
+def register_bench(bench_subparsers: argparse._SubParsersAction) -> None:
+    """Add ``bench retarget``."""
+    from contrack.retarget.bench import DEFAULT_CLIP
+
+    b = bench_subparsers.add_parser(
+        "retarget", help="our IK vs dex-retargeting on release fingertip targets; bimanual timing",
+        description="Hand-only fingertip retargeting of one release hand (exact FK targets): our frames/s and "
+        "median tip error against dex-retargeting at its defaults and tightened until its error is no larger "
+        "than ours, on one core; then a 360-frame bimanual arm + hand clip. Needs ../shared (or "
+        "CONTRACK_SHARED) and the dex_retargeting package.",
+    )
+    b.add_argument("--clip", default=DEFAULT_CLIP, help=f"release clip name part (default {DEFAULT_CLIP})")
+    b.add_argument("--hand", choices=("left", "right"), default="right", help="which hand (default right)")
+    b.add_argument("--repeats", type=int, default=3, help="timed repeats, median reported (default 3)")
+    b.add_argument("--json", action="store_true", help="print one JSON line")
+    b.set_defaults(func=_bench)
+
+
+__all__ = ["apply_overrides", "parse_frames", "register", "register_bench"]

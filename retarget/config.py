@@ -1,0 +1,128 @@
+"""Configuration of the retargeting stage: one dataclass of plain numbers, every field a CLI override.
+
+:class:`RetargetConfig` collects the weights and tolerances of the per-frame IK (both backends), the
+velocity-limit handling, the human-to-robot mapping and the arm base placement. The whole-clip smoothing
+program has its own :class:`contrack.retarget.smooth.SmoothConfig`. Units: m, rad, s.
+
+Cost convention (both backends): a task's weighted residual is ``cost * error``, so a position cost of
+1 per metre and an orientation cost of ``c`` per radian make 1 rad of palm rotation weigh as much as
+``c`` metres of palm position.
+
+Example:
+    >>> cfg = RetargetConfig(tip_tolerance=5e-6)
+    >>> cfg.replace(solver="placo").solver
+    'placo'
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Literal
+
+Solver = Literal["mink", "placo"]
+SOLVERS: tuple[str, ...] = ("mink", "placo")
+
+
+@dataclass(frozen=True)
+class RetargetConfig:
+    """Weights, tolerances and limits of the per-frame retargeting IK.
+
+    Tasks (per hand):
+        palm_position_cost: weight of the palm origin position error (1/m).
+        palm_orientation_cost: weight of the palm orientation error (1/rad).
+        tip_cost: weight of each fingertip position error (1/m).
+        arm_posture_cost: pull of the 7 arm joints toward :data:`contrack.retarget.ik.ARM_NEUTRAL`
+            (1/rad). It acts in the first QP step of each frame only, so it moves the arm along its
+            redundant direction (elbow swivel) by a fraction ``cost^2 / (cost^2 + damping)`` per frame
+            and the later steps of the frame converge on the tasks without its bias.
+        hand_posture_cost: the same pull for the 12 hand joints toward
+            :data:`contrack.retarget.ik.HAND_NEUTRAL` (1/rad); it matters only where the fingertip
+            targets leave a finger joint undetermined (straight fingers).
+        damping: Levenberg-Marquardt damping of every QP step (added to the Hessian diagonal). It
+            slows steps, never biases the converged solution.
+
+    Iterations (per frame; a frame stops at the first iteration that meets every tolerance, or when
+    the step becomes smaller than ``step_tolerance``):
+        max_iterations: iteration cap per frame after the first.
+        first_frame_iterations: cap for frame 0, solved without velocity limits from the best seed.
+        seed_iterations: cap for each of the frame-0 seeds (:data:`contrack.retarget.ik.ARM_SEEDS`).
+        max_step: largest joint change per iteration (rad), a trust region that keeps Gauss-Newton
+            steps from far targets stable.
+        tip_tolerance, palm_position_tolerance (m), palm_orientation_tolerance (rad): convergence.
+        step_tolerance: stop when no joint moved more than this (rad) in an iteration (a target
+            outside the reachable set, a joint against a limit).
+        stall_ratio: from the third step on, stop when the worst error (relative to its tolerance)
+            shrank by less than this factor in one step (a joint speed limit holds a target back).
+
+    Limits:
+        velocity_limit_scale: joint speeds stay within ``scale x`` the URDF velocity limits between
+            consecutive frames (0 disables the velocity limit).
+        limit_gain: mink ``ConfigurationLimit`` gain: the fraction of the remaining distance to a joint
+            limit one iteration may use.
+
+    Human to robot:
+        hand_scale: robot / human hand size; ``None`` estimates it per subject
+            (:func:`contrack.retarget.targets.estimate_hand_scale`).
+        palm_offset: robot palm origin in the human wrist frame after alignment, expressed in the robot
+            palm frame (m); see :mod:`contrack.retarget.targets`.
+
+    Base placement (:mod:`contrack.retarget.placement`):
+        base_y: bimanual default bases at ``(0, -base_y, 0)`` (right) and ``(0, +base_y, 0)`` (left).
+        reach_max, reach_min: the palm origin must stay in this shell around the shoulder (m).
+
+    Backends:
+        solver: ``"mink"`` (default) or ``"placo"``.
+        qp_solver: the qpsolvers backend mink uses.
+    """
+
+    palm_position_cost: float = 2.0
+    palm_orientation_cost: float = 0.4
+    tip_cost: float = 1.0
+    arm_posture_cost: float = 3e-4
+    hand_posture_cost: float = 1e-4
+    damping: float = 1e-6
+
+    max_iterations: int = 12
+    first_frame_iterations: int = 400
+    seed_iterations: int = 100
+    max_step: float = 0.3
+    tip_tolerance: float = 1e-5
+    palm_position_tolerance: float = 1e-5
+    palm_orientation_tolerance: float = 1e-4
+    step_tolerance: float = 1e-7
+    stall_ratio: float = 0.9
+
+    velocity_limit_scale: float = 1.0
+    limit_gain: float = 0.95
+
+    hand_scale: float | None = None
+    palm_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    base_y: float = 0.4
+    reach_max: float = 0.65
+    reach_min: float = 0.2
+
+    solver: Solver = "mink"
+    qp_solver: str = "daqp"
+
+    def __post_init__(self) -> None:
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS} (got {self.solver!r})")
+        for name in ("palm_position_cost", "palm_orientation_cost", "tip_cost", "arm_posture_cost",
+                     "hand_posture_cost", "damping", "velocity_limit_scale"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
+        if self.max_iterations < 1 or self.first_frame_iterations < 1:
+            raise ValueError("max_iterations and first_frame_iterations must be >= 1")
+        if not 0 < self.limit_gain <= 1:
+            raise ValueError(f"limit_gain must be in (0, 1] (got {self.limit_gain})")
+        if self.hand_scale is not None and not self.hand_scale > 0:
+            raise ValueError(f"hand_scale must be > 0 (got {self.hand_scale})")
+
+    def replace(self, **changes: Any) -> RetargetConfig:
+        """A copy with ``changes`` applied (``None`` values are ignored, so CLI defaults pass through)."""
+        return dataclasses.replace(self, **{k: v for k, v in changes.items() if v is not None})
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
