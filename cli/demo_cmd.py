@@ -21,6 +21,10 @@ class DemoContext:
     out: Path
     clip: Path
 
+    @property
+    def data(self) -> Path:
+        return self.out / "synthetic_grab"
+
 
 @dataclass(frozen=True)
 class DemoStep:
@@ -35,12 +39,20 @@ def _run(*argv: str) -> None:
         raise SystemExit(f"demo: 'contrack {' '.join(argv)}' failed with exit code {code}")
 
 
-def _make_clip(ctx: DemoContext) -> None:
-    from contrack.datasets.clip import write_clip
-    from contrack.datasets.toy import make_toy_clip
+SEQUENCE = "grab/s1/cubesmall_pass_1.npz"
+"""The demo's clip: a generated bimanual hand-over of a 6 cm cube in the GRAB layout."""
 
-    write_clip(make_toy_clip(), ctx.clip)
-    print(f"wrote {ctx.clip} (generated: one right arm carrying a box)")
+
+def _synth(ctx: DemoContext) -> None:
+    _run("synth", "grab", "--out", str(ctx.data), "--force")
+
+
+def _retarget(ctx: DemoContext) -> None:
+    _run("retarget", "grab", str(ctx.data / SEQUENCE), "--mano-dir", str(ctx.data / "mano"), "--out", str(ctx.clip))
+
+
+def _contacts(ctx: DemoContext) -> None:
+    _run("contacts", str(ctx.clip))
 
 
 def _inspect(ctx: DemoContext) -> None:
@@ -56,15 +68,15 @@ def _fk(ctx: DemoContext) -> None:
 
 
 STEPS: list[DemoStep] = [
-    DemoStep("generate clip", _make_clip),
+    DemoStep("synthetic GRAB data", _synth),
+    DemoStep("retarget", _retarget),
+    DemoStep("contacts", _contacts),
     DemoStep("inspect", _inspect),
     DemoStep("stats", _stats),
     DemoStep("robot fk", _fk),
 ]
 
 NOT_BUILT: list[str] = [
-    "synthetic human data + retarget (contrack synth grab, contrack retarget grab)",
-    "contacts (contrack contacts)",
     "simulation replay (contrack replay)",
     "training + evaluation (contrack train, contrack eval)",
     "sampling baseline (contrack spider)",
