@@ -1,8 +1,7 @@
 """On the synthetic GRAB data, contact occupancy and contacting segments match what the generator placed.
 
 Runs the chain ``contrack synth grab`` -> ``contrack retarget grab`` -> ``contrack contacts`` and compares
-with the generator's ``synthetic_truth.json``. Skipped while the synthetic-data generator (issue 3) is
-not in the tree. Expected truth layout (align with the generator when it lands)::
+with the generator's ``synthetic_truth.json``, whose layout is (see :mod:`contrack.datasets.synthetic`)::
 
     {"sequences": {"<name>": {"sequence": "<path of the .npz, relative to the json>",
                               "frames": T,
@@ -15,40 +14,16 @@ finger segments it placed on the surface then.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from contrack.datasets.clip import read_clip
 
-SYNTH_MODULES = ("contrack.human.synth", "contrack.human.synthetic", "contrack.datasets.synth", "contrack.datasets.synthetic")
-
-
-def _has(name: str) -> bool:
-    try:
-        return importlib.util.find_spec(name) is not None
-    except ModuleNotFoundError:
-        return False
-
-
-def _commands() -> set[str]:
-    from contrack.cli.main import build_parser
-
-    parser = build_parser()
-    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
-    return set(sub.choices)
-
-
-@pytest.mark.skipif(not any(_has(m) for m in SYNTH_MODULES), reason="synthetic GRAB generator not in the tree yet")
 def test_synthetic_grab_contacts_match_generator(tmp_path):
     from contrack.cli.main import main
 
-    commands = _commands()
-    if "synth" not in commands or "retarget" not in commands or "contacts" not in commands:
-        pytest.skip(f"commands not registered yet: {sorted({'synth', 'retarget', 'contacts'} - commands)}")
     data = tmp_path / "grab"
     assert main(["synth", "grab", "--out", str(data)]) == 0
     truth_path = next(data.rglob("synthetic_truth.json"))
