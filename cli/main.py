@@ -27,6 +27,7 @@ COMMAND_MODULES = [
     "contrack.cli.synth_cmd",
     "contrack.cli.retarget_cmd",
     "contrack.cli.contacts_cmd",
+    "contrack.cli.sim_cmd",
     "contrack.cli.export_cmd",
     "contrack.cli.demo_cmd",
 ]

@@ -32,6 +32,13 @@ class StepResult:
     truncated: np.ndarray  # (N,) bool: time-out, the step whose target was the last frame (bootstrap)
     frame: np.ndarray  # (N,) int: the reference frame this step was scored against
     info: dict[str, np.ndarray] = field(default_factory=dict)  # e.g. obj_pos_err (N,), obj_rot_err (N,), unstable (N,)
+    # info keys of contrack.sim.env.TrackingEnv (O objects, H hands, L = 10 link groups):
+    #   obj_pos_err, obj_rot_err (N,) mean over objects; obj_pos_err_o, obj_rot_err_o (N, O);
+    #   obj_pos_err_max, obj_rot_err_max (N,); arm_err, finger_err (N,) mean |q - q_ref| (rad);
+    #   contact_sim, contact_ref (N, O, H, L) bool; contact_points_sim, contact_points_ref (N, O, H, L, 3)
+    #   object frame; contact_pt_err (N, O, H, L) |y_sim - y_ref|; unstable (N,) bool (physics diverged:
+    #   terminated, zero rewards, state replaced by the reference state of its frame); frozen (N,) bool
+    #   (an env that had already ended and was not reset: not stepped, flags repeated, zero rewards).
 
 
 class TrackingEnvAPI(Protocol):
@@ -61,3 +68,24 @@ class TrackingEnvAPI(Protocol):
     def observations(self) -> tuple[np.ndarray, np.ndarray]:
         """Current (obs, critic_obs) of every env."""
         ...
+
+
+class CurriculumEnvAPI(Protocol):
+    """Optional capabilities an env may add to :class:`TrackingEnvAPI` (``contrack.sim.env.TrackingEnv`` has
+    them all); drivers check with ``hasattr``."""
+
+    thresholds: tuple[float, float]  # current pose-break thresholds (m, rad)
+
+    def update_curriculum(self, success: np.ndarray | float) -> None:
+        """Success (bool per ending episode, or their rate) of the episodes that just ended: threshold curriculum."""
+        ...
+
+    def set_eval_mode(self, on: bool = True) -> None:
+        """While on: evaluation thresholds (0.10 m / 1.00 rad), the curriculum is ignored."""
+        ...
+
+    def state_dict(self) -> dict:
+        """Env-level state for checkpoints (curriculum, RNG, counters)."""
+        ...
+
+    def load_state_dict(self, state: dict) -> None: ...

@@ -1,0 +1,111 @@
+"""``contrack replay CLIP`` (the reference-replay row of every results table) and ``contrack bench sim CLIP``.
+
+``replay`` runs the clip's reference with zero residual from frame 0 in the MuJoCo tracking environment
+and prints the evaluation metrics of SPEC section 9 (method ``replay``). ``bench sim`` prints env steps/s
+against raw ``mujoco.rollout`` stepping of the same model (:mod:`contrack.sim.bench`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from contrack.core.errors import UserError
+
+
+def _check_clip(path: str) -> Path:
+    p = Path(path)
+    if not p.is_file():
+        raise UserError(f"{path}: clip file not found (expected an .h5 clip file)")
+    return p
+
+
+def replay_metrics(clip_path: str | Path, nthread: int = 0) -> dict:
+    """Metrics of the zero-residual reference replay of one clip (one env, deterministic)."""
+    from contrack.datasets.clip import read_clip
+    from contrack.evaluation.metrics import aggregate, episode_metrics, rollout_episode
+    from contrack.sim.config import EnvConfig, SimConfig
+    from contrack.sim.env import TrackingEnv
+
+    clip = read_clip(clip_path)
+    env = TrackingEnv(clip, EnvConfig(num_envs=1, sim=SimConfig(nthread=max(1, nthread))))
+    try:
+        records = rollout_episode(env, lambda obs: np.zeros((len(obs), env.action_dim), dtype=np.float32))
+    finally:
+        env.close()
+    result = aggregate([episode_metrics(r) for r in records], clip=Path(clip_path).stem, method="replay")
+    result["unstable"] = int(env.unstable_count)
+    return result
+
+
+def _fmt(value: object) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else f"{value:.4f}"
+    return str(value)
+
+
+def _replay(args: argparse.Namespace) -> int:
+    result = replay_metrics(_check_clip(args.clip), nthread=args.threads)
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(f"clip      {result['clip']}")
+    print(f"method    {result['method']} (zero residual from frame 0)")
+    for key in ("progress", "success_rate", "obj_pos_err_m", "obj_rot_err_rad", "arm_err_rad", "finger_err_rad",
+                "contact_precision", "contact_recall", "contact_f1", "contact_pt_err_m"):  # fmt: skip
+        print(f"{key:<18}{_fmt(result[key])}")
+    return 0
+
+
+def _bench_sim(args: argparse.Namespace) -> int:
+    from contrack.sim.bench import bench_sim
+    from contrack.sim.config import EnvConfig, SimConfig
+
+    if args.envs < 1 or args.steps < 1 or args.reps < 1:
+        raise UserError(f"--envs, --steps and --reps must be positive (got {args.envs}, {args.steps}, {args.reps})")
+    cfg = EnvConfig(sim=SimConfig(nthread=args.threads))
+    print(f"bench sim: {args.envs} envs x {args.steps} steps x {args.reps} reps ...", file=sys.stderr)
+    result = bench_sim(_check_clip(args.clip), num_envs=args.envs, steps=args.steps, reps=args.reps, config=cfg)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for k, v in result.items():
+            print(f"{k:<28}{v}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "replay",
+        help="replay the reference with zero residual in simulation and print the evaluation metrics",
+        description="Runs the clip's retargeted reference (zero residual action) from frame 0 in the MuJoCo "
+        "tracking environment and prints progress, success, object / joint errors and contact P/R/F1 "
+        "(SPEC section 9; method 'replay').",
+    )
+    p.add_argument("clip", help="clip file (.h5)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--threads", type=int, default=1, help="rollout threads (default 1: one env)")
+    p.set_defaults(func=_replay)
+
+
+def register_bench(bench_sub: argparse._SubParsersAction) -> None:
+    p = bench_sub.add_parser(
+        "sim",
+        help="env steps/s vs raw mujoco.rollout stepping of the same model",
+        description="Steps N envs with zero residual and compares with one raw mujoco.rollout call of the same "
+        "model from the same states with the same controls (interleaved repetitions, best of each).",
+    )
+    p.add_argument("clip", help="clip file (.h5)")
+    p.add_argument("--envs", type=int, default=64, help="number of environments (default 64)")
+    p.add_argument("--steps", type=int, default=100, help="env steps per repetition (default 100)")
+    p.add_argument("--reps", type=int, default=10, help="interleaved repetitions (default 10)")
+    p.add_argument("--threads", type=int, default=0, help="rollout threads (default: all cores)")
+    p.add_argument("--json", action="store_true", help="print one JSON line")
+    p.set_defaults(func=_bench_sim)

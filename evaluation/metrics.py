@@ -1,0 +1,290 @@
+"""Evaluation metrics of SPEC section 9 (paper Sec. 4.2-4.3) and a reusable episode evaluator.
+
+Per episode (:func:`episode_metrics`, from an :class:`EpisodeRecord` of the frames 0, 1, ... it scored):
+
+* ``tau``: the first frame where some object is more than 0.10 m or 1.00 rad from its reference, else
+  ``T - 1``; ``success`` = ``tau == T - 1``; ``progress`` = ``tau / (T - 1)``;
+* ``obj_pos_err_m`` / ``obj_rot_err_rad``: mean over frames ``0..tau`` and objects;
+* ``arm_err_rad`` / ``finger_err_rad``: mean absolute joint error over frames ``0..tau`` (7 arm, 12 finger
+  joints per hand, all hands);
+* contact precision / recall / F1 from one confusion matrix of simulated vs reference link contacts over
+  (t <= tau, object, hand, link); an undefined precision or recall (no predicted / no reference
+  contact) is 0 unless both are empty, then 1;
+* ``contact_pt_err_m``: mean ``|y_sim - y_ref|`` (object frame) over matched events (both flags 1);
+  NaN when there is none.
+
+:func:`aggregate` reports mean and std over episodes (and clips), with the JSON keys of SPEC section 9:
+``progress``, ``success_rate``, ``obj_pos_err_m``, ``obj_rot_err_rad``, ``arm_err_rad``,
+``finger_err_rad``, ``contact_precision``, ``contact_recall``, ``contact_f1``, ``contact_pt_err_m``,
+plus ``clip``, ``method``, ``episodes`` (stds as ``<key>_std``; NaN is written as ``null``).
+
+:func:`rollout_episode` runs any policy ``obs -> actions`` from frame 0 (reference state) in an
+environment implementing :class:`contrack.sim.api.TrackingEnvAPI` and records what the metrics need.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+POS_THRESHOLD = 0.10
+ROT_THRESHOLD = 1.00
+
+METRIC_KEYS = (
+    "progress", "success_rate", "obj_pos_err_m", "obj_rot_err_rad", "arm_err_rad", "finger_err_rad",
+    "contact_precision", "contact_recall", "contact_f1", "contact_pt_err_m",
+)  # fmt: skip
+"""The JSON metric keys of SPEC section 9, in output order."""
+
+
+@dataclass
+class EpisodeRecord:
+    """What one episode scored, one row per step (frames 0, 1, ..., in order).
+
+    Shapes: S recorded steps, O objects, H hands, L link groups.
+
+    Attributes:
+        num_frames: T, the clip length at the action rate.
+        frames: (S,) the reference frame each step was scored against.
+        obj_pos_err: (S, O) object position error (m).
+        obj_rot_err: (S, O) object rotation error (rad).
+        arm_err / finger_err: (S,) mean absolute joint error (rad) over all hands' arm / finger joints.
+        sim_contact / ref_contact: (S, O, H, L) bool.
+        sim_points / ref_points: (S, O, H, L, 3) object-frame points.
+    """
+
+    num_frames: int
+    frames: np.ndarray
+    obj_pos_err: np.ndarray
+    obj_rot_err: np.ndarray
+    arm_err: np.ndarray
+    finger_err: np.ndarray
+    sim_contact: np.ndarray
+    ref_contact: np.ndarray
+    sim_points: np.ndarray
+    ref_points: np.ndarray
+
+
+@dataclass
+class EpisodeMetrics:
+    """The metrics of one episode (see the module docstring)."""
+
+    tau: int
+    success: bool
+    progress: float
+    obj_pos_err_m: float
+    obj_rot_err_rad: float
+    arm_err_rad: float
+    finger_err_rad: float
+    contact_precision: float
+    contact_recall: float
+    contact_f1: float
+    contact_pt_err_m: float
+    tp: int
+    fp: int
+    fn: int
+
+
+def first_break(
+    obj_pos_err: np.ndarray, obj_rot_err: np.ndarray, pos_thr: float = POS_THRESHOLD, rot_thr: float = ROT_THRESHOLD
+) -> int | None:
+    """Index of the first row where some object breaks a threshold, or None."""
+    broken = (np.asarray(obj_pos_err) > pos_thr).any(axis=1) | (np.asarray(obj_rot_err) > rot_thr).any(axis=1)
+    idx = np.flatnonzero(broken)
+    return int(idx[0]) if idx.size else None
+
+
+def _ratio(num: float, den: float, empty: float) -> float:
+    return float(num / den) if den > 0 else empty
+
+
+def contact_scores(sim: np.ndarray, ref: np.ndarray) -> tuple[int, int, int, float, float, float]:
+    """(tp, fp, fn, precision, recall, f1) of one confusion matrix over all entries."""
+    sim, ref = np.asarray(sim, bool), np.asarray(ref, bool)
+    tp = int(np.sum(sim & ref))
+    fp = int(np.sum(sim & ~ref))
+    fn = int(np.sum(~sim & ref))
+    both_empty = (tp + fp + fn) == 0
+    precision = _ratio(tp, tp + fp, 1.0 if both_empty else 0.0)
+    recall = _ratio(tp, tp + fn, 1.0 if both_empty else 0.0)
+    f1 = _ratio(2 * precision * recall, precision + recall, 0.0)
+    return tp, fp, fn, precision, recall, f1
+
+
+def episode_metrics(
+    rec: EpisodeRecord, pos_thr: float = POS_THRESHOLD, rot_thr: float = ROT_THRESHOLD
+) -> EpisodeMetrics:
+    """Metrics of one episode recorded from frame 0 (see the module docstring)."""
+    t_last = rec.num_frames - 1
+    n = len(rec.frames)
+    brk = first_break(rec.obj_pos_err, rec.obj_rot_err, pos_thr, rot_thr)
+    if brk is not None:
+        tau_row = brk
+        tau = int(rec.frames[brk])
+    else:
+        tau_row = n - 1
+        # an episode that stopped early without a recorded break (e.g. a physics failure) ends where it stopped
+        tau = int(rec.frames[-1]) if n else 0
+        if n and int(rec.frames[-1]) >= t_last:
+            tau = t_last
+    rows = slice(0, tau_row + 1)
+    tp, fp, fn, p, r, f1 = contact_scores(rec.sim_contact[rows], rec.ref_contact[rows])
+    matched = rec.sim_contact[rows] & rec.ref_contact[rows]
+    if matched.any():
+        d = np.linalg.norm(rec.sim_points[rows] - rec.ref_points[rows], axis=-1)
+        pt_err = float(d[matched].mean())
+    else:
+        pt_err = float("nan")
+    return EpisodeMetrics(
+        tau=tau,
+        success=tau == t_last,
+        progress=tau / t_last if t_last > 0 else 1.0,
+        obj_pos_err_m=float(np.mean(rec.obj_pos_err[rows])),
+        obj_rot_err_rad=float(np.mean(rec.obj_rot_err[rows])),
+        arm_err_rad=float(np.mean(rec.arm_err[rows])),
+        finger_err_rad=float(np.mean(rec.finger_err[rows])),
+        contact_precision=p,
+        contact_recall=r,
+        contact_f1=f1,
+        contact_pt_err_m=pt_err,
+        tp=tp,
+        fp=fp,
+        fn=fn,
+    )
+
+
+def _clean(x: float) -> float | None:
+    return None if x is None or not np.isfinite(x) else float(x)
+
+
+def aggregate(episodes: list[EpisodeMetrics], clip: str = "", method: str = "") -> dict:
+    """One JSON object: mean (and ``_std``) of every metric over the episodes."""
+    table = {
+        "progress": [e.progress for e in episodes],
+        "success_rate": [float(e.success) for e in episodes],
+        "obj_pos_err_m": [e.obj_pos_err_m for e in episodes],
+        "obj_rot_err_rad": [e.obj_rot_err_rad for e in episodes],
+        "arm_err_rad": [e.arm_err_rad for e in episodes],
+        "finger_err_rad": [e.finger_err_rad for e in episodes],
+        "contact_precision": [e.contact_precision for e in episodes],
+        "contact_recall": [e.contact_recall for e in episodes],
+        "contact_f1": [e.contact_f1 for e in episodes],
+        "contact_pt_err_m": [e.contact_pt_err_m for e in episodes],
+    }
+    out: dict = {"clip": clip, "method": method, "episodes": len(episodes)}
+    for key in METRIC_KEYS:
+        values = np.asarray(table[key], dtype=np.float64)
+        finite = values[np.isfinite(values)]
+        out[key] = _clean(float(finite.mean())) if finite.size else None
+    for key in METRIC_KEYS:
+        values = np.asarray(table[key], dtype=np.float64)
+        finite = values[np.isfinite(values)]
+        out[f"{key}_std"] = _clean(float(finite.std())) if finite.size else None
+    return out
+
+
+def aggregate_results(results: list[dict], method: str = "") -> dict:
+    """Mean and std over clips of per-clip results of :func:`aggregate` (``clip`` = "all")."""
+    out: dict = {"clip": "all", "method": method or (results[0]["method"] if results else ""),
+                 "episodes": int(sum(r["episodes"] for r in results))}  # fmt: skip
+    for key in METRIC_KEYS:
+        values = np.array([np.nan if r.get(key) is None else r[key] for r in results], dtype=np.float64)
+        finite = values[np.isfinite(values)]
+        out[key] = _clean(float(finite.mean())) if finite.size else None
+        out[f"{key}_std"] = _clean(float(finite.std())) if finite.size else None
+    return out
+
+
+# ---- evaluator -------------------------------------------------------------------------------------
+
+
+def rollout_episode(
+    env,
+    policy_fn: Callable[[np.ndarray], np.ndarray],
+    env_ids: np.ndarray | None = None,
+    start_frame: int = 0,
+    max_steps: int | None = None,
+) -> list[EpisodeRecord]:
+    """Run ``policy_fn`` (obs (N, obs_dim) -> actions (N, action_dim)) from ``start_frame`` to the end.
+
+    Every env is reset to the reference state at ``start_frame`` (evaluation thresholds 0.10 / 1.00 via
+    ``env.set_eval_mode`` when the env has it); the policy acts on the whole batch each step until every
+    env's episode has ended (terminated or truncated) or ``max_steps`` steps; each env's steps up to its
+    end are recorded. Returns one :class:`EpisodeRecord` per env in ``env_ids`` (default all).
+    Each step's ``info`` must carry (as :class:`contrack.sim.env.TrackingEnv` does): ``obj_pos_err_o`` /
+    ``obj_rot_err_o`` (N, O) (or the per-env means ``obj_pos_err`` / ``obj_rot_err``), ``arm_err``,
+    ``finger_err`` (N,), ``contact_sim`` / ``contact_ref`` (N, O, H, L) and ``contact_points_sim`` /
+    ``contact_points_ref`` (N, O, H, L, 3).
+    """
+    n = env.num_envs
+    ids = np.arange(n) if env_ids is None else np.asarray(env_ids, dtype=np.int64)
+    had_eval = getattr(env, "eval_mode", None)
+    if hasattr(env, "set_eval_mode"):
+        env.set_eval_mode(True)
+    try:
+        obs = np.zeros((n, env.obs_dim), dtype=np.float32)
+        obs[ids] = env.reset_envs(ids, np.full(len(ids), start_frame, dtype=np.int64))
+        alive = np.zeros(n, dtype=bool)
+        alive[ids] = True
+        rows: dict[str, list] = {k: [] for k in ("frame", "pos", "rot", "arm", "fin", "cs", "cr", "ys", "yr", "alive")}
+        limit = env.num_frames - start_frame if max_steps is None else int(max_steps)
+        for _ in range(max(limit, 0)):
+            if not alive.any():
+                break
+            res = env.step(np.asarray(policy_fn(obs), dtype=np.float32))
+            info = res.info
+            rows["frame"].append(res.frame.copy())
+            rows["pos"].append(_per_object(info, "obj_pos_err_o", "obj_pos_err", "obj_pos_err_max"))
+            rows["rot"].append(_per_object(info, "obj_rot_err_o", "obj_rot_err", "obj_rot_err_max"))
+            rows["arm"].append(np.asarray(info["arm_err"]).copy())
+            rows["fin"].append(np.asarray(info["finger_err"]).copy())
+            rows["cs"].append(np.asarray(info["contact_sim"]).copy())
+            rows["cr"].append(np.asarray(info["contact_ref"]).copy())
+            rows["ys"].append(np.asarray(info["contact_points_sim"]).copy())
+            rows["yr"].append(np.asarray(info["contact_points_ref"]).copy())
+            rows["alive"].append(alive.copy())
+            alive &= ~(np.asarray(res.terminated) | np.asarray(res.truncated))
+            obs = np.asarray(res.obs)
+    finally:
+        if hasattr(env, "set_eval_mode"):
+            env.set_eval_mode(bool(had_eval))
+    if not rows["frame"]:
+        return []
+    arrays = {k: np.stack(v, axis=0) for k, v in rows.items()}  # (S, N, ...)
+    records = []
+    for i in ids:
+        keep = arrays["alive"][:, i]
+        records.append(
+            EpisodeRecord(
+                num_frames=env.num_frames,
+                frames=arrays["frame"][keep, i],
+                obj_pos_err=arrays["pos"][keep, i],
+                obj_rot_err=arrays["rot"][keep, i],
+                arm_err=arrays["arm"][keep, i],
+                finger_err=arrays["fin"][keep, i],
+                sim_contact=arrays["cs"][keep, i],
+                ref_contact=arrays["cr"][keep, i],
+                sim_points=arrays["ys"][keep, i],
+                ref_points=arrays["yr"][keep, i],
+            )
+        )
+    return records
+
+
+def _per_object(info: dict, per_object_key: str, mean_key: str, max_key: str) -> np.ndarray:
+    """(N, O) per-object errors from a step's info (a single column when only the mean is available)."""
+    if per_object_key in info:
+        return np.asarray(info[per_object_key]).copy()
+    return np.asarray(info[mean_key]).reshape(-1, 1).copy()
+
+
+def evaluate(env, policy_fn: Callable[[np.ndarray], np.ndarray], clip: str = "", method: str = "", **kwargs) -> dict:
+    """:func:`rollout_episode` + :func:`episode_metrics` + :func:`aggregate` in one call."""
+    records = rollout_episode(env, policy_fn, **kwargs)
+    return aggregate([episode_metrics(r) for r in records], clip=clip, method=method)
+
+
+def metrics_dict(m: EpisodeMetrics) -> dict:
+    return {k: (_clean(v) if isinstance(v, float) else v) for k, v in asdict(m).items()}

@@ -1,0 +1,97 @@
+"""``contrack bench sim``: environment throughput against raw ``mujoco.rollout`` stepping of the same model.
+
+Protocol (:func:`bench_sim`), on one clip with N environments:
+
+1. N start frames spread over ``[0, T - 1 - steps]``; every env starts from the reference state there.
+   Termination is switched off for the bench (thresholds = inf), so every env steps every time and no
+   reset happens inside the timed window: both sides do the same physics.
+2. **env**: ``steps`` calls of :meth:`TrackingEnv.step` with zero residual actions (the reference
+   targets), timed as a whole; the env's own timers split it into physics (the rollout call),
+   rewards + observations, and other (action handling, bookkeeping, Python).
+3. **raw**: one ``mujoco.rollout`` call (same persistent thread pool, same model, same start states, the
+   same controls the env applied, each held for ``decimation`` physics steps: ``steps * decimation``
+   physics steps) from the same states.
+4. Both are repeated ``reps`` times, interleaved, so machine load affects both alike; the best
+   repetition of each is reported (also the medians), and ``ratio`` = best env steps/s over best raw
+   env-step equivalents/s (``raw_steps_per_s`` = raw physics steps/s / decimation). On a shared machine
+   ``ratio_paired_median`` (the median over back-to-back env/raw pairs) is the steadier figure.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+
+from contrack.datasets.clip import Clip
+from contrack.sim.config import EnvConfig, TerminationConfig
+from contrack.sim.env import TrackingEnv
+
+
+def bench_sim(
+    clip: Clip | str | Path, num_envs: int = 64, steps: int = 100, reps: int = 10, config: EnvConfig | None = None
+) -> dict:
+    """Run the protocol of the module docstring; returns the JSON-ready result."""
+    base = config or EnvConfig()
+    cfg = dataclasses.replace(
+        base,
+        num_envs=num_envs,
+        termination=TerminationConfig(pos_threshold=np.inf, rot_threshold=np.inf, curriculum=False),
+    )
+    env = TrackingEnv(clip, cfg)
+    t_last = env.num_frames - 1
+    steps = int(max(1, min(steps, t_last)))
+    starts = np.linspace(0, max(t_last - steps, 0), num_envs).astype(np.int64)
+    ids = np.arange(num_envs)
+    actions = np.zeros((num_envs, env.action_dim))
+    decim = env.config.sim.decimation
+    init = env.reference_states()[starts]
+    ctrl = np.stack([env.reference.qpos[np.minimum(starts + k, t_last)].reshape(num_envs, -1) for k in range(steps)], 1)
+    if env._ctrl_index is not None:  # noqa: SLF001 - same module family
+        full = np.empty((num_envs, steps, env.model.nu))
+        full[..., env._ctrl_index] = ctrl  # noqa: SLF001
+        ctrl = full
+    raw_ctrl = np.ascontiguousarray(np.repeat(ctrl, decim, axis=1))
+
+    env_t, raw_t, splits, max_diff = [], [], [], 0.0
+    for _ in range(max(1, reps)):
+        env.reset_envs(ids, starts, init)
+        env.timing.update(physics=0.0, rewards_obs=0.0, steps=0)
+        t0 = time.perf_counter()
+        for _k in range(steps):
+            env.step(actions)
+        wall = time.perf_counter() - t0
+        env_t.append(wall)
+        phys, rew = env.timing["physics"], env.timing["rewards_obs"]
+        splits.append({"physics": phys / wall, "rewards_obs": rew / wall, "other": max(0.0, 1 - (phys + rew) / wall)})
+        env_final = env.capture_states()
+
+        t0 = time.perf_counter()
+        raw_final = env.backend.raw_rollout(init, raw_ctrl)
+        raw_t.append(time.perf_counter() - t0)
+        max_diff = max(max_diff, float(np.abs(raw_final[:, 1:] - env_final[:, 1:]).max()))
+    env.close()
+
+    n_steps = num_envs * steps
+    best_env, best_raw = n_steps / min(env_t), n_steps / min(raw_t)
+    paired = [r / e for e, r in zip(env_t, raw_t)]  # env/raw throughput of back-to-back repetitions
+    split = splits[int(np.argmin(env_t))]
+    return {
+        "clip": Path(clip.source_path if isinstance(clip, Clip) and clip.source_path else str(clip)).stem,
+        "envs": num_envs,
+        "steps": steps,
+        "reps": reps,
+        "physics_steps": n_steps * decim,
+        "env_steps_per_s": round(best_env, 1),
+        "raw_steps_per_s": round(best_raw, 1),
+        "ratio": round(best_env / best_raw, 4),
+        "env_steps_per_s_median": round(n_steps / float(np.median(env_t)), 1),
+        "raw_steps_per_s_median": round(n_steps / float(np.median(raw_t)), 1),
+        "ratio_paired_median": round(float(np.median(paired)), 4),
+        "raw_physics_steps_per_s": round(best_raw * decim, 1),
+        "split": {k: round(v, 4) for k, v in split.items()},
+        "nthread": getattr(env.backend, "nthread", None),
+        "max_state_diff_env_vs_raw": max_diff,
+    }

@@ -1,0 +1,173 @@
+"""Configuration of the tracking environment, as dataclasses holding the spec / release defaults.
+
+Every number here is SPEC section 7 or the release setting of ``../shared/notes/official_contrack.md``
+(sections 2-4); the comment next to a field says where it comes from when it is a choice of ours.
+
+* :class:`SceneConfig`: how a clip becomes a MuJoCo model (objects, friction, contact detection).
+* :class:`SimConfig`: timing, action scaling, threads, instability thresholds.
+* :class:`RewardConfig`: kernel widths and weights of the 14 reward terms (paper appendix table).
+* :class:`TerminationConfig`: pose-break thresholds and the optional threshold curriculum.
+* :class:`EnvConfig`: all of the above plus observation options.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class HullConfig:
+    """Convex decomposition of object meshes (coacd), as the release: at most 8 hulls of at most 32 vertices.
+
+    A watertight mesh whose convex hull has at most ``convex_tolerance`` more volume than the mesh is taken
+    as convex and becomes one hull without running coacd (the DexterHand box and cylinder, the GRAB cube).
+    """
+
+    max_hulls: int = 8
+    max_hull_vertices: int = 32  # release: hull vertex limit 32 (also MuJoCo ``maxhullvert``)
+    threshold: float = 0.05  # coacd concavity threshold (coacd default)
+    preprocess_resolution: int = 50  # coacd default
+    resolution: int = 2000  # coacd default
+    mcts_iterations: int = 150  # coacd default
+    seed: int = 0
+    convex_tolerance: float = 0.02
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Objects and contact parameters of the clip scene.
+
+    Friction. The release multiplies materials (2.0 x 2.0 = 4.0 hand-object and object-object,
+    2.0 x 0.5 = 1.0 against the ground). MuJoCo instead takes the element-wise **max** of the two geoms'
+    friction, unless their ``priority`` differs, in which case the higher-priority geom's friction is used.
+    We set hand and object geoms to ``object_friction`` (4.0) and give the ground ``priority = 1`` with
+    ``ground_friction`` (1.0): hand-object = max(4, 4) = 4.0, object-object = 4.0, object-ground = 1.0 and
+    hand-ground = 1.0 exactly, the release's four values (checked by a test on ``data.contact.friction``).
+
+    Contact detection. ``contact_margin`` (on the object geoms) widens collision detection and ``gap`` is
+    set to the same value, so a hand link closer than the margin to an object yields a MuJoCo contact
+    that the contact sensors report but that exerts no force until the geoms touch. The default, 5 mm,
+    is the reference labels' threshold (a MANO vertex within 5 mm of the surface is in contact), so sim
+    and reference contacts mean the same thing; the release's PhysX sensors likewise report points
+    within the contact offset (1 cm on objects) before touching. 0 reports only touching pairs.
+    """
+
+    density: float = 200.0  # kg / m^3
+    object_friction: float = 4.0  # hand and object geoms (hand-object = 4.0)
+    ground_friction: float = 1.0  # ground, priority 1 (object-ground = hand-ground = 1.0)
+    torsional_friction: float = 0.005  # MuJoCo defaults; unused at condim 3
+    rolling_friction: float = 0.0001
+    condim: int = 3
+    contact_margin: float = 0.005  # m (= the reference contact threshold)
+    contact_slots: int = 4  # contact-sensor slots per (link, object): the point is the mean of these
+    hinge_damping: float = 0.0  # release: no drive, no damping
+    hulls: HullConfig = field(default_factory=HullConfig)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Timing, actions, threads and instability detection."""
+
+    physics_dt: float = 1.0 / 120.0
+    decimation: int = 2  # action rate 60 Hz
+    arm_action_scale: float = 0.01  # rad
+    finger_action_scale: float = 0.25  # rad
+    nthread: int = 0  # rollout worker threads; 0 = os.cpu_count()
+    chunk_size: int = 0  # envs per rollout job; 0 = auto (about 16 jobs per thread)
+    solver_iterations: int = 100  # MuJoCo defaults
+    solver_tolerance: float = 1e-8
+    # An env is unstable when MuJoCo raised a warning during the step (bad qpos / qvel / qacc, full
+    # contact or constraint buffers: the rollout stops that env's clock), when its state is non-finite,
+    # or when a velocity component (qvel entry) exceeds these bounds.
+    max_joint_speed: float = 100.0  # rad/s, robot joints and hinges (the XHAND's fastest limit is 14.4 rad/s)
+    max_object_speed: float = 20.0  # m/s, per component of an object's linear velocity
+    max_object_angular_speed: float = 200.0  # rad/s, per component of an object's angular velocity
+
+    @property
+    def control_dt(self) -> float:
+        return self.physics_dt * self.decimation
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """The paper's reward table (appendix "Reward Specification"), weights as the release.
+
+    Every term enters as ``weight * kernel * dt_scale`` with ``dt_scale = 1/60`` (Isaac Lab's step_dt
+    scaling, kept so returns are comparable with the release). ``acc_dt`` is the time base of the
+    acceleration finite difference: one action step (1/60 s), with the previous velocity updated every
+    step (the release never updates it; we do not copy that bug).
+    """
+
+    sigma_obj_pos: float = 0.05  # m
+    sigma_obj_rot: float = 0.5  # rad
+    sigma_joint: float = 0.5  # rad
+    sigma_contact: float = 0.03  # m
+    sigma_vel: float = 1.0
+    sigma_acc: float = 50.0
+    w_obj_pos: float = 500.0
+    w_obj_rot: float = 500.0
+    w_arm: float = 10.0
+    w_finger: float = 10.0
+    w_contact: float = 100.0
+    w_contact_distance: float = 100.0
+    w_qvel_arm: float = -1.0
+    w_qvel_finger: float = -1.0
+    w_qvel_obj_pos: float = -1.0
+    w_qvel_obj_rot: float = -0.1
+    w_qacc_arm: float = -10.0
+    w_qacc_finger: float = -10.0
+    w_qacc_obj_pos: float = -100.0
+    w_qacc_obj_rot: float = -10.0
+    dt_scale: float = 1.0 / 60.0
+    acc_dt: float = 1.0 / 60.0
+
+
+@dataclass(frozen=True)
+class TerminationConfig:
+    """Pose break and the release's threshold curriculum (notes section 4).
+
+    With ``curriculum`` on, an EMA (``ema_alpha``) of the ending episodes' success, starting at 0, sets
+    ``w = clip((sr - sr_low) / (sr_high - sr_low), 0, 1)`` and the thresholds
+    ``(1 - w) * start + w * final``. Evaluation always uses the start values (0.10 m / 1.00 rad).
+    """
+
+    pos_threshold: float = 0.10  # m
+    rot_threshold: float = 1.00  # rad
+    curriculum: bool = True  # release default (training); updated only by update_curriculum, off in eval mode
+    final_pos_threshold: float = 0.05
+    final_rot_threshold: float = 0.5
+    ema_alpha: float = 0.05
+    sr_low: float = 0.9
+    sr_high: float = 0.999
+
+
+@dataclass(frozen=True)
+class ObsConfig:
+    """Observation options.
+
+    Default: the release, K = 5 future reference frames (6 in all), actor = critic, no delay, no noise.
+    ``actor = "compact"`` gives the paper's compact actor ``[z_{t-d}; v_{t-d}]`` (pose and velocity parts
+    only, 2 D + 13 O values) while the critic keeps the full vector. ``delay_steps`` (inclusive range,
+    drawn per env at each reset from the env's seeded RNG) delays, and ``qpos_noise_std`` /
+    ``qvel_noise_std`` add zero-mean Gaussian noise to, the actor's pose / velocity parts (either layout;
+    the critic is never corrupted). The release ships all of these at zero.
+    """
+
+    num_future: int = 5
+    actor: str = "full"  # "full" (release) or "compact" (paper)
+    delay_steps: tuple[int, int] = (0, 0)
+    qpos_noise_std: float = 0.0
+    qvel_noise_std: float = 0.0
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything the batched tracking environment needs besides the clip."""
+
+    num_envs: int = 64
+    seed: int = 0
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    termination: TerminationConfig = field(default_factory=TerminationConfig)
+    obs: ObsConfig = field(default_factory=ObsConfig)

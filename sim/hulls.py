@@ -1,0 +1,109 @@
+"""Convex decomposition of object meshes (coacd), cached on disk.
+
+:func:`convex_hulls` turns an object mesh into at most ``max_hulls`` convex pieces (each a vertex array
+and a triangle array, in the object frame), the collision model of the object in simulation. A convex
+mesh (watertight, hull volume within ``convex_tolerance`` of the mesh volume) becomes its own hull
+without running coacd. Results are cached under :func:`cache_dir` keyed by a SHA-256 of the vertices,
+the faces and the decomposition parameters, so building a clip's scene a second time takes seconds.
+
+The cache folder is ``$CONTRACK_CACHE/hulls`` when ``CONTRACK_CACHE`` is set, else
+``~/.cache/contrack/hulls``. Files are written atomically (``.npz``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from contrack.core.atomic import atomic_path
+from contrack.sim.config import HullConfig
+
+Hull = tuple[np.ndarray, np.ndarray]
+"""(vertices (V, 3) float64, faces (F, 3) int32) of one convex piece."""
+
+_CACHE_VERSION = 1
+
+
+def cache_dir() -> Path:
+    """Folder of the hull cache (``$CONTRACK_CACHE/hulls`` or ``~/.cache/contrack/hulls``)."""
+    root = os.environ.get("CONTRACK_CACHE")
+    base = Path(root) if root else Path.home() / ".cache" / "contrack"
+    return base / "hulls"
+
+
+def mesh_key(vertices: np.ndarray, faces: np.ndarray, config: HullConfig) -> str:
+    """SHA-256 hex digest of the mesh (float32 vertices, uint32 faces) and the decomposition parameters."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(vertices, dtype=np.float32).tobytes())
+    h.update(np.ascontiguousarray(faces, dtype=np.uint32).tobytes())
+    params = {"version": _CACHE_VERSION, **dataclasses.asdict(config)}
+    h.update(json.dumps(params, sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def is_convex(mesh: trimesh.Trimesh, tolerance: float) -> bool:
+    """Watertight and its convex hull adds at most ``tolerance`` (relative) volume."""
+    if not mesh.is_watertight or mesh.volume <= 0:
+        return False
+    return float(mesh.convex_hull.volume) <= (1.0 + tolerance) * float(mesh.volume)
+
+
+def _hull_of(points: np.ndarray) -> Hull:
+    hull = trimesh.convex.convex_hull(np.asarray(points, dtype=np.float64))
+    return np.asarray(hull.vertices, dtype=np.float64), np.asarray(hull.faces, dtype=np.int32)
+
+
+def decompose(vertices: np.ndarray, faces: np.ndarray, config: HullConfig) -> list[Hull]:
+    """Run the decomposition (no cache): one hull for a convex mesh, else coacd with ``config``."""
+    mesh = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), process=False)
+    if is_convex(mesh, config.convex_tolerance):
+        return [_hull_of(mesh.vertices)]
+    import coacd  # imported lazily: only needed on a cache miss
+
+    coacd.set_log_level("error")
+    parts = coacd.run_coacd(
+        coacd.Mesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int32)),
+        threshold=config.threshold,
+        max_convex_hull=config.max_hulls,
+        preprocess_resolution=config.preprocess_resolution,
+        resolution=config.resolution,
+        mcts_iterations=config.mcts_iterations,
+        decimate=True,
+        max_ch_vertex=config.max_hull_vertices,
+        seed=config.seed,
+    )
+    hulls = [_hull_of(v) for v, _f in parts if len(v) >= 4]
+    if not hulls:  # degenerate input: fall back to the hull of the whole mesh
+        hulls = [_hull_of(mesh.vertices)]
+    return hulls[: config.max_hulls]
+
+
+def convex_hulls(
+    vertices: np.ndarray, faces: np.ndarray, config: HullConfig | None = None, use_cache: bool = True
+) -> list[Hull]:
+    """The convex pieces of a mesh, from the cache when present (computed and stored otherwise)."""
+    config = config or HullConfig()
+    key = mesh_key(vertices, faces, config)
+    path = cache_dir() / f"{key}.npz"
+    if use_cache and path.is_file():
+        try:
+            with np.load(path) as z:
+                n = int(z["count"])
+                return [(z[f"v{i}"].astype(np.float64), z[f"f{i}"].astype(np.int32)) for i in range(n)]
+        except (OSError, KeyError, ValueError):
+            pass  # unreadable cache entry: recompute and overwrite
+    hulls = decompose(vertices, faces, config)
+    if use_cache:
+        arrays: dict[str, np.ndarray] = {"count": np.array(len(hulls))}
+        for i, (v, f) in enumerate(hulls):
+            arrays[f"v{i}"], arrays[f"f{i}"] = v, f
+        with atomic_path(path, suffix=".npz") as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **arrays)
+    return hulls

@@ -1,0 +1,180 @@
+"""The physics seam: a batched backend holding N full physics states and stepping them in C.
+
+Everything above this module (rewards, observations, PPO) sees only numpy arrays: the states
+``(N, nstate)`` in MuJoCo's ``mjSTATE_FULLPHYSICS`` layout (``[time, qpos, qvel, act, ...]``, see
+:class:`contrack.sim.state.StateLayout`) and the sensor values ``(N, nsensordata)``. A GPU backend
+(MuJoCo Warp) can implement :class:`PhysicsBackend` with the same arrays without touching them.
+
+:class:`MujocoRolloutBackend` is the CPU implementation: one persistent ``mujoco.rollout.Rollout``
+thread pool and one ``MjData`` per thread. Each :meth:`~MujocoRolloutBackend.step` is one rollout call
+of ``substeps`` physics steps from the stored states; the solver warm start is zero at the start of
+each call (rollout's rule when no warm start is passed), so the stored state alone determines the next
+step: a state captured and restored later reproduces the same trajectory bit for bit.
+
+Divergence: MuJoCo stops an env's rollout at the first warning (bad qpos / qvel / qacc, full
+buffers) and repeats the last state, so its clock stops; :attr:`StepOutput.diverged` flags an env whose
+time did not advance by ``substeps * dt`` or whose state is not finite.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Protocol
+
+import mujoco
+import mujoco.rollout
+import numpy as np
+
+FULLPHYSICS = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
+CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
+
+
+@dataclass
+class StepOutput:
+    """What one batched physics step produced for the stepped envs (``n`` rows).
+
+    Attributes:
+        states: (n, nstate) the state after the last sub-step (also stored in the backend).
+        prev_states: (n, nstate) the state before the last sub-step: the state MuJoCo's sensors (and
+            contacts) in ``sensordata`` were computed at.
+        sensordata: (n, nsensordata) sensor values of the last sub-step.
+        diverged: (n,) bool, MuJoCo warned (the clock stopped) or the state is not finite.
+    """
+
+    states: np.ndarray
+    prev_states: np.ndarray
+    sensordata: np.ndarray
+    diverged: np.ndarray
+
+
+class PhysicsBackend(Protocol):
+    """A batch of N physics states stepped together."""
+
+    num_envs: int
+    nstate: int
+    nsensordata: int
+    nu: int
+    substeps: int
+    states: np.ndarray  # (N, nstate), the current states (read-only for callers)
+
+    def set_states(self, env_ids: np.ndarray, states: np.ndarray) -> None: ...
+
+    def step(self, ctrl: np.ndarray, env_ids: np.ndarray | None = None) -> StepOutput:
+        """Hold ``ctrl`` (n, nu) for ``substeps`` physics steps on ``env_ids`` (default all)."""
+        ...
+
+    def sensors_at(self, states: np.ndarray) -> np.ndarray:
+        """(n, nsensordata): sensor values (contacts included) evaluated at ``states`` without stepping."""
+        ...
+
+
+class MujocoRolloutBackend:
+    """CPU MuJoCo: ``mujoco.rollout`` with a persistent thread pool (see the module docstring)."""
+
+    def __init__(
+        self, model: mujoco.MjModel, num_envs: int, substeps: int = 2, nthread: int = 0, chunk_size: int = 0
+    ):
+        self.model = model
+        self.num_envs = int(num_envs)
+        self.substeps = int(substeps)
+        self.nthread = int(nthread) if nthread > 0 else max(1, os.cpu_count() or 1)
+        self.nstate = mujoco.mj_stateSize(model, FULLPHYSICS)
+        self.nsensordata = int(model.nsensordata)
+        self.nu = int(model.nu)
+        self.nv = int(model.nv)
+        self.dt = float(model.opt.timestep)
+        self.chunk_size = int(chunk_size)
+        self._pool = mujoco.rollout.Rollout(nthread=self.nthread if self.nthread > 1 else 0)
+        self._datas = [mujoco.MjData(model) for _ in range(max(1, self.nthread))]
+        self._scratch = self._datas[0]
+        self._models = [model] * self.num_envs
+        data = mujoco.MjData(model)
+        state0 = np.empty(self.nstate)
+        mujoco.mj_getState(model, data, state0, FULLPHYSICS)
+        self.states = np.tile(state0, (self.num_envs, 1))
+        self._alloc(self.num_envs)
+
+    def _chunk(self, n: int) -> int:
+        if self.chunk_size > 0:
+            return self.chunk_size
+        return max(1, n // (16 * self.nthread))
+
+    def _alloc(self, n: int) -> None:
+        self._n = n
+        self._ctrl = np.empty((n, self.substeps, self.nu))
+        self._traj = np.empty((n, self.substeps, self.nstate))
+        self._sens = np.empty((n, self.substeps, self.nsensordata))
+        self._init = np.empty((n, self.nstate))
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.close()
+            self._pool = None
+
+    def __del__(self) -> None:  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    def set_states(self, env_ids: np.ndarray, states: np.ndarray) -> None:
+        self.states[env_ids] = states
+
+    def step(self, ctrl: np.ndarray, env_ids: np.ndarray | None = None) -> StepOutput:
+        n = self.num_envs if env_ids is None else len(env_ids)
+        if n == 0:
+            empty = np.empty((0, self.nstate))
+            return StepOutput(empty, empty, np.empty((0, self.nsensordata)), np.zeros(0, bool))
+        if n != self._n:
+            self._alloc(n)
+        self._ctrl[:] = ctrl[:, None, :]
+        if env_ids is None:
+            init = self.states  # C-contiguous (N, nstate): rollout reads it directly
+            models = self._models
+        else:
+            init = self._init
+            init[:] = self.states[env_ids]
+            models = self._models[:n]
+        start_time = init[:, 0].copy()
+        self._pool.rollout(
+            models, self._datas, init, self._ctrl, control_spec=CTRL_SPEC, skip_checks=True,
+            nstep=self.substeps, state=self._traj, sensordata=self._sens, chunk_size=self._chunk(n),
+        )
+        final = self._traj[:, -1]
+        prev = self._traj[:, -2] if self.substeps > 1 else init.copy()
+        # MuJoCo stops an env's rollout at its first warning: its clock then lags (or was reset to 0)
+        diverged = np.abs(final[:, 0] - start_time - self.substeps * self.dt) > 0.5 * self.dt
+        if not np.isfinite(final).all():  # rare: find the rows
+            diverged |= ~np.isfinite(final).all(axis=1)
+        if env_ids is None:
+            self.states[:] = final
+        else:
+            self.states[env_ids] = final
+        return StepOutput(final, prev, self._sens[:, -1], diverged)
+
+    def sensors_at(self, states: np.ndarray) -> np.ndarray:
+        out = np.zeros((len(states), self.nsensordata))
+        d = self._scratch
+        for i, s in enumerate(states):
+            if not np.all(np.isfinite(s)):
+                continue
+            mujoco.mj_setState(self.model, d, s, FULLPHYSICS)
+            d.ctrl[:] = 0.0
+            mujoco.mj_forward(self.model, d)
+            out[i] = d.sensordata
+        return out
+
+    def raw_rollout(self, states: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
+        """Benchmark baseline: one rollout call of ``ctrl.shape[1]`` physics steps from ``states``.
+
+        ``ctrl`` is (n, nstep, nu). Returns the final states (n, nstate).
+        """
+        n, nstep = ctrl.shape[:2]
+        traj = np.empty((n, nstep, self.nstate))
+        sens = np.empty((n, nstep, self.nsensordata))
+        self._pool.rollout(
+            [self.model] * n, self._datas, np.ascontiguousarray(states), np.ascontiguousarray(ctrl),
+            control_spec=CTRL_SPEC, skip_checks=True, nstep=nstep, state=traj, sensordata=sens,
+        )
+        return traj[:, -1].copy()
