@@ -67,6 +67,18 @@ def _fk(ctx: DemoContext) -> None:
     _run("robot", "fk", str(ctx.clip), "--frame", "0")
 
 
+def _replay(ctx: DemoContext) -> None:
+    _run("replay", str(ctx.clip))
+
+
+def _export(ctx: DemoContext) -> None:
+    _run("export-real", str(ctx.clip), "--out", str(ctx.out / "csv_reference"))
+
+
+def _render(ctx: DemoContext) -> None:
+    _run("render", str(ctx.clip), "--out", str(ctx.out / "replay.mp4"))
+
+
 STEPS: list[DemoStep] = [
     DemoStep("synthetic GRAB data", _synth),
     DemoStep("retarget", _retarget),
@@ -74,13 +86,14 @@ STEPS: list[DemoStep] = [
     DemoStep("inspect", _inspect),
     DemoStep("stats", _stats),
     DemoStep("robot fk", _fk),
+    DemoStep("replay (reference in simulation)", _replay),
+    DemoStep("export-real (reference)", _export),
+    DemoStep("render (reference replay)", _render),
 ]
 
 NOT_BUILT: list[str] = [
-    "simulation replay (contrack replay)",
     "training + evaluation (contrack train, contrack eval)",
     "sampling baseline (contrack spider)",
-    "real-robot export, render (contrack export-real, contrack render)",
 ]
 
 

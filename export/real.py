@@ -31,6 +31,10 @@ from contrack.core.errors import UserError
 from contrack.robot.spec import Side, joint_limits, urdf_joint_names
 
 
+LIMIT_RTOL = 1e-4
+"""Relative tolerance of the limit checks: motion planned exactly at a limit (float rounding) passes."""
+
+
 @dataclass(frozen=True)
 class ExportConfig:
     """Options of ``contrack export-real``."""
@@ -143,7 +147,7 @@ def check_limits(times: np.ndarray, rows: np.ndarray, sides: list[Side], cfg: Ex
                 vel_ratio = max(vel_ratio, float(ratio.max()))
             else:
                 eff_ratio = max(eff_ratio, float(ratio.max()))
-            for j in np.flatnonzero((ratio > 1.0).any(axis=0)):
+            for j in np.flatnonzero((ratio > 1.0 + LIMIT_RTOL).any(axis=0)):
                 k = int(np.argmax(ratio[:, j]))
                 violations.append(LimitViolation(kind, side, names[j], float(when[k]), float(value[k, j]), float(limit[j])))
     return violations, vel_ratio, eff_ratio
