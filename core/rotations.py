@@ -68,9 +68,50 @@ def nlerp(q0: np.ndarray, q1: np.ndarray, w: np.ndarray) -> np.ndarray:
     return normalize((1.0 - w) * q0 + w * q1)
 
 
-def quat_to_matrix(q_xyzw: np.ndarray) -> np.ndarray:
-    shape = q_xyzw.shape[:-1]
-    return Rotation.from_quat(q_xyzw.reshape(-1, 4)).as_matrix().reshape(*shape, 3, 3)
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product over the last axis (broadcasting); much cheaper than ``np.cross`` on small arrays."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors ``v`` (..., 3) by unit xyzw quaternions ``q`` (..., 4)."""
+    u = q[..., :3]
+    t = 2.0 * cross(u, v)
+    return v + q[..., 3:4] * t + cross(u, t)
+
+
+def quat_rotate_inv(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors by the inverse of unit xyzw quaternions (``R^T v``)."""
+    u = -q[..., :3]
+    t = 2.0 * cross(u, v)
+    return v + q[..., 3:4] * t + cross(u, t)
+
+
+def _quat_matrix_map() -> np.ndarray:
+    """(16, 9) linear map from the outer product q q^T (xyzw, flattened) to the rotation matrix entries."""
+    x, y, z, w = range(4)
+    entries = (
+        {(w, w): 1, (x, x): 1, (y, y): -1, (z, z): -1}, {(x, y): 2, (w, z): -2}, {(x, z): 2, (w, y): 2},
+        {(x, y): 2, (w, z): 2}, {(w, w): 1, (x, x): -1, (y, y): 1, (z, z): -1}, {(y, z): 2, (w, x): -2},
+        {(x, z): 2, (w, y): -2}, {(y, z): 2, (w, x): 2}, {(w, w): 1, (x, x): -1, (y, y): -1, (z, z): 1},
+    )  # fmt: skip
+    m = np.zeros((16, 9))
+    for col, terms in enumerate(entries):
+        for (a, b), v in terms.items():
+            m[4 * a + b, col] += v
+    return m
+
+
+_QUAT_TO_MAT = _quat_matrix_map()
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices of unit xyzw quaternions (..., 4) (one outer product, one matmul; no scipy)."""
+    outer = (q[..., :, None] * q[..., None, :]).reshape(-1, 16)
+    return (outer @ _QUAT_TO_MAT).reshape(*q.shape[:-1], 3, 3)
+
 
 
 def matrix_to_quat(m: np.ndarray) -> np.ndarray:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from contrack.sim.scene import CONTACT_SLOT_SIZE, TrackingScene
-from contrack.sim.state import quat_to_matrix
+from contrack.core.rotations import quat_to_matrix
 
 
 class ContactReader:

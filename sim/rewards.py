@@ -25,7 +25,7 @@ import numpy as np
 
 from contrack.robot.spec import ARM_SLICE, HAND_SLICE
 from contrack.sim.config import RewardConfig
-from contrack.sim.state import quat_angle_err
+from contrack.core.rotations import quat_angle as quat_angle_err
 
 TASK_TERMS = ("tracking_obj_pos", "tracking_obj_rot")
 STYLE_TERMS = ("tracking_arm", "tracking_finger", "contact_reward", "contact_distance_reward")

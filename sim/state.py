@@ -19,73 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from contrack.core.rotations import cross, quat_multiply, quat_rotate, quat_rotate_inv, quat_to_matrix
 from contrack.sim.scene import TrackingScene
-
-
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of xyzw quaternions (any leading shape), vectorised."""
-    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=-1,
-    )
-
-
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product over the last axis (broadcasting); much cheaper than ``np.cross`` on small arrays."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
-def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vectors ``v`` (..., 3) by unit xyzw quaternions ``q`` (..., 4)."""
-    u = q[..., :3]
-    t = 2.0 * cross(u, v)
-    return v + q[..., 3:4] * t + cross(u, t)
-
-
-def quat_rotate_inv(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vectors by the inverse of unit xyzw quaternions (``R^T v``)."""
-    u = -q[..., :3]
-    t = 2.0 * cross(u, v)
-    return v + q[..., 3:4] * t + cross(u, t)
-
-
-def _quat_matrix_map() -> np.ndarray:
-    """(16, 9) linear map from the outer product q q^T (xyzw, flattened) to the rotation matrix entries."""
-    x, y, z, w = range(4)
-    entries = (
-        {(w, w): 1, (x, x): 1, (y, y): -1, (z, z): -1}, {(x, y): 2, (w, z): -2}, {(x, z): 2, (w, y): 2},
-        {(x, y): 2, (w, z): 2}, {(w, w): 1, (x, x): -1, (y, y): 1, (z, z): -1}, {(y, z): 2, (w, x): -2},
-        {(x, z): 2, (w, y): -2}, {(y, z): 2, (w, x): 2}, {(w, w): 1, (x, x): -1, (y, y): -1, (z, z): 1},
-    )  # fmt: skip
-    m = np.zeros((16, 9))
-    for col, terms in enumerate(entries):
-        for (a, b), v in terms.items():
-            m[4 * a + b, col] += v
-    return m
-
-
-_QUAT_TO_MAT = _quat_matrix_map()
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation matrices of unit xyzw quaternions (..., 4) (one outer product, one matmul)."""
-    outer = (q[..., :, None] * q[..., None, :]).reshape(-1, 16)
-    return (outer @ _QUAT_TO_MAT).reshape(*q.shape[:-1], 3, 3)
-
-
-def quat_angle_err(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``2 acos(clamp(|<a, b>|, 0, 1))`` (rad): the release's orientation error."""
-    dot = np.abs(np.sum(a * b, axis=-1))
-    return 2.0 * np.arccos(np.minimum(dot, 1.0))
 
 
 def _as_slice(index: np.ndarray) -> slice | np.ndarray:
@@ -195,7 +130,7 @@ class StateLayout:
         half = 0.5 * theta[:, None]
         q_h = np.concatenate([np.sin(half) * hj.axis[None], np.cos(half)], axis=1)  # (N, 4) xyzw
         local = hj.x[None] - quat_rotate(q_h, np.broadcast_to(hj.y, (len(theta), 3)))
-        return p_i + quat_rotate(q_i, local), quat_mul(q_i, q_h)
+        return p_i + quat_rotate(q_i, local), quat_multiply(q_i, q_h)
 
     # ---- writes -----------------------------------------------------------------------------------
     def compose(
