@@ -28,6 +28,7 @@ COMMAND_MODULES = [
     "contrack.cli.retarget_cmd",
     "contrack.cli.contacts_cmd",
     "contrack.cli.sim_cmd",
+    "contrack.cli.train_cmd",
     "contrack.cli.export_cmd",
     "contrack.cli.render_cmd",
     "contrack.cli.demo_cmd",

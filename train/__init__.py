@@ -1,1 +1,19 @@
-"""contrack.train"""
+"""contrack.train: PPO with the ConTrack dual controller, reset library and contact priors (SPEC section 8).
+
+Modules (rsl_rl-style separation; each readable on its own):
+
+* :mod:`~contrack.train.config`: the dataclass configuration and its command-line / JSON forms;
+* :mod:`~contrack.train.networks`, :mod:`~contrack.train.normalizer`: actor (tanh mean, learnable std),
+  two-head critic, running observation normalisers;
+* :mod:`~contrack.train.rollout_storage`: rollout buffers, time-out bootstrap, per-channel GAE,
+  standardisation and advantage mixing;
+* :mod:`~contrack.train.ppo`: the clipped PPO update with the adaptive-KL learning rate;
+* :mod:`~contrack.train.dual`: the task/style dual controller (Algorithm 1);
+* :mod:`~contrack.train.reset_library`: the adaptive mid-trajectory reset library (Algorithm 2);
+* :mod:`~contrack.train.runner`: the training loop, logs, checkpoints and exact resume;
+* :mod:`~contrack.train.envs`, :mod:`~contrack.train.evaluate`, :mod:`~contrack.train.evaluate_run`:
+  building the MuJoCo / toy envs, evaluation from frame 0, run-folder helpers;
+* :mod:`~contrack.train.ablate`, :mod:`~contrack.train.plots`, :mod:`~contrack.train.logger`: the
+  ablation study, plots and CSV / TensorBoard logs;
+* :mod:`~contrack.train.testing`: a cheap analytic env implementing the env API, for tests.
+"""

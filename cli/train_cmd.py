@@ -1,0 +1,136 @@
+"""``contrack train CLIP --out RUN``, ``contrack eval RUN`` and ``contrack ablate CLIP... --out DIR``.
+
+Every field of :class:`contrack.train.config.TrainConfig` is a flag (``contrack train --help`` lists
+them with their defaults). The CPU defaults (64 envs, 4 minibatches, 200 updates) fit a 2-core machine;
+the release trains 8000 envs x 16 minibatches for 5000 updates (see ``SCALING_NOTE`` in the config).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from contrack.core.errors import UserError
+from contrack.train.config import SCALING_NOTE, TrainConfig, add_config_arguments, config_from_args, given_overrides
+
+
+def _progress_bar(total: int, initial: int, enabled: bool):
+    """A tqdm bar over updates and a per-row callback updating it (no-op when disabled)."""
+    if not enabled:
+        return None, None
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, initial=initial, unit="upd", dynamic_ncols=True, file=sys.stderr)
+    last_eval: dict[str, float] = {}
+
+    def on_row(row: dict) -> None:
+        if "eval_progress" in row:
+            last_eval["p"] = row["eval_progress"]
+        prog = last_eval.get("p", row.get("episode_end_progress", float("nan")))
+        bar.set_postfix_str(
+            f"steps/s {row['steps_per_s']:.0f}  progress {prog:.3f}{'' if 'p' in last_eval else ' (train)'}  "
+            f"w_task {row['w_task']:.3f}",
+            refresh=False,
+        )
+        bar.update(1)
+
+    return bar, on_row
+
+
+def _train(args: argparse.Namespace) -> int:
+    from contrack.train.runner import Trainer, checkpoint_path
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{out}: --out exists and is not a folder")
+    if args.resume:
+        if not checkpoint_path(out).is_file():
+            raise UserError(f"{out}: nothing to resume (no checkpoints/last.pt); start without --resume")
+        stored = json.loads((out / "config.json").read_text()).get("clip") if (out / "config.json").is_file() else None
+        if stored is not None and Path(stored).resolve() != Path(args.clip).resolve() and stored != args.clip:
+            raise UserError(f"{out}: was trained on {stored}, not {args.clip}")
+        trainer = Trainer.resume(out, given_overrides(args))
+    else:
+        if checkpoint_path(out).is_file():
+            raise UserError(f"{out}: already holds a run (use --resume to continue it, or another --out)")
+        cfg = config_from_args(TrainConfig(), args).validate()
+        trainer = Trainer(args.clip, cfg, out)
+    cfg = trainer.cfg
+    print(f"training {Path(args.clip).name}: {trainer.num_envs} envs, T = {trainer.num_frames}, "
+          f"update {trainer.update} -> {cfg.run.updates}, run folder {out}", file=sys.stderr)  # fmt: skip
+    bar, on_row = _progress_bar(cfg.run.updates, trainer.update, cfg.run.progress_bar and sys.stderr.isatty() or args.bar)
+    try:
+        rows = trainer.train(progress=on_row)
+    finally:
+        if bar is not None:
+            bar.close()
+    if rows:
+        last = rows[-1]
+        print(f"done: update {trainer.update}, {trainer.env_steps} env steps, {trainer.wall_s:.0f} s "
+              f"({trainer.env_steps / max(trainer.wall_s, 1e-9):.0f} env steps/s), w_task {last['w_task']:.3f}, "
+              f"J/J* {last['ratio']:.3f}; checkpoint {checkpoint_path(out)}", file=sys.stderr)  # fmt: skip
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from contrack.train.evaluate_run import evaluate_run, format_metrics
+
+    metrics = evaluate_run(args.run, args.episodes)
+    print(json.dumps(metrics) if args.json else format_metrics(metrics))
+    return 0
+
+
+def _ablate(args: argparse.Namespace) -> int:
+    from contrack.train.ablate import format_tables, parse_seeds, run_ablation
+    from contrack.train.envs import check_clip
+
+    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    if not variants:
+        raise UserError("--variants: give at least one variant")
+    base = config_from_args(TrainConfig(), args).validate()
+    for clip in args.clips:
+        check_clip(clip, base.env)
+    payload = run_ablation(args.clips, variants, parse_seeds(args.seeds), base, args.out, episodes=args.episodes,
+                           log=lambda s: print(s, file=sys.stderr))  # fmt: skip
+    print(json.dumps(payload["table"]) if args.json else format_tables(payload["table"]))
+    print(f"wrote {Path(args.out) / 'ablation.md'} and ablation.json", file=sys.stderr)
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "train",
+        help="train the ConTrack policy on a clip (PPO, dual controller, reset library)",
+        description="Train ConTrack on one clip into a run folder: checkpoints/last.pt, log.csv, tb/, "
+        "reset_hist.npy, reset_library.npz, plots/. " + SCALING_NOTE,
+    )
+    p.add_argument("clip", help="clip file (.h5)")
+    p.add_argument("--out", required=True, metavar="RUN", help="run folder")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--bar", action="store_true", help=argparse.SUPPRESS)  # force the progress bar off a tty
+    add_config_arguments(p, TrainConfig)
+    p.set_defaults(func=_train)
+
+    p = sub.add_parser("eval", help="evaluate a trained run from frame 0 (SPEC-9 metrics)")
+    p.add_argument("run", help="run folder written by contrack train")
+    p.add_argument("--episodes", type=int, default=1, metavar="M", help="evaluation episodes (default: 1)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_eval)
+
+    p = sub.add_parser(
+        "ablate",
+        help="train and evaluate ablation variants with the same budget; markdown + JSON table",
+        description="Variants: full, fixed_task, fixed_equal, fixed_w=X, reset_start, reset_uniform, no_contact, "
+        "no_contact_dist. Every train flag sets the shared budget and settings.",
+    )
+    p.add_argument("clips", nargs="+", metavar="CLIP", help="clip files (.h5)")
+    p.add_argument("--variants", default="full,fixed_task,fixed_equal,reset_start,reset_uniform,no_contact,no_contact_dist",
+                   help="comma-separated variants (default: all seven)")  # fmt: skip
+    p.add_argument("--seeds", default="1", help="number of seeds (0..S-1) or a comma list (default: 1)")
+    p.add_argument("--episodes", type=int, default=1, metavar="M", help="evaluation episodes per run (default: 1)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (runs/, ablation.md, ablation.json)")
+    p.add_argument("--json", action="store_true", help="print the table as JSON")
+    add_config_arguments(p, TrainConfig)
+    p.set_defaults(func=_ablate)

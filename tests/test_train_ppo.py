@@ -1,0 +1,121 @@
+"""Per-channel GAE with a time-out bootstrap and a termination (hand-computed), mixing, PPO pieces."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from contrack.train.config import PPOConfig
+from contrack.train.networks import ActorCritic
+from contrack.train.normalizer import RunningNormalizer
+from contrack.train.ppo import PPO, gaussian_kl
+from contrack.train.rollout_storage import (
+    bootstrap_timeouts, channel_rewards, gae, mix_advantages, standardize,
+)  # fmt: skip
+
+GAMMA, LAM = 0.9, 0.5
+
+
+def test_channel_rewards():
+    rg, rs, rp = np.array([1.0, 2.0]), np.array([0.5, 0.25]), np.array([-0.1, -0.2])
+    np.testing.assert_allclose(channel_rewards(rg, rs, rp), [[0.9, 0.4], [1.8, 0.05]], rtol=1e-6)
+    np.testing.assert_allclose(channel_rewards(rg, rs, rp, "three_channel"), [[1, 0.5, -0.1], [2, 0.25, -0.2]], rtol=1e-6)
+
+
+def test_gae_hand_computed_with_termination_and_timeout():
+    # S = 3 steps, N = 2 envs, C = 2 channels.
+    # env 0: terminated at t = 1.   env 1: timed out at t = 0 (bootstrap + gamma * V(s_0)).
+    rewards = torch.tensor([
+        [[1.0, 0.0], [1.0, 2.0]],
+        [[2.0, 1.0], [0.0, 0.0]],
+        [[3.0, 0.0], [1.0, 1.0]],
+    ])  # fmt: skip
+    values = torch.tensor([
+        [[0.5, 0.0], [2.0, 1.0]],
+        [[1.0, 0.5], [0.0, 0.0]],
+        [[1.5, 0.0], [1.0, 2.0]],
+    ])  # fmt: skip
+    terminated = torch.tensor([[False, False], [True, False], [False, False]])
+    timeouts = torch.tensor([[False, True], [False, False], [False, False]])
+    last_values = torch.tensor([[2.0, 1.0], [0.5, 0.0]])
+    boot = torch.stack([bootstrap_timeouts(rewards[t], values[t], timeouts[t], GAMMA) for t in range(3)])
+    assert boot[0, 1].tolist() == pytest.approx([1.0 + 0.9 * 2.0, 2.0 + 0.9 * 1.0])
+    adv, ret = gae(boot, values, terminated | timeouts, last_values, GAMMA, LAM)
+
+    # channel g, env 0: t2: 3 + .9*2 - 1.5 = 3.3; t1 (done): 2 - 1 = 1; t0: 1 + .9*1 - .5 = 1.4, + .45*1 = 1.85
+    # channel s, env 0: t2: 0 + .9*1 - 0 = 0.9; t1 (done): 1 - .5 = 0.5; t0: 0 + .9*.5 - 0 = .45, + .45*.5 = 0.675
+    # channel g, env 1: t2: 1 + .9*.5 - 1 = 0.45; t1: 0 + .9*1 - 0 = 0.9, + .45*.45 = 1.1025; t0 (timeout): 2.8 - 2 = 0.8
+    # channel s, env 1: t2: 1 + 0 - 2 = -1; t1: 0 + .9*2 - 0 = 1.8, + .45*(-1) = 1.35; t0 (timeout): 2.9 - 1 = 1.9
+    expected = torch.tensor([
+        [[1.85, 0.675], [0.8, 1.9]],
+        [[1.0, 0.5], [1.1025, 1.35]],
+        [[3.3, 0.9], [0.45, -1.0]],
+    ])  # fmt: skip
+    torch.testing.assert_close(adv, expected)
+    torch.testing.assert_close(ret, expected + values)
+
+
+def test_standardize_per_channel_and_mix():
+    adv = torch.tensor([[[1.0, 10.0, 0.0]], [[3.0, 30.0, 2.0]], [[5.0, 20.0, 4.0]]])  # (S=3, N=1, C=3)
+    z = standardize(adv)
+    flat = z.reshape(-1, 3)
+    torch.testing.assert_close(flat.mean(0), torch.zeros(3), atol=1e-6, rtol=0)
+    torch.testing.assert_close(flat.std(0), torch.ones(3), atol=1e-6, rtol=0)
+    g = (adv[..., 0] - 3.0) / 2.0
+    s = (adv[..., 1] - 20.0) / 10.0
+    p = (adv[..., 2] - 2.0) / 2.0
+    torch.testing.assert_close(mix_advantages(z, 0.3), 0.3 * g + 0.7 * s, atol=1e-6, rtol=0)
+    torch.testing.assert_close(mix_advantages(z, 0.3, "three_channel"), 0.3 * g + 0.7 * s + p, atol=1e-6, rtol=0)
+    torch.testing.assert_close(mix_advantages(z, 1.0), g, atol=1e-6, rtol=0)
+
+
+def test_gaussian_kl_matches_torch():
+    mu0, s0 = torch.randn(5, 4), torch.rand(5, 4) + 0.2
+    mu1, s1 = torch.randn(5, 4), torch.rand(5, 4) + 0.2
+    ref = torch.distributions.kl_divergence(torch.distributions.Normal(mu0, s0), torch.distributions.Normal(mu1, s1)).sum(-1)
+    torch.testing.assert_close(gaussian_kl(mu0, s0, mu1, s1), ref)
+
+
+def test_adaptive_lr_rule():
+    policy = ActorCritic(3, 3, 2, actor_hidden=(8,), critic_hidden=(8,))
+    ppo = PPO(policy, PPOConfig(), torch.Generator().manual_seed(0))
+    assert ppo.learning_rate == 5e-4
+    ppo._adapt_lr(0.03)  # > 2 x 0.01
+    assert ppo.learning_rate == pytest.approx(5e-4 / 1.5)
+    ppo._adapt_lr(0.01)  # within [0.005, 0.02]: unchanged
+    assert ppo.learning_rate == pytest.approx(5e-4 / 1.5)
+    ppo._adapt_lr(0.001)  # < 0.01 / 2
+    assert ppo.learning_rate == pytest.approx(5e-4)
+    for _ in range(40):
+        ppo._adapt_lr(1.0)
+    assert ppo.learning_rate == 1e-5
+    for _ in range(40):
+        ppo._adapt_lr(1e-4)
+    assert ppo.learning_rate == 1e-2
+    assert all(g["lr"] == 1e-2 for g in ppo.optimizer.param_groups)
+
+
+def test_networks_shapes_tanh_mean_and_std():
+    policy = ActorCritic(6, 7, 3, num_channels=2)
+    assert [m.out_features for m in policy.actor if isinstance(m, torch.nn.Linear)] == [256, 256, 128, 3]
+    assert [m.out_features for m in policy.critic_trunk if isinstance(m, torch.nn.Linear)] == [256, 256, 128]
+    assert policy.value_heads.out_features == 2
+    torch.testing.assert_close(policy.std.detach(), torch.ones(3))
+    sample = policy.act(torch.randn(4, 6) * 100, torch.randn(4, 7), torch.Generator().manual_seed(0))
+    assert sample.mean.abs().max() <= 1.0 and sample.values.shape == (4, 2)
+    dist = torch.distributions.Normal(sample.mean, sample.std)
+    torch.testing.assert_close(sample.log_prob, dist.log_prob(sample.actions).sum(-1))
+
+
+def test_running_normalizer_matches_numpy():
+    rng = np.random.default_rng(0)
+    norm = RunningNormalizer(3, eps=0.01)
+    batches = [rng.normal(2.0, 3.0, size=(n, 3)) for n in (5, 17, 1, 40)]
+    for b in batches:
+        norm.update(torch.as_tensor(b))
+    allx = np.concatenate(batches)
+    np.testing.assert_allclose(norm.mean.numpy(), allx.mean(0))
+    np.testing.assert_allclose(norm.var.numpy(), allx.var(0))
+    x = rng.normal(size=(2, 3))
+    np.testing.assert_allclose(norm(torch.as_tensor(x)).numpy(), (x - allx.mean(0)) / (allx.std(0) + 0.01), rtol=1e-5)

@@ -1,0 +1,279 @@
+"""Ablation study: train each variant with the same budget on each clip and seed, evaluate, tabulate.
+
+Variants (SPEC section 8; paper Tables "Ablation for adaptive vs. fixed task-style mixing", "... reset
+library trick", "... contact prior reward"):
+
+==================  ===============================================
+``full``            ConTrack as configured (adaptive w, reset library, contact priors)
+``fixed_task``      w = 1
+``fixed_equal``     w = 0.5 (fixed 1:1)
+``fixed_w=X``       any fixed w
+``alpha=X``         adaptive w with target ratio X (the alpha sweep)
+``reset_start``     always reset at frame 0 with the reference state
+``reset_uniform``   uniform reset frame with the reference state
+``no_contact``      contact_reward weight 0
+``no_contact_dist`` contact_distance_reward weight 0
+==================  ===============================================
+
+The trade-off plot ``OUT/tradeoff.png`` places every variant in the plane of progress and contact F1
+(circles: adaptive, ``alpha=X``; squares: fixed weights), the paper's alpha-sweep figure.
+
+Runs go to ``OUT/runs/<variant>/<clip>/seed<S>/`` (a finished run with its ``eval.json`` is reused, so
+an interrupted study continues); the table (mean +- std over seeds and clips of each run's metrics) goes
+to ``OUT/ablation.md`` and ``OUT/ablation.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from contrack.core.atomic import write_text_atomic
+from contrack.core.errors import UserError
+from contrack.train.config import TrainConfig, with_overrides
+
+VARIANTS: dict[str, dict[tuple[str, ...], Any]] = {
+    "full": {},
+    "fixed_task": {("dual", "mode"): "fixed", ("dual", "fixed_w"): 1.0},
+    "fixed_equal": {("dual", "mode"): "fixed", ("dual", "fixed_w"): 0.5},
+    "reset_start": {("reset", "reset_mode"): "start"},
+    "reset_uniform": {("reset", "reset_mode"): "uniform"},
+    "no_contact": {("env", "contact_reward"): False},
+    "no_contact_dist": {("env", "contact_distance_reward"): False},
+}
+LABELS = {
+    "full": "Full (ours)", "fixed_task": "Fixed task", "fixed_equal": "Fixed 1:1",
+    "reset_start": "Reset from start", "reset_uniform": "Reset uniform",
+    "no_contact": "w/o contact reward", "no_contact_dist": "w/o contact distance reward",
+}  # fmt: skip
+GROUPS = {
+    "Adaptive vs. fixed task-style mixing": ("full", "fixed_task", "fixed_equal", "fixed_w=", "alpha="),
+    "Reset library": ("full", "reset_start", "reset_uniform"),
+    "Contact prior reward": ("full", "no_contact", "no_contact_dist"),
+}
+#: (metric key, column header, higher is better)
+COLUMNS = (
+    ("progress", "Progress ↑", True), ("obj_pos_err_m", "Obj pos (m) ↓", False),
+    ("obj_rot_err_rad", "Obj rot (rad) ↓", False), ("finger_err_rad", "Finger err (rad) ↓", False),
+    ("contact_f1", "Contact F1 ↑", True), ("contact_pt_err_m", "Contact pt (m) ↓", False),
+)  # fmt: skip
+EXTRA_KEYS = ("success_rate", "arm_err_rad", "contact_precision", "contact_recall")
+
+
+def variant_overrides(name: str) -> dict[tuple[str, ...], Any]:
+    """The config changes of a variant name (``fixed_w=X`` for any fixed weight)."""
+    if name in VARIANTS:
+        return VARIANTS[name]
+    if name.startswith("fixed_w="):
+        try:
+            w = float(name.split("=", 1)[1])
+        except ValueError:
+            w = float("nan")
+        if not 0.0 <= w <= 1.0:
+            raise UserError(f"variant {name}: the fixed weight must be a number in [0, 1]")
+        return {("dual", "mode"): "fixed", ("dual", "fixed_w"): w}
+    if name.startswith("alpha="):
+        try:
+            a = float(name.split("=", 1)[1])
+        except ValueError:
+            a = float("nan")
+        if not 0.0 < a <= 1.0:
+            raise UserError(f"variant {name}: alpha must be a number in (0, 1]")
+        return {("dual", "alpha"): a}
+    raise UserError(f"unknown variant {name!r} (expected one of {', '.join(VARIANTS)}, fixed_w=X or alpha=X)")
+
+
+def variant_config(base: TrainConfig, name: str) -> TrainConfig:
+    return with_overrides(base, variant_overrides(name))
+
+
+def method_name(cfg: TrainConfig) -> str:
+    """``contrack`` for the full method, else the ablation variant's name (``+``-joined if several)."""
+    parts = []
+    if cfg.dual.mode == "fixed":
+        parts.append({1.0: "fixed_task", 0.5: "fixed_equal"}.get(cfg.dual.fixed_w, f"fixed_w={cfg.dual.fixed_w:g}"))
+    elif cfg.dual.alpha != TrainConfig().dual.alpha:
+        parts.append(f"alpha={cfg.dual.alpha:g}")
+    if cfg.reset.reset_mode != "library":
+        parts.append(f"reset_{cfg.reset.reset_mode}")
+    if not cfg.env.contact_reward:
+        parts.append("no_contact")
+    if not cfg.env.contact_distance_reward:
+        parts.append("no_contact_dist")
+    return "+".join(parts) if parts else "contrack"
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"3"`` -> [0, 1, 2]; ``"0,5,9"`` -> [0, 5, 9]."""
+    try:
+        if "," in text:
+            return [int(s) for s in text.split(",") if s.strip()]
+        n = int(text)
+    except ValueError:
+        raise UserError(f"--seeds {text}: expected a count (e.g. 3) or a comma list (e.g. 0,5)") from None
+    if n < 1:
+        raise UserError("--seeds must be >= 1")
+    return list(range(n))
+
+
+def aggregate(results: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Per variant: mean and std over its runs (seeds x clips) of each metric."""
+    out: dict[str, dict[str, float]] = {}
+    for variant in dict.fromkeys(r["variant"] for r in results):
+        runs = [r for r in results if r["variant"] == variant]
+        agg: dict[str, float] = {"runs": len(runs)}
+        for key in [c[0] for c in COLUMNS] + list(EXTRA_KEYS):
+            vals = np.array([_num(r["metrics"].get(key)) for r in runs], dtype=np.float64)
+            vals = vals[np.isfinite(vals)]
+            agg[key] = float(vals.mean()) if vals.size else float("nan")
+            agg[f"{key}_std"] = float(vals.std()) if vals.size else float("nan")
+        out[variant] = agg
+    return out
+
+
+def _num(v: Any) -> float:
+    return float("nan") if v is None else float(v)
+
+
+def _cell(mean: float, std: float, bold: bool) -> str:
+    if not math.isfinite(mean):
+        return "n/a"
+    text = f"{mean:.3f} ± {std:.3f}"
+    return f"**{mean:.3f}** ± {std:.3f}" if bold else text
+
+
+def format_tables(table: dict[str, dict[str, float]], title: str = "") -> str:
+    """Markdown tables in the shape of the paper's ablation tables (best value in bold)."""
+    lines = [f"# {title}" if title else "# Ablations", ""]
+    variants = list(table)
+    shown: set[str] = set()
+    for group, members in GROUPS.items():
+        rows = [v for v in variants if v in members or any(m.endswith("=") and v.startswith(m) for m in members)]
+        if len(rows) < 2 and not (len(rows) == 1 and rows[0] != "full"):
+            continue
+        shown.update(rows)
+        lines += _table(group, rows, table)
+    rest = [v for v in variants if v not in shown]
+    if rest:
+        lines += _table("Other variants", rest, table)
+    return "\n".join(lines)
+
+
+def _table(group: str, rows: list[str], table: dict[str, dict[str, float]]) -> list[str]:
+    lines = [f"## {group}", "", "| Variant | " + " | ".join(c[1] for c in COLUMNS) + " |",
+             "|---|" + "---|" * len(COLUMNS)]  # fmt: skip
+    best = {}
+    for key, _, higher in COLUMNS:
+        vals = [table[v][key] for v in rows if math.isfinite(table[v][key])]
+        best[key] = (max(vals) if higher else min(vals)) if len(vals) > 1 else None
+    for v in rows:
+        cells = [_cell(table[v][k], table[v][f"{k}_std"], best[k] is not None and table[v][k] == best[k]) for k, _, _ in COLUMNS]
+        lines.append(f"| {LABELS.get(v, v)} | " + " | ".join(cells) + " |")
+    runs = {table[v]["runs"] for v in rows}
+    lines += ["", f"mean ± std over {'/'.join(str(int(r)) for r in sorted(runs))} runs (seeds x clips) per variant.", ""]
+    return lines
+
+
+def run_ablation(
+    clips: list[str],
+    variants: list[str],
+    seeds: list[int],
+    base: TrainConfig,
+    out_dir: str | Path,
+    episodes: int = 1,
+    train_fn: Callable[[str, TrainConfig, Path], None] | None = None,
+    eval_fn: Callable[[Path, int], dict[str, Any]] | None = None,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Train and evaluate every (variant, clip, seed); write and return the aggregated table.
+
+    ``train_fn(clip, cfg, run_dir)`` and ``eval_fn(run_dir, episodes) -> metrics`` default to the
+    trainer and :func:`contrack.train.evaluate_run.evaluate_run`.
+    """
+    from contrack.train.evaluate_run import evaluate_run, train_run
+
+    train_fn = train_fn or train_run
+    eval_fn = eval_fn or evaluate_run
+    out_dir = Path(out_dir)
+    for v in variants:
+        variant_overrides(v)  # validate names before any training
+    results = []
+    total = len(variants) * len(clips) * len(seeds)
+    i = 0
+    for variant in variants:
+        for clip in clips:
+            for seed in seeds:
+                i += 1
+                cfg = with_overrides(variant_config(base, variant), {("run", "seed"): seed})
+                run_dir = out_dir / "runs" / variant / Path(clip).stem / f"seed{seed}"
+                eval_path = run_dir / "eval.json"
+                if eval_path.is_file() and _finished(eval_path, cfg.run.updates, episodes):
+                    log(f"[{i}/{total}] {variant} {Path(clip).stem} seed {seed}: done before, reusing")
+                    metrics = json.loads(eval_path.read_text())
+                else:
+                    log(f"[{i}/{total}] {variant} {Path(clip).stem} seed {seed}: training {cfg.run.updates} updates")
+                    train_fn(clip, cfg, run_dir)
+                    metrics = eval_fn(run_dir, episodes)
+                results.append({"variant": variant, "clip": str(clip), "seed": seed, "run": str(run_dir), "metrics": metrics})
+    table = aggregate(results)
+    payload = {"variants": variants, "clips": [str(c) for c in clips], "seeds": seeds, "updates": base.run.updates,
+               "envs": base.env.num_envs, "episodes": episodes, "table": table, "runs": results}  # fmt: skip
+    title = f"Ablations: {len(clips)} clip(s) x {len(seeds)} seed(s), {base.run.updates} updates x {base.env.num_envs} envs"
+    write_text_atomic(out_dir / "ablation.json", json.dumps(_jsonable(payload), indent=2) + "\n")
+    write_text_atomic(out_dir / "ablation.md", format_tables(table, title) + "\n")
+    plot_tradeoff(table, out_dir / "tradeoff.png")
+    return payload
+
+
+def plot_tradeoff(table: dict[str, dict[str, float]], path: Path) -> Path | None:
+    """Progress vs contact F1 of every variant (mean, with std bars); None when nothing is finite."""
+    points = [(v, t) for v, t in table.items() if math.isfinite(t["progress"]) and math.isfinite(t["contact_f1"])]
+    if not points:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for v, t in points:
+        fixed = v in ("fixed_task", "fixed_equal") or v.startswith("fixed_w=")
+        ax.errorbar(t["progress"], t["contact_f1"], xerr=t["progress_std"], yerr=t["contact_f1_std"],
+                    fmt="s" if fixed else "o", capsize=2, label=LABELS.get(v, v))  # fmt: skip
+    ax.set_xlabel("progress")
+    ax.set_ylabel("contact F1")
+    ax.set_title("task-style trade-off")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    from contrack.core.atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return path
+
+
+def _finished(eval_path: Path, updates: int, episodes: int) -> bool:
+    try:
+        data = json.loads(eval_path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    return data.get("updates") == updates and data.get("episodes") == episodes
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, np.generic):
+        return _jsonable(obj.item())
+    return obj

@@ -1,0 +1,315 @@
+"""Training configuration: dataclasses with the spec's defaults, and their command-line and JSON forms.
+
+Every field of :class:`TrainConfig` (and of the nested groups) becomes one ``contrack train`` flag, named
+after the field (``learning_rate`` -> ``--learning-rate``) unless its metadata sets ``flag``. Flags are
+unique across the groups. Booleans get ``--x`` / ``--no-x``, tuples take several values.
+
+Defaults are SPEC section 8 and the release (official notes section 5), except the sizes that follow the
+machine: ``num_envs`` 64 (release 8000) and ``num_minibatches`` 4 (release 16) on a 2-core CPU; see
+:data:`SCALING_NOTE`.
+
+Example:
+    >>> parser = argparse.ArgumentParser()
+    >>> add_config_arguments(parser, TrainConfig)
+    >>> cfg = config_from_args(TrainConfig(), parser.parse_args(["--envs", "128", "--alpha", "0.8"]))
+    >>> cfg.env.num_envs, cfg.dual.alpha
+    (128, 0.8)
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from typing import Any
+
+from contrack.core.errors import UserError
+
+SCALING_NOTE = (
+    "CPU defaults: 64 envs x 16 steps = 1024 transitions per update, 4 minibatches of 256. "
+    "The release uses 8000 envs (128 000 transitions, 16 minibatches of 8000) for 5000 updates; "
+    "to scale, raise --envs and --num-minibatches together so a minibatch stays >= 256 transitions."
+)
+
+
+def _f(default: Any, help: str, **meta: Any) -> Any:
+    """A dataclass field with help text (and optional ``flag`` / ``choices``) in its metadata."""
+    if isinstance(default, (list, tuple)):
+        value = tuple(default)
+        return field(default_factory=lambda: value, metadata={"help": help, **meta})
+    return field(default=default, metadata={"help": help, **meta})
+
+
+@dataclass
+class PPOConfig:
+    """PPO with two value heads (SPEC section 8; release values in official notes section 5.1)."""
+
+    actor_hidden: tuple[int, ...] = _f((256, 256, 128), "actor MLP hidden sizes (ELU)")
+    critic_hidden: tuple[int, ...] = _f((256, 256, 128), "critic trunk hidden sizes (ELU), one head per channel")
+    init_std: float = _f(1.0, "initial action std (a learnable per-dimension std, not its log)")
+    min_std: float = _f(1e-6, "numerical floor applied to the std parameter when it is used")
+    learning_rate: float = _f(5e-4, "Adam learning rate (initial value under the adaptive schedule)")
+    schedule: str = _f("adaptive", "learning-rate schedule", choices=("adaptive", "fixed"))
+    desired_kl: float = _f(0.01, "adaptive schedule: target KL (lr /1.5 above 2x, x1.5 below 1/2)")
+    lr_factor: float = _f(1.5, "adaptive schedule: multiplicative step")
+    lr_min: float = _f(1e-5, "adaptive schedule: lower bound")
+    lr_max: float = _f(1e-2, "adaptive schedule: upper bound")
+    clip_param: float = _f(0.2, "PPO ratio clip (also the value-loss clip)")
+    entropy_coef: float = _f(0.001, "entropy bonus coefficient (Gaussian entropy summed over action dims)")
+    value_loss_coef: float = _f(1.0, "value loss coefficient (loss averaged over the heads)")
+    clipped_value_loss: bool = _f(True, "use the clipped value loss")
+    max_grad_norm: float = _f(1.0, "global gradient-norm clip")
+    gamma: float = _f(0.99, "discount")
+    lam: float = _f(0.95, "GAE lambda")
+    num_epochs: int = _f(10, "epochs per update")
+    num_minibatches: int = _f(4, "minibatches per epoch (release: 16 with 8000 envs)")
+    steps_per_env: int = _f(16, "rollout steps per env per update")
+    advantage_mode: str = _f(
+        "two_channel",
+        "two_channel: channels rg+rp and rs+rp, A = w A_g + (1-w) A_s (release); "
+        "three_channel: channels rg, rs, rp, A = w A_g + (1-w) A_s + A_p (paper)",
+        choices=("two_channel", "three_channel"),
+    )
+    timeout_bootstrap: str = _f(
+        "current",
+        "time-out bootstrap value: 'current' = V of the pre-step obs (release / rsl_rl), "
+        "'next' = V of the final post-step obs",
+        choices=("current", "next"),
+    )
+    obs_normalization: bool = _f(True, "running mean/var normalisation of actor and critic observations")
+    normalizer_eps: float = _f(0.01, "added to the running std when normalising")
+
+
+@dataclass
+class DualConfig:
+    """The task/style dual controller (paper Algorithm 1, release details in official notes section 5.3)."""
+
+    mode: str = _f("adaptive", "adaptive: w = sigmoid(lambda); fixed: w = --fixed-w", choices=("adaptive", "fixed"),
+                   flag="dual-mode")
+    fixed_w: float = _f(1.0, "task weight when --mode fixed (1 = fixed task, 0.5 = fixed 1:1)")
+    alpha: float = _f(0.9, "target task ratio J/J*")
+    eta: float = _f(0.05, "dual step size")
+    lambda_init: float = _f(0.0, "initial lambda (w = 0.5)")
+    episode_window: int = _f(100, "completed episodes averaged into J")
+    update_window: int = _f(20, "updates over which J* is the max of J")
+
+
+@dataclass
+class ResetConfig:
+    """Reset distribution (paper Algorithm 2, release details in official notes section 6)."""
+
+    reset_mode: str = _f(
+        "library",
+        "library: adaptive reset library; start: frame 0 with the reference state; "
+        "uniform: uniform frame with the reference state",
+        choices=("library", "start", "uniform"),
+    )
+    ema: float = _f(0.05, "EMA coefficient of the continuation length (per reset call, batch mean)")
+    best_decay: float = _f(0.99999, "decay of the best continuation length per reset call")
+    temperature: float = _f(1.0, "softmax temperature over -u_k")
+    boundary_prob: float = _f(0.5, "probability of a failure-boundary start instead of the softmax")
+    boundary_topk: int = _f(64, "number of largest forward differences of u kept (frame 0 forced in)")
+    boundary_shift: int = _f(100, "frames a boundary start is moved earlier (clamped at 0)")
+
+
+@dataclass
+class EnvConfig:
+    """What the trainer asks of the environment."""
+
+    kind: str = _f("mujoco", "environment: mujoco (the clip) or toy (analytic test env, clip is a label)",
+                   flag="env", choices=("mujoco", "toy"))
+    num_envs: int = _f(64, "parallel environments (release: 8000)", flag="envs")
+    contact_reward: bool = _f(True, "contact prior: the contact_reward term (--no-contact-reward: ablation, weight 0)")
+    contact_distance_reward: bool = _f(
+        True, "contact prior: the contact_distance_reward term (--no-contact-distance-reward: ablation, weight 0)"
+    )
+    curriculum: bool = _f(True, "threshold curriculum (0.10 m / 1.0 rad -> 0.05 / 0.5 as training success rises)")
+    env_threads: int = _f(0, "physics threads (0 = the env's default)")
+    toy_frames: int = _f(90, "toy env only: clip length T")
+
+
+@dataclass
+class RunConfig:
+    """The training loop, logging and checkpoints."""
+
+    updates: int = _f(200, "total PPO updates (release/paper: 5000)")
+    seed: int = _f(0, "seed of networks, action noise, reset sampling and the env")
+    checkpoint_every: int = _f(50, "write the checkpoint every K updates (and at the end)")
+    keep_checkpoints: bool = _f(False, "also keep a numbered copy of every checkpoint")
+    eval_every: int = _f(0, "evaluate from frame 0 every K updates (0 = off); logs the progress curve")
+    eval_episodes: int = _f(1, "episodes per periodic evaluation")
+    torch_threads: int = _f(1, "torch intra-op threads (0 = leave torch's default); 1 is fastest for these small networks on a busy 2-core CPU")
+    progress_bar: bool = _f(True, "show a progress bar")
+    plots: bool = _f(True, "redraw the plots in RUN/plots at every checkpoint")
+
+
+@dataclass
+class TrainConfig:
+    """Everything ``contrack train`` needs; stored as ``config.json`` in the run folder."""
+
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    dual: DualConfig = field(default_factory=DualConfig)
+    reset: ResetConfig = field(default_factory=ResetConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+    def validate(self) -> TrainConfig:
+        """Raise :class:`UserError` for out-of-range values; return self."""
+        checks = [
+            (self.env.num_envs >= 1, "--envs must be >= 1"),
+            (self.run.updates >= 0, "--updates must be >= 0"),
+            (self.ppo.steps_per_env >= 1, "--steps-per-env must be >= 1"),
+            (self.ppo.num_epochs >= 1, "--num-epochs must be >= 1"),
+            (1 <= self.ppo.num_minibatches <= self.env.num_envs * self.ppo.steps_per_env,
+             "--num-minibatches must be between 1 and envs x steps-per-env"),
+            (0.0 < self.dual.alpha <= 1.0, "--alpha must be in (0, 1]"),
+            (0.0 <= self.dual.fixed_w <= 1.0, "--fixed-w must be in [0, 1]"),
+            (self.dual.episode_window >= 1 and self.dual.update_window >= 1, "dual windows must be >= 1"),
+            (0.0 < self.reset.ema <= 1.0, "--ema must be in (0, 1]"),
+            (self.reset.temperature > 0.0, "--temperature must be > 0"),
+            (0.0 <= self.reset.boundary_prob <= 1.0, "--boundary-prob must be in [0, 1]"),
+            (self.reset.boundary_topk >= 1 and self.reset.boundary_shift >= 0, "bad boundary settings"),
+            (self.run.checkpoint_every >= 1, "--checkpoint-every must be >= 1"),
+            (self.run.eval_episodes >= 1, "--eval-episodes must be >= 1"),
+            (0.0 <= self.ppo.gamma <= 1.0 and 0.0 <= self.ppo.lam <= 1.0, "--gamma/--lam must be in [0, 1]"),
+            (self.ppo.init_std > 0.0, "--init-std must be > 0"),
+            (self.env.toy_frames >= 3, "--toy-frames must be >= 3"),
+        ]  # fmt: skip
+        for ok, message in checks:
+            if not ok:
+                raise UserError(message)
+        return self
+
+
+# --------------------------------------------------------------------------------------------------
+# dataclass <-> argparse / dict
+
+
+def _iter_fields(cls: type, prefix: tuple[str, ...] = ()) -> typing.Iterator[tuple[tuple[str, ...], Any, Any]]:
+    """Yield ``(path, field, resolved_type)`` for every leaf field of a (nested) config dataclass."""
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        if dataclasses.is_dataclass(tp):
+            yield from _iter_fields(tp, (*prefix, f.name))
+        else:
+            yield (*prefix, f.name), f, tp
+
+
+def _flag_name(f: dataclasses.Field) -> str:
+    return f.metadata.get("flag", f.name.replace("_", "-"))
+
+
+def _dest(path: tuple[str, ...]) -> str:
+    return "cfg__" + "__".join(path)
+
+
+def _leaf_default(cls: type, path: tuple[str, ...]) -> Any:
+    obj: Any = cls()
+    for name in path:
+        obj = getattr(obj, name)
+    return obj
+
+
+def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...] = ()) -> None:
+    """Add one flag per leaf field of ``cls`` (a config dataclass) to ``parser``.
+
+    Flags default to "not given" (``argparse.SUPPRESS``) so :func:`config_from_args` can tell an
+    explicit value from the default. ``skip`` lists flag names to leave out.
+    """
+    seen: set[str] = set()
+    group_cache: dict[str, argparse._ArgumentGroup] = {}
+    for path, f, tp in _iter_fields(cls):
+        flag = _flag_name(f)
+        if flag in seen:
+            raise ValueError(f"duplicate config flag --{flag}")
+        seen.add(flag)
+        if flag in skip:
+            continue
+        group_name = path[0] if len(path) > 1 else "config"
+        group = group_cache.setdefault(group_name, parser.add_argument_group(f"{group_name} options"))
+        default = _leaf_default(cls, path)
+        shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
+        kwargs: dict[str, Any] = {
+            "dest": _dest(path),
+            "default": argparse.SUPPRESS,
+            "help": f"{f.metadata.get('help', '')} (default: {shown})",
+        }
+        if tp is bool:
+            kwargs["action"] = argparse.BooleanOptionalAction
+        elif typing.get_origin(tp) is tuple:
+            kwargs.update(nargs="+", type=typing.get_args(tp)[0], metavar="N")
+        elif tp in (int, float, str):
+            kwargs["type"] = tp
+            if "choices" in f.metadata:
+                kwargs["choices"] = f.metadata["choices"]
+            else:
+                kwargs["metavar"] = {int: "N", float: "X", str: "S"}[tp]
+        else:  # pragma: no cover - guarded by the config definitions
+            raise TypeError(f"unsupported config field type {tp!r} for {'.'.join(path)}")
+        group.add_argument(f"--{flag}", **kwargs)
+
+
+def given_overrides(args: argparse.Namespace) -> dict[tuple[str, ...], Any]:
+    """The config values the user gave explicitly, keyed by field path."""
+    out = {}
+    for key, value in vars(args).items():
+        if key.startswith("cfg__"):
+            out[tuple(key[5:].split("__"))] = tuple(value) if isinstance(value, list) else value
+    return out
+
+
+def with_overrides(config: Any, overrides: dict[tuple[str, ...], Any]) -> Any:
+    """A copy of ``config`` with ``overrides`` (field path -> value) applied."""
+    changes: dict[str, Any] = {}
+    nested: dict[str, dict[tuple[str, ...], Any]] = {}
+    for path, value in overrides.items():
+        if len(path) == 1:
+            changes[path[0]] = value
+        else:
+            nested.setdefault(path[0], {})[path[1:]] = value
+    for name, sub in nested.items():
+        changes[name] = with_overrides(getattr(config, name), sub)
+    return dataclasses.replace(config, **changes)
+
+
+def config_from_args(config: Any, args: argparse.Namespace) -> Any:
+    """``config`` with every flag the user gave applied."""
+    return with_overrides(config, given_overrides(args))
+
+
+def config_to_dict(config: Any) -> dict[str, Any]:
+    """A JSON-ready nested dict (tuples become lists)."""
+    return dataclasses.asdict(config)
+
+
+def config_from_dict(cls: type, data: dict[str, Any]) -> Any:
+    """Rebuild a config dataclass from :func:`config_to_dict` output; missing keys take defaults.
+
+    Unknown keys raise :class:`UserError` (a run folder written by an incompatible version).
+    """
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        raise UserError(f"config: unknown field(s) {sorted(unknown)} for {cls.__name__}")
+    kwargs = {}
+    for name, value in data.items():
+        tp = hints[name]
+        if dataclasses.is_dataclass(tp):
+            kwargs[name] = config_from_dict(tp, value)
+        elif typing.get_origin(tp) is tuple or isinstance(tp, types.GenericAlias):
+            kwargs[name] = tuple(value)
+        else:
+            kwargs[name] = value
+    return cls(**kwargs)
+
+
+def flag_of(path: tuple[str, ...], cls: type = TrainConfig) -> str:
+    """The command-line flag of a field path, e.g. ``("env", "num_envs")`` -> ``--envs``."""
+    for p, f, _ in _iter_fields(cls):
+        if p == path:
+            return f"--{_flag_name(f)}"
+    raise KeyError(path)
