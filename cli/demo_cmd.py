@@ -20,6 +20,11 @@ from contrack.cli.main import main as contrack_main
 class DemoContext:
     out: Path
     clip: Path
+    updates: int = 150
+
+    @property
+    def run(self) -> Path:
+        return self.out / "run"
 
     @property
     def data(self) -> Path:
@@ -71,12 +76,31 @@ def _replay(ctx: DemoContext) -> None:
     _run("replay", str(ctx.clip))
 
 
+def _train(ctx: DemoContext) -> None:
+    # A CPU-sized run: 64 envs, a smaller initial action std than the release's 1.0 (faster progress
+    # with 64 instead of 8000 envs), evaluation every 50 updates (run/eval_curve.csv, run/plots/).
+    import shutil
+
+    shutil.rmtree(ctx.run, ignore_errors=True)  # the demo's own run folder from an earlier demo
+    _run("train", str(ctx.clip), "--out", str(ctx.run), "--updates", str(ctx.updates), "--init-std", "0.5", "--eval-every", "50")
+
+
+def _eval(ctx: DemoContext) -> None:
+    from contrack.train.evaluate_run import compare_with_replay, format_comparison
+
+    policy, replay = compare_with_replay(ctx.run)
+    print(f"$ contrack eval {ctx.run}   (next to the reference replay)")
+    print(format_comparison([policy, replay]))
+
+
 def _export(ctx: DemoContext) -> None:
-    _run("export-real", str(ctx.clip), "--out", str(ctx.out / "csv_reference"))
+    # The policy adds residuals to a reference retargeted at the xArm's velocity limits, so it can exceed
+    # them by a hair: play the commands 20 % slower for the real robot.
+    _run("export-real", str(ctx.run), "--out", str(ctx.out / "csv"), "--slowdown", "1.2")
 
 
 def _render(ctx: DemoContext) -> None:
-    _run("render", str(ctx.clip), "--out", str(ctx.out / "replay.mp4"))
+    _run("render", str(ctx.run), "--out", str(ctx.out / "policy.mp4"))
 
 
 STEPS: list[DemoStep] = [
@@ -87,12 +111,13 @@ STEPS: list[DemoStep] = [
     DemoStep("stats", _stats),
     DemoStep("robot fk", _fk),
     DemoStep("replay (reference in simulation)", _replay),
-    DemoStep("export-real (reference)", _export),
-    DemoStep("render (reference replay)", _render),
+    DemoStep("train (ConTrack, short CPU run)", _train),
+    DemoStep("eval (policy vs reference replay)", _eval),
+    DemoStep("export-real (policy, CSV per arm)", _export),
+    DemoStep("render (policy rollout)", _render),
 ]
 
 NOT_BUILT: list[str] = [
-    "training + evaluation (contrack train, contrack eval)",
     "sampling baseline (contrack spider)",
 ]
 
@@ -100,7 +125,7 @@ NOT_BUILT: list[str] = [
 def _demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    ctx = DemoContext(out=out, clip=out / "demo_clip.h5")
+    ctx = DemoContext(out=out, clip=out / "demo_clip.h5", updates=args.updates)
     timings = {}
     for i, step in enumerate(STEPS, 1):
         print(f"\n=== [{i}/{len(STEPS)}] {step.name} ===", flush=True)
@@ -120,4 +145,5 @@ def _demo(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="run the whole chain on built-in data (minutes on a CPU)")
     p.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")
+    p.add_argument("--updates", type=int, default=150, help="PPO updates of the demo's training run (default 150, ~2 min on 2 cores)")
     p.set_defaults(func=_demo)

@@ -7,26 +7,32 @@ from pathlib import Path
 
 import numpy as np
 
-from contrack.export.render import RenderConfig, record_rollout, render_rollout
+from contrack.evaluation.recording import record_rollout
+from contrack.export.render import RenderConfig, render_rollout
 
 
 def rollout_for(source: Path):
-    """(env, policy_fn, label) for a clip (reference replay, zero residual)."""
+    """(env, states, frames, label): a run's policy rollout, or a clip's reference replay (zero residual)."""
     from contrack.core.errors import field_error
     from contrack.sim.config import EnvConfig
     from contrack.sim.env import TrackingEnv
 
-    if source.is_dir() or not source.exists():
-        raise field_error(source, "<file>", "not a clip file", "a clip file (.h5)")
+    if source.is_dir():
+        from contrack.train.rollout import policy_rollout
+
+        r = policy_rollout(source)
+        return r.env, r.states, r.frames, f"policy of {source} ({r.method}, update {r.update})"
+    if not source.is_file():
+        raise field_error(source, "<file>", "does not exist", "a run folder or a clip file (.h5)")
     env = TrackingEnv(source, EnvConfig(num_envs=1))
-    return env, (lambda obs: np.zeros((env.num_envs, env.action_dim), dtype=np.float32)), "reference replay"
+    states, frames, _ = record_rollout(env, lambda obs: np.zeros((env.num_envs, env.action_dim), dtype=np.float32))
+    return env, states, frames, "reference replay"
 
 
 def _render(args: argparse.Namespace) -> int:
     from contrack.core.rotations import xyzw_to_wxyz
 
-    env, policy, label = rollout_for(Path(args.source))
-    states, frames, _ = record_rollout(env, policy)
+    env, states, frames, label = rollout_for(Path(args.source))
     ref = env.reference
     cfg = RenderConfig(width=args.width, height=args.height, fps=args.fps)
     info = render_rollout(
@@ -40,7 +46,7 @@ def _render(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("render", help="offscreen mp4 of a rollout with the reference object pose as a ghost")
-    p.add_argument("source", help="clip file (reference replay in simulation)")
+    p.add_argument("source", help="run folder (the trained policy) or clip file (reference replay in simulation)")
     p.add_argument("--out", required=True, help="output video (.mp4)")
     p.add_argument("--width", type=int, default=RenderConfig.width)
     p.add_argument("--height", type=int, default=RenderConfig.height)

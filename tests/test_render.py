@@ -8,7 +8,8 @@ import numpy as np
 from contrack.cli.main import main
 from contrack.datasets.clip import write_clip
 from contrack.datasets.toy import make_toy_clip
-from contrack.export.render import RenderConfig, record_rollout, render_rollout
+from contrack.evaluation.recording import record_rollout
+from contrack.export.render import RenderConfig, render_rollout
 from contrack.sim.config import EnvConfig
 from contrack.sim.env import TrackingEnv
 
