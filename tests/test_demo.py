@@ -18,7 +18,7 @@ def test_toy_clip_is_valid_and_box_follows_palm(tmp_path):
 
 
 def test_demo_runs(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path / "demo")]) == 0
+    assert main(["demo", "--out", str(tmp_path / "demo"), "--updates", "10"]) == 0  # the chain, not the learning
     out = capsys.readouterr().out
     assert "demo finished" in out
     assert (tmp_path / "demo" / "demo_clip.h5").is_file()
