@@ -35,6 +35,7 @@ import numpy as np
 
 from contrack.core.atomic import write_text_atomic
 from contrack.core.errors import UserError
+from contrack.evaluation.tables import aggregate, markdown_table
 from contrack.train.config import TrainConfig, with_overrides
 
 VARIANTS: dict[str, dict[tuple[str, ...], Any]] = {
@@ -56,13 +57,6 @@ GROUPS = {
     "Reset library": ("full", "reset_start", "reset_uniform"),
     "Contact prior reward": ("full", "no_contact", "no_contact_dist"),
 }
-#: (metric key, column header, higher is better)
-COLUMNS = (
-    ("progress", "Progress ↑", True), ("obj_pos_err_m", "Obj pos (m) ↓", False),
-    ("obj_rot_err_rad", "Obj rot (rad) ↓", False), ("finger_err_rad", "Finger err (rad) ↓", False),
-    ("contact_f1", "Contact F1 ↑", True), ("contact_pt_err_m", "Contact pt (m) ↓", False),
-)  # fmt: skip
-EXTRA_KEYS = ("success_rate", "arm_err_rad", "contact_precision", "contact_recall")
 
 
 def variant_overrides(name: str) -> dict[tuple[str, ...], Any]:
@@ -121,32 +115,6 @@ def parse_seeds(text: str) -> list[int]:
     return list(range(n))
 
 
-def aggregate(results: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
-    """Per variant: mean and std over its runs (seeds x clips) of each metric."""
-    out: dict[str, dict[str, float]] = {}
-    for variant in dict.fromkeys(r["variant"] for r in results):
-        runs = [r for r in results if r["variant"] == variant]
-        agg: dict[str, float] = {"runs": len(runs)}
-        for key in [c[0] for c in COLUMNS] + list(EXTRA_KEYS):
-            vals = np.array([_num(r["metrics"].get(key)) for r in runs], dtype=np.float64)
-            vals = vals[np.isfinite(vals)]
-            agg[key] = float(vals.mean()) if vals.size else float("nan")
-            agg[f"{key}_std"] = float(vals.std()) if vals.size else float("nan")
-        out[variant] = agg
-    return out
-
-
-def _num(v: Any) -> float:
-    return float("nan") if v is None else float(v)
-
-
-def _cell(mean: float, std: float, bold: bool) -> str:
-    if not math.isfinite(mean):
-        return "n/a"
-    text = f"{mean:.3f} ± {std:.3f}"
-    return f"**{mean:.3f}** ± {std:.3f}" if bold else text
-
-
 def format_tables(table: dict[str, dict[str, float]], title: str = "") -> str:
     """Markdown tables in the shape of the paper's ablation tables (best value in bold)."""
     lines = [f"# {title}" if title else "# Ablations", ""]
@@ -157,26 +125,11 @@ def format_tables(table: dict[str, dict[str, float]], title: str = "") -> str:
         if len(rows) < 2 and not (len(rows) == 1 and rows[0] != "full"):
             continue
         shown.update(rows)
-        lines += _table(group, rows, table)
+        lines += markdown_table(group, rows, table, LABELS)
     rest = [v for v in variants if v not in shown]
     if rest:
-        lines += _table("Other variants", rest, table)
+        lines += markdown_table("Other variants", rest, table, LABELS)
     return "\n".join(lines)
-
-
-def _table(group: str, rows: list[str], table: dict[str, dict[str, float]]) -> list[str]:
-    lines = [f"## {group}", "", "| Variant | " + " | ".join(c[1] for c in COLUMNS) + " |",
-             "|---|" + "---|" * len(COLUMNS)]  # fmt: skip
-    best = {}
-    for key, _, higher in COLUMNS:
-        vals = [table[v][key] for v in rows if math.isfinite(table[v][key])]
-        best[key] = (max(vals) if higher else min(vals)) if len(vals) > 1 else None
-    for v in rows:
-        cells = [_cell(table[v][k], table[v][f"{k}_std"], best[k] is not None and table[v][k] == best[k]) for k, _, _ in COLUMNS]
-        lines.append(f"| {LABELS.get(v, v)} | " + " | ".join(cells) + " |")
-    runs = {table[v]["runs"] for v in rows}
-    lines += ["", f"mean ± std over {'/'.join(str(int(r)) for r in sorted(runs))} runs (seeds x clips) per variant.", ""]
-    return lines
 
 
 def run_ablation(
