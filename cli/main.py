@@ -31,6 +31,7 @@ COMMAND_MODULES = [
     "contrack.cli.train_cmd",
     "contrack.cli.export_cmd",
     "contrack.cli.render_cmd",
+    "contrack.cli.report_cmd",
     "contrack.cli.demo_cmd",
 ]
 

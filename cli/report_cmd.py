@@ -1,0 +1,62 @@
+"""``contrack bench report CLIP... --methods replay,spider,contrack,...``: the paper's main table."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from contrack.core.atomic import write_text_atomic
+from contrack.core.errors import UserError
+
+
+def _report(args: argparse.Namespace) -> int:
+    from contrack.evaluation.report import Budget, build_report
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if not methods:
+        raise UserError("--methods: give at least one method (replay, spider, contrack, maniptrans, dexmachina, or a variant)")
+    budget = Budget(updates=args.updates, envs=args.envs, seed=args.seed, spider_samples=args.spider_samples,
+                    spider_iterations=args.spider_iterations,
+                    train_overrides={("ppo", "init_std"): args.init_std} if args.init_std is not None else {})  # fmt: skip
+    results = Path(args.results)
+    report = build_report([Path(c) for c in args.clips], methods, results, budget, args.run_missing,
+                          log=lambda s: print(s, file=sys.stderr))  # fmt: skip
+    payload = report.as_json()
+    write_text_atomic(results / "report.json", json.dumps(payload, indent=2) + "\n")
+    write_text_atomic(results / "report.md", report.markdown() + "\n")
+    if args.json:
+        print(json.dumps(payload))
+    else:
+        print(report.markdown())
+        print(f"wrote {results / 'report.md'} and report.json", file=sys.stderr)
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """No top-level command: the report is ``contrack bench report``."""
+
+
+def register_bench(bench_sub: argparse._SubParsersAction) -> None:
+    p = bench_sub.add_parser(
+        "report",
+        help="the paper's main table (mean +- std over clips) from runs on disk, or run now with a budget",
+        description="Rows: methods; columns: progress, object position / rotation error, finger error, contact F1, "
+        "contact point error (mean +- std over clips). Results are read from --results (replay/<clip>.json, "
+        "<method>/<clip>/ run folders, spider/<clip>.traj.h5); with --run-missing the missing ones are computed "
+        "with the budget flags and stored there.",
+    )
+    p.add_argument("clips", nargs="+", help="clip files (.h5)")
+    p.add_argument("--methods", default="replay,spider,contrack", help="comma-separated: replay, spider, contrack, "
+                   "maniptrans, dexmachina, or an ablation variant (default: replay,spider,contrack)")  # fmt: skip
+    p.add_argument("--results", default="bench_results", help="results folder (default: bench_results)")
+    p.add_argument("--run-missing", action="store_true", help="compute results that are not on disk (budget below)")
+    p.add_argument("--updates", type=int, default=200, help="training updates per missing run (default 200)")
+    p.add_argument("--envs", type=int, default=64, help="training envs per missing run (default 64)")
+    p.add_argument("--init-std", type=float, default=None, help="initial action std of missing runs (default: the trainer's)")
+    p.add_argument("--spider-samples", type=int, default=64, help="samples per iteration of missing spider runs (default 64)")
+    p.add_argument("--spider-iterations", type=int, default=8, help="iterations per window of missing spider runs (default 8)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    p.set_defaults(func=_report)

@@ -1,0 +1,164 @@
+"""The benchmark report: the paper's main table (methods x metrics, mean +- std over clips).
+
+Each (method, clip) result comes from disk when it is there, else it is computed now when the caller
+allows it (``run_missing``) with the given budget, and stored, so a report can be built up over several
+calls. Layout of the results folder::
+
+    RESULTS/replay/<clip>.json                  reference replay metrics (cheap: always computed)
+    RESULTS/<method>/<clip>/                    a training run folder (contrack, maniptrans, dexmachina,
+                                                or an ablation variant): its eval.json (evaluated if absent)
+    RESULTS/spider/<clip>.traj.h5               a sampling-baseline trajectory (+ <clip>.json metrics)
+
+A result that is neither on disk nor computed is reported as missing, plainly, and left out of the means.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from contrack.core.atomic import write_text_atomic
+from contrack.core.errors import UserError
+from contrack.evaluation.tables import aggregate, markdown_table
+
+TRAINED_METHODS = ("contrack", "maniptrans", "dexmachina")
+"""Methods trained with ``contrack train`` (``--preset``); ablation variant names are accepted too."""
+LABELS = {"replay": "Reference replay", "contrack": "ConTrack (ours)", "maniptrans": "ManipTrans-like",
+          "dexmachina": "DexMachina-like", "spider": "SPIDER-like"}  # fmt: skip
+
+
+@dataclass
+class Budget:
+    """What a missing result may cost when it is computed now."""
+
+    updates: int = 200
+    envs: int = 64
+    seed: int = 0
+    spider_samples: int = 64
+    spider_iterations: int = 8
+    train_overrides: dict[tuple[str, ...], Any] = field(default_factory=dict)  # e.g. {("ppo", "init_std"): 0.5}
+
+
+@dataclass
+class Report:
+    rows: list[dict[str, Any]]  # {"method", "clip", "metrics", "source"}
+    missing: list[tuple[str, str]]  # (method, clip)
+    table: dict[str, dict[str, float]]
+
+    def as_json(self) -> dict[str, Any]:
+        return {
+            "methods": self.table,
+            "per_clip": [{"method": r["method"], "clip": r["clip"], "source": r["source"], **r["metrics"]} for r in self.rows],
+            "missing": [{"method": m, "clip": c} for m, c in self.missing],
+        }
+
+    def markdown(self) -> str:
+        methods = list(self.table)
+        lines = markdown_table("Main comparison", methods, self.table, LABELS, what="clips")
+        if self.missing:
+            lines += ["Missing (not on disk, not computed; left out of the means): "
+                      + ", ".join(f"{m} on {c}" for m, c in self.missing), ""]  # fmt: skip
+        return "\n".join(lines)
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _replay(clip: Path, out: Path) -> dict[str, Any]:
+    from contrack.sim.config import EnvConfig
+    from contrack.sim.env import TrackingEnv
+    from contrack.evaluation.metrics import evaluate
+    import numpy as np
+
+    cached = _read_json(out)
+    if cached is not None:
+        return cached
+    env = TrackingEnv(clip, EnvConfig(num_envs=1))
+    try:
+        metrics = evaluate(env, lambda obs: np.zeros((len(obs), env.action_dim), np.float32), clip=clip.stem, method="replay")
+    finally:
+        env.close()
+    write_text_atomic(out, json.dumps(metrics, indent=2) + "\n")
+    return metrics
+
+
+def _trained(method: str, clip: Path, run: Path, budget: Budget, run_missing: bool, log: Callable[[str], None]) -> tuple[dict | None, str]:
+    from contrack.train.evaluate_run import evaluate_run
+    from contrack.train.runner import checkpoint_path
+
+    if (run / "eval.json").is_file() and checkpoint_path(run).is_file():
+        return _read_json(run / "eval.json"), "disk"
+    if checkpoint_path(run).is_file():
+        return evaluate_run(run), "disk (evaluated now)"
+    if not run_missing:
+        return None, "missing"
+    from contrack.train.ablate import variant_overrides
+    from contrack.train.config import preset_config, with_overrides
+    from contrack.train.evaluate_run import train_run
+
+    if method in TRAINED_METHODS:
+        cfg = preset_config({("run", "preset"): method})
+    else:  # an ablation variant of ConTrack, by name
+        cfg = with_overrides(preset_config({}), variant_overrides(method))
+    cfg = with_overrides(cfg, {("run", "updates"): budget.updates, ("env", "num_envs"): budget.envs,
+                               ("run", "seed"): budget.seed, ("run", "progress_bar"): False, **budget.train_overrides})  # fmt: skip
+    log(f"report: training {method} on {clip.stem} ({budget.updates} updates, {budget.envs} envs)")
+    train_run(str(clip), cfg.validate(), run)
+    return evaluate_run(run), "computed now"
+
+
+def _spider(clip: Path, traj: Path, budget: Budget, run_missing: bool, log: Callable[[str], None]) -> tuple[dict | None, str]:
+    from contrack.evaluation.trajectory_eval import evaluate_trajectory
+
+    metrics_path = traj.with_suffix("").with_suffix(".json")
+    if traj.is_file():
+        cached = _read_json(metrics_path)
+        if cached is None:
+            cached = evaluate_trajectory(traj)
+            write_text_atomic(metrics_path, json.dumps(cached, indent=2) + "\n")
+        return cached, "disk"
+    if not run_missing:
+        return None, "missing"
+    from contrack.baselines.sampling import SamplingConfig
+    from contrack.baselines.spider import SpiderConfig, run_spider
+
+    log(f"report: sampling spider on {clip.stem} ({budget.spider_samples} samples x {budget.spider_iterations} iterations)")
+    cfg = SpiderConfig(sampling=SamplingConfig(num_samples=budget.spider_samples, max_iterations=budget.spider_iterations),
+                       seed=budget.seed)  # fmt: skip
+    result = run_spider(clip, cfg, out=traj, progress=False)
+    write_text_atomic(metrics_path, json.dumps(result.metrics, indent=2) + "\n")
+    return result.metrics, "computed now"
+
+
+def build_report(
+    clips: list[Path],
+    methods: list[str],
+    results_dir: Path,
+    budget: Budget | None = None,
+    run_missing: bool = False,
+    log: Callable[[str], None] = lambda s: None,
+) -> Report:
+    """Collect (or compute) every (method, clip) result and aggregate mean +- std over clips per method."""
+    budget = budget or Budget()
+    for clip in clips:
+        if not clip.is_file():
+            raise UserError(f"{clip}: clip file not found (expected an .h5 clip)")
+    rows, missing = [], []
+    for method in methods:
+        for clip in clips:
+            name = clip.stem
+            if method == "replay":
+                metrics, source = _replay(clip, results_dir / "replay" / f"{name}.json"), "computed (replay)"
+            elif method.startswith("spider"):
+                metrics, source = _spider(clip, results_dir / "spider" / f"{name}.traj.h5", budget, run_missing, log)
+            else:
+                metrics, source = _trained(method, clip, results_dir / method / name, budget, run_missing, log)
+            if metrics is None:
+                missing.append((method, name))
+                continue
+            rows.append({"method": method, "clip": name, "metrics": metrics, "source": source})
+    table = aggregate(rows, key="method") if rows else {}
+    return Report(rows, missing, table)

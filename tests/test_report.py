@@ -1,0 +1,40 @@
+"""`contrack bench report`: results from disk or computed with a budget; missing ones said plainly."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from contrack.cli.main import main
+from contrack.datasets.clip import write_clip
+from contrack.datasets.toy import make_toy_clip
+
+
+@pytest.mark.slow
+def test_report_builds_computes_and_reuses(tmp_path, capsys):
+    clips = [str(write_clip(make_toy_clip(seconds=s), tmp_path / f"toy{i}.h5")) for i, s in enumerate((1.0, 1.5))]
+    results = tmp_path / "results"
+    base = ["bench", "report", *clips, "--methods", "replay,contrack", "--results", str(results), "--json"]
+    assert main(base) == 0  # nothing trained on disk, nothing computed: contrack is missing
+    first = json.loads(capsys.readouterr().out)
+    assert {(m["method"], m["clip"]) for m in first["missing"]} == {("contrack", "toy0"), ("contrack", "toy1")}
+    assert list(first["methods"]) == ["replay"] and first["methods"]["replay"]["runs"] == 2
+
+    assert main([*base, "--run-missing", "--updates", "2", "--envs", "4"]) == 0
+    second = json.loads(capsys.readouterr().out)
+    assert second["missing"] == [] and set(second["methods"]) == {"replay", "contrack"}
+    assert all(r["source"] == "computed now" for r in second["per_clip"] if r["method"] == "contrack")
+    assert (results / "contrack" / "toy0" / "eval.json").is_file()
+    table = (results / "report.md").read_text()
+    assert "| ConTrack (ours) |" in table and "over 2 runs (clips)" in table
+
+    assert main(base) == 0  # the third call finds every result on disk
+    third = json.loads(capsys.readouterr().out)
+    assert all(r["source"].startswith("disk") or r["method"] == "replay" for r in third["per_clip"])
+    assert third["methods"]["contrack"]["progress"] == pytest.approx(second["methods"]["contrack"]["progress"])
+
+
+def test_report_rejects_missing_clip(tmp_path, capsys):
+    assert main(["bench", "report", str(tmp_path / "nope.h5"), "--results", str(tmp_path / "r")]) == 1
+    assert "clip file not found" in capsys.readouterr().err
