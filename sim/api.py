@@ -89,3 +89,22 @@ class CurriculumEnvAPI(Protocol):
         ...
 
     def load_state_dict(self, state: dict) -> None: ...
+
+
+class GuidedEnvAPI(Protocol):
+    """Optional capabilities for open-loop targets and virtual object guidance (``contrack.sim.env.TrackingEnv``
+    has them): the SPIDER-like sampler, trajectory evaluation and the DexMachina-like preset use them."""
+
+    def step_targets(self, q_target: np.ndarray) -> StepResult:
+        """Like ``step`` with absolute joint position targets ``q_target`` (N, action_dim) instead of residuals."""
+        ...
+
+    def set_virtual_gain(self, gains: np.ndarray | float, damping: np.ndarray | float | None = None) -> None:
+        """Per-env virtual object controller gains k_p (1/s^2, per unit mass / inertia) and optional k_d (1/s);
+        0 = off (exactly the env without it). See ``contrack.sim.virtual_object``."""
+        ...
+
+    @property
+    def virtual_wrench(self) -> np.ndarray:
+        """(N, O, 6) the virtual wrench each env received in the last step (world frame, at the COM)."""
+        ...

@@ -7,6 +7,7 @@ Every number here is SPEC section 7 or the release setting of ``../shared/notes/
 * :class:`SimConfig`: timing, action scaling, threads, instability thresholds.
 * :class:`RewardConfig`: kernel widths and weights of the 14 reward terms (paper appendix table).
 * :class:`TerminationConfig`: pose-break thresholds and the optional threshold curriculum.
+* :class:`VirtualObjectConfig`: the virtual object controller (guidance wrench; off unless a driver sets gains).
 * :class:`EnvConfig`: all of the above plus observation options.
 """
 
@@ -161,6 +162,22 @@ class ObsConfig:
 
 
 @dataclass(frozen=True)
+class VirtualObjectConfig:
+    """The virtual object controller (:mod:`contrack.sim.virtual_object`); per-env gains are set at run time
+    with :meth:`contrack.sim.env.TrackingEnv.set_virtual_gain` (default 0: off).
+
+    Attributes:
+        damping_ratio: ``k_d = 2 * damping_ratio * sqrt(k_p)`` when no damping is given.
+        max_linear_accel: cap on ``|F| / m`` (m/s^2); limits the wrench when the object is far off.
+        max_angular_accel: cap on the norm of the commanded angular acceleration (rad/s^2).
+    """
+
+    damping_ratio: float = 1.0
+    max_linear_accel: float = 100.0
+    max_angular_accel: float = 1000.0
+
+
+@dataclass(frozen=True)
 class EnvConfig:
     """Everything the batched tracking environment needs besides the clip."""
 
@@ -171,3 +188,4 @@ class EnvConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     termination: TerminationConfig = field(default_factory=TerminationConfig)
     obs: ObsConfig = field(default_factory=ObsConfig)
+    virtual_object: VirtualObjectConfig = field(default_factory=VirtualObjectConfig)

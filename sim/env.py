@@ -26,6 +26,12 @@ Observations: :mod:`contrack.sim.observations` (release layout; actor = critic u
 listed in :mod:`contrack.sim.api`. Threshold curriculum: :meth:`TrackingEnv.update_curriculum` (the
 trainer calls it with the ending episodes' success); :meth:`TrackingEnv.set_eval_mode` pins 0.10 / 1.00.
 
+Virtual object controller (guidance): :meth:`TrackingEnv.set_virtual_gain` sets per-env gains of a PD
+wrench pulling each object toward its reference pose (:mod:`contrack.sim.virtual_object`), applied as
+``xfrc_applied`` computed from the pre-step state and held over the physics sub-steps; gain 0 (the
+default) steps exactly as without it. :meth:`TrackingEnv.step_targets` steps with absolute joint targets
+instead of residual actions (open-loop trajectories replay through it exactly).
+
 Instability: an env whose physics warned (MuJoCo stops its clock), went non-finite or exceeded the
 speed bounds of :class:`~contrack.sim.config.SimConfig` is ``terminated`` with ``info["unstable"]``, zero
 rewards, and its state replaced at once by the reference state of its frame (so captured states are
@@ -133,6 +139,12 @@ class TrackingEnv:
         self.success_ema = 0.0
         self.pos_threshold = cfg.termination.pos_threshold
         self.rot_threshold = cfg.termination.rot_threshold
+        self.virtual_object = None  # VirtualObjectController, built on the first non-zero gain
+        self._vgain = np.zeros(n)
+        self._vdamp: np.ndarray | None = None
+        self._vgain_on = False
+        self._vwrench = np.zeros((n, self.num_objects, 6))
+        self._vwrench_set = False
         self.reset_envs(np.arange(n), np.zeros(n, dtype=np.int64))
 
     # ---- reference -------------------------------------------------------------------------------
@@ -256,19 +268,110 @@ class TrackingEnv:
             a = a[ids]
         a = np.clip(np.nan_to_num(a, nan=0.0, posinf=1.0, neginf=-1.0), -1.0, 1.0)
         q_tar = self._q_ref_flat[f] + a * self.action_scale
+        return self._advance(q_tar, f, ids)
+
+    def step_targets(self, q_target: np.ndarray) -> StepResult:
+        """Like :meth:`step`, with **absolute** joint position targets instead of residual actions.
+
+        ``q_target`` (N, 19 H) (clip joint order, rad) is held as the position-servo target for this step
+        (rows of ended envs are ignored; MuJoCo clamps to the actuators' ctrlrange). The residual action
+        ``a`` of :meth:`step` is the special case ``q_target = q_ref[frame] + clip(a, -1, 1) * scale``;
+        open-loop trajectories (the sampling baseline's, :mod:`contrack.evaluation.trajectory_eval`)
+        replay exactly through this method whatever their distance from the reference.
+        """
+        n = self.num_envs
+        active = ~self.done
+        all_active = bool(active.all())
+        ids = None if all_active else np.flatnonzero(active)
+        if ids is not None and ids.size == 0:
+            return self._all_frozen()
+        f_all = np.minimum(self.frame, self.num_frames - 1)
+        f = f_all if all_active else f_all[ids]
+        q_tar = np.asarray(q_target, dtype=np.float64).reshape(n, self.action_dim)
+        q_tar = q_tar if all_active else q_tar[ids]
+        if not np.isfinite(q_tar).all():
+            raise ValueError("step_targets: non-finite joint targets")
+        return self._advance(np.array(q_tar, dtype=np.float64), f, ids)
+
+    # ---- virtual object controller ----------------------------------------------------------------
+    def set_virtual_gain(self, gains: np.ndarray | float, damping: np.ndarray | float | None = None) -> None:
+        """Per-env gains of the virtual object controller (:mod:`contrack.sim.virtual_object`).
+
+        Args:
+            gains: (N,) or a scalar: stiffness ``k_p`` per unit mass / inertia (1/s^2); 0 = off (default).
+            damping: (N,) or a scalar ``k_d`` (1/s); None = critical, ``2 zeta sqrt(k_p)``
+                (``zeta`` = ``EnvConfig.virtual_object.damping_ratio``).
+
+        The gains hold until changed (resets do not clear them). While every stepped env has gain and
+        damping 0 the step is exactly the step without the controller (no wrench, no cost).
+        """
+        g = np.broadcast_to(np.asarray(gains, dtype=np.float64), (self.num_envs,)).copy()
+        if not np.isfinite(g).all() or (g < 0).any():
+            raise ValueError("virtual object gains must be finite and >= 0")
+        if damping is None:
+            d = None
+        else:
+            d = np.broadcast_to(np.asarray(damping, dtype=np.float64), (self.num_envs,)).copy()
+            if not np.isfinite(d).all() or (d < 0).any():
+                raise ValueError("virtual object damping must be finite and >= 0")
+        self._vgain, self._vdamp = g, d
+        self._vgain_on = bool((g > 0).any() or (d is not None and (d > 0).any()))
+        if self._vgain_on and self.virtual_object is None:
+            from contrack.sim.virtual_object import VirtualObjectController
+
+            if not getattr(self.backend, "supports_xfrc", False):
+                raise ValueError("this physics backend does not support body wrenches (virtual object controller)")
+            self.virtual_object = VirtualObjectController(
+                self.scene, self.layout, self.reference, self.config.virtual_object
+            )
+
+    @property
+    def virtual_gain(self) -> np.ndarray:
+        """(N,) the current virtual object gains ``k_p`` (1/s^2)."""
+        return self._vgain.copy()
+
+    @property
+    def virtual_wrench(self) -> np.ndarray:
+        """(N, O, 6) the virtual object wrench ``[force (N), torque (N m)]`` (world frame, at the centre of mass)
+        each env received in the last step (zeros for envs not stepped or without gain)."""
+        return self._vwrench.copy()
+
+    def _virtual_xfrc(self, f: np.ndarray, ids: np.ndarray | None) -> np.ndarray | None:
+        """``xfrc_applied`` rows for the stepped envs, or None when none of them has a gain."""
+        if self._vwrench_set:
+            self._vwrench.fill(0.0)
+            self._vwrench_set = False
+        if not self._vgain_on:
+            return None
+        sel = slice(None) if ids is None else ids
+        g = self._vgain[sel]
+        d = None if self._vdamp is None else self._vdamp[sel]
+        on = (g > 0) if d is None else ((g > 0) | (d > 0))
+        if not on.any():
+            return None
+        states = self.backend.states[sel]
+        wrench = self.virtual_object.wrench(states, f, g, d)
+        wrench[~on] = 0.0
+        self._vwrench[sel] = wrench
+        self._vwrench_set = True
+        return self.virtual_object.xfrc(wrench)
+
+    def _advance(self, q_tar: np.ndarray, f: np.ndarray, ids: np.ndarray | None) -> StepResult:
+        """Step the active envs (``ids``, None = all) with joint targets ``q_tar`` (n, 19 H) at frames ``f``."""
         if self._ctrl_index is not None:
             ctrl = np.empty((len(f), self.model.nu))
             ctrl[:, self._ctrl_index] = q_tar
             q_tar = ctrl
         t0 = time.perf_counter()
-        out = self.backend.step(q_tar, ids)
+        xfrc = self._virtual_xfrc(f, ids)
+        out = self.backend.step(q_tar, ids) if xfrc is None else self.backend.step(q_tar, ids, xfrc=xfrc)
         t1 = time.perf_counter()
         res = self._score(out.states, out.prev_states, out.sensordata, out.diverged, f, ids)
         t2 = time.perf_counter()
         self.timing["physics"] += t1 - t0
         self.timing["rewards_obs"] += t2 - t1
         self.timing["steps"] += 1
-        if all_active:
+        if ids is None:
             return res
         return self._expand(res, ids)
 

@@ -11,6 +11,11 @@ of ``substeps`` physics steps from the stored states; the solver warm start is z
 each call (rollout's rule when no warm start is passed), so the stored state alone determines the next
 step: a state captured and restored later reproduces the same trajectory bit for bit.
 
+Body wrenches: ``step(ctrl, ids, xfrc=...)`` also holds ``xfrc_applied`` over the sub-steps (rollout control
+spec ``CTRL | XFRC_APPLIED``); without ``xfrc`` the control spec is ``CTRL`` alone and the rollout zeroes
+``xfrc_applied``, so a step without wrenches is bit-identical to one made before any wrench was applied.
+Used by the virtual object controller (:mod:`contrack.sim.virtual_object`).
+
 Divergence: MuJoCo stops an env's rollout at the first warning (bad qpos / qvel / qacc, full
 buffers) and repeats the last state, so its clock stops; :attr:`StepOutput.diverged` flags an env whose
 time did not advance by ``substeps * dt`` or whose state is not finite.
@@ -28,6 +33,8 @@ import numpy as np
 
 FULLPHYSICS = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
 CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
+XFRC_CTRL_SPEC = CTRL_SPEC | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+"""Control spec of a step that also holds ``xfrc_applied`` (per step: ``[ctrl (nu), xfrc (nbody * 6)]``)."""
 
 
 @dataclass
@@ -61,7 +68,11 @@ class PhysicsBackend(Protocol):
     def set_states(self, env_ids: np.ndarray, states: np.ndarray) -> None: ...
 
     def step(self, ctrl: np.ndarray, env_ids: np.ndarray | None = None) -> StepOutput:
-        """Hold ``ctrl`` (n, nu) for ``substeps`` physics steps on ``env_ids`` (default all)."""
+        """Hold ``ctrl`` (n, nu) for ``substeps`` physics steps on ``env_ids`` (default all).
+
+        A backend with ``supports_xfrc = True`` also accepts ``xfrc=`` (n, nbody * 6): body wrenches
+        (MuJoCo ``xfrc_applied``, world frame, at the centre of mass) held over the same sub-steps.
+        """
         ...
 
     def sensors_at(self, states: np.ndarray) -> np.ndarray:
@@ -71,6 +82,8 @@ class PhysicsBackend(Protocol):
 
 class MujocoRolloutBackend:
     """CPU MuJoCo: ``mujoco.rollout`` with a persistent thread pool (see the module docstring)."""
+
+    supports_xfrc = True
 
     def __init__(
         self, model: mujoco.MjModel, num_envs: int, substeps: int = 2, nthread: int = 0, chunk_size: int = 0
@@ -106,6 +119,7 @@ class MujocoRolloutBackend:
         self._traj = np.empty((n, self.substeps, self.nstate))
         self._sens = np.empty((n, self.substeps, self.nsensordata))
         self._init = np.empty((n, self.nstate))
+        self._ctrl_x: np.ndarray | None = None  # (n, substeps, nu + 6 nbody), allocated on first use
 
     def close(self) -> None:
         if self._pool is not None:
@@ -121,14 +135,22 @@ class MujocoRolloutBackend:
     def set_states(self, env_ids: np.ndarray, states: np.ndarray) -> None:
         self.states[env_ids] = states
 
-    def step(self, ctrl: np.ndarray, env_ids: np.ndarray | None = None) -> StepOutput:
+    def step(self, ctrl: np.ndarray, env_ids: np.ndarray | None = None, xfrc: np.ndarray | None = None) -> StepOutput:
         n = self.num_envs if env_ids is None else len(env_ids)
         if n == 0:
             empty = np.empty((0, self.nstate))
             return StepOutput(empty, empty, np.empty((0, self.nsensordata)), np.zeros(0, bool))
         if n != self._n:
             self._alloc(n)
-        self._ctrl[:] = ctrl[:, None, :]
+        if xfrc is None:
+            control, spec = self._ctrl, CTRL_SPEC
+            control[:] = ctrl[:, None, :]
+        else:
+            if self._ctrl_x is None:
+                self._ctrl_x = np.empty((n, self.substeps, self.nu + 6 * int(self.model.nbody)))
+            control, spec = self._ctrl_x, XFRC_CTRL_SPEC
+            control[:, :, : self.nu] = ctrl[:, None, :]
+            control[:, :, self.nu :] = np.asarray(xfrc, dtype=np.float64).reshape(n, 1, -1)
         if env_ids is None:
             init = self.states  # C-contiguous (N, nstate): rollout reads it directly
             models = self._models
@@ -138,7 +160,7 @@ class MujocoRolloutBackend:
             models = self._models[:n]
         start_time = init[:, 0].copy()
         self._pool.rollout(
-            models, self._datas, init, self._ctrl, control_spec=CTRL_SPEC, skip_checks=True,
+            models, self._datas, init, control, control_spec=spec, skip_checks=True,
             nstep=self.substeps, state=self._traj, sensordata=self._sens, chunk_size=self._chunk(n),
         )
         final = self._traj[:, -1]

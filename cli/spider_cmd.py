@@ -1,0 +1,110 @@
+"""``contrack spider CLIP --out TRAJ``: the SPIDER-like sampling baseline (:mod:`contrack.baselines.spider`).
+
+Optimises joint targets for the clip in physics (receding horizon, annealed sampling, virtual object
+guidance annealed to zero), writes the trajectory file (method ``spider``, or ``spider-noguide`` with
+``--no-guidance``) and prints its SPEC-9 metrics next to the reference replay's (both re-simulated from
+the reference frame-0 state with gain 0; the trajectory's are what ``contrack eval TRAJ`` reports).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+
+from contrack.core.errors import UserError
+
+ROWS = ("progress", "success_rate", "obj_pos_err_m", "obj_rot_err_rad", "arm_err_rad", "finger_err_rad",
+        "contact_precision", "contact_recall", "contact_f1", "contact_pt_err_m")  # fmt: skip
+
+
+def _fmt(value: object) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else f"{value:.4f}"
+    return str(value)
+
+
+def config_from_args(args: argparse.Namespace):
+    """The :class:`~contrack.baselines.spider.SpiderConfig` the flags ask for."""
+    from contrack.baselines.spider import GuidanceSchedule, SpiderConfig
+
+    base = SpiderConfig()
+    if args.samples < 2 or args.iterations < 1:
+        raise UserError(f"--samples must be >= 2 and --iterations >= 1 (got {args.samples}, {args.iterations})")
+    if args.threads < 0:
+        raise UserError(f"--threads must be >= 0 (got {args.threads})")
+    if args.guidance_gain < 0:
+        raise UserError(f"--guidance-gain must be >= 0 (got {args.guidance_gain})")
+    sampling = dataclasses.replace(base.sampling, num_samples=args.samples, max_iterations=args.iterations)
+    gain = 0.0 if args.no_guidance else args.guidance_gain
+    return dataclasses.replace(
+        base, sampling=sampling, threads=args.threads, seed=args.seed,
+        guidance=GuidanceSchedule(gain=gain, final_ratio=base.guidance.final_ratio,
+                                  guided_fraction=base.guidance.guided_fraction),
+    )  # fmt: skip
+
+
+def _spider(args: argparse.Namespace) -> int:
+    from contrack.baselines.spider import run_spider
+
+    clip = Path(args.clip)
+    if not clip.is_file():
+        raise UserError(f"{args.clip}: clip file not found (expected an .h5 clip file)")
+    out = Path(args.out)
+    if out.exists() and out.is_dir():
+        raise UserError(f"--out {args.out} is a folder (expected a trajectory file path, e.g. traj.h5)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cfg = config_from_args(args)
+    print(
+        f"spider {clip.stem}: {cfg.sampling.num_samples} samples x <= {cfg.sampling.max_iterations} iterations, "
+        f"guidance gain {cfg.guidance.gain:g}, seed {cfg.seed}",
+        file=sys.stderr,
+    )
+    result = run_spider(clip, cfg, out=out, progress=not args.no_progress)
+    if args.json:
+        payload = dict(result.metrics)
+        payload.update({"replay": result.replay, "trajectory": str(out), "wall_s": round(result.wall_s, 3),
+                        "resim_exact": result.resim_exact,
+                        "iterations": int(sum(w.iterations for w in result.windows)),
+                        "windows": len(result.windows)})  # fmt: skip
+        print(json.dumps(payload))
+        return 0
+    print(f"clip       {result.metrics['clip']}")
+    print(f"trajectory {out}  ({len(result.windows)} windows, {result.wall_s:.1f} s)")
+    print(f"{'':<20}{result.metrics['method']:>14}{'replay':>14}")
+    for key in ROWS:
+        print(f"{key:<20}{_fmt(result.metrics[key]):>14}{_fmt(result.replay[key]):>14}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from contrack.baselines.spider import SpiderConfig
+
+    d = SpiderConfig()
+    p = sub.add_parser(
+        "spider",
+        help="SPIDER-like sampling baseline: optimise joint targets in physics, write a trajectory file",
+        description="Receding-horizon annealed sampling (1.6 s horizon, 4 knots 0.4 s apart, replan every 0.4 s, "
+        "top-10 % softmax update) of joint-target offsets around the clip's reference, with virtual object "
+        "guidance annealed to zero within every window. Writes a trajectory file (contrack eval / export-real "
+        "accept it) and prints its metrics next to the reference replay.",
+    )
+    p.add_argument("clip", help="clip file (.h5)")
+    p.add_argument("--out", required=True, help="trajectory file to write (.h5)")
+    p.add_argument("--samples", type=int, default=d.sampling.num_samples,
+                   help=f"samples (= parallel envs) per iteration (default {d.sampling.num_samples})")
+    p.add_argument("--iterations", type=int, default=d.sampling.max_iterations,
+                   help=f"max optimiser iterations per replanning window (default {d.sampling.max_iterations})")
+    p.add_argument("--threads", type=int, default=d.threads, help="rollout threads (default 0: all cores)")
+    p.add_argument("--no-guidance", action="store_true", help="no virtual object guidance (plain annealed sampling)")
+    p.add_argument("--guidance-gain", type=float, default=d.guidance.gain,
+                   help=f"guidance gain g0 of iteration 0, 1/s^2 per unit mass (default {d.guidance.gain:g})")
+    p.add_argument("--seed", type=int, default=d.seed, help="random seed (default 0)")
+    p.add_argument("--json", action="store_true", help="print one JSON object (the trajectory's metrics + replay)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_spider)
