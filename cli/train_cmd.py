@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from contrack.core.errors import UserError
-from contrack.train.config import SCALING_NOTE, TrainConfig, add_config_arguments, config_from_args, given_overrides
+from contrack.train.config import SCALING_NOTE, TrainConfig, add_config_arguments, config_from_args, given_overrides, preset_config
 
 
 def _progress_bar(total: int, initial: int, enabled: bool):
@@ -55,7 +55,7 @@ def _train(args: argparse.Namespace) -> int:
     else:
         if checkpoint_path(out).is_file():
             raise UserError(f"{out}: already holds a run (use --resume to continue it, or another --out)")
-        cfg = config_from_args(TrainConfig(), args).validate()
+        cfg = preset_config(given_overrides(args)).validate()
         trainer = Trainer(args.clip, cfg, out)
     cfg = trainer.cfg
     print(f"training {Path(args.clip).name}: {trainer.num_envs} envs, T = {trainer.num_frames}, "
@@ -75,6 +75,14 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
+    from contrack.datasets.trajectory import is_trajectory_file
+
+    if is_trajectory_file(args.run):  # a sampling-baseline (or exported) trajectory: replayed open loop
+        from contrack.evaluation.trajectory_eval import evaluate_trajectory, format_trajectory_metrics
+
+        metrics = evaluate_trajectory(args.run)
+        print(json.dumps(metrics) if args.json else format_trajectory_metrics(metrics))
+        return 0
     from contrack.train.evaluate_run import evaluate_run, format_metrics
 
     metrics = evaluate_run(args.run, args.episodes)
@@ -113,8 +121,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_config_arguments(p, TrainConfig)
     p.set_defaults(func=_train)
 
-    p = sub.add_parser("eval", help="evaluate a trained run from frame 0 (SPEC-9 metrics)")
-    p.add_argument("run", help="run folder written by contrack train")
+    p = sub.add_parser("eval", help="evaluate a trained run or a trajectory file from frame 0 (SPEC-9 metrics)")
+    p.add_argument("run", help="run folder written by contrack train, or a trajectory file (contrack spider --out)")
     p.add_argument("--episodes", type=int, default=1, metavar="M", help="evaluation episodes (default: 1)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_eval)

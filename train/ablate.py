@@ -87,7 +87,10 @@ def variant_config(base: TrainConfig, name: str) -> TrainConfig:
 
 
 def method_name(cfg: TrainConfig) -> str:
-    """``contrack`` for the full method, else the ablation variant's name (``+``-joined if several)."""
+    """``contrack`` for the full method, the preset's name (``maniptrans``, ``dexmachina``), else the
+    ablation variant's name (``+``-joined if several)."""
+    if cfg.run.preset != "contrack":
+        return cfg.run.preset
     parts = []
     if cfg.dual.mode == "fixed":
         parts.append({1.0: "fixed_task", 0.5: "fixed_equal"}.get(cfg.dual.fixed_w, f"fixed_w={cfg.dual.fixed_w:g}"))

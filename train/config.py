@@ -34,6 +34,19 @@ SCALING_NOTE = (
 )
 
 
+PRESETS: dict[str, dict[tuple[str, ...], Any]] = {
+    "contrack": {},
+    # ManipTrans-like: residual RL with fixed reward weights (one return rg + rs + rp), reference-state
+    # initialisation at random frames, no adaptive mixing.
+    "maniptrans": {("ppo", "advantage_mode"): "single", ("dual", "mode"): "fixed", ("reset", "reset_mode"): "uniform"},
+    # DexMachina-like: fixed reward weights, episodes from the start, virtual object controllers whose
+    # gains decay as tracking improves (GuidanceConfig).
+    "dexmachina": {("ppo", "advantage_mode"): "single", ("dual", "mode"): "fixed", ("reset", "reset_mode"): "start",
+                   ("guidance", "gain_init"): 400.0},
+}
+"""Method presets: config values a preset sets; flags the user gives explicitly still win."""
+
+
 def _f(default: Any, help: str, **meta: Any) -> Any:
     """A dataclass field with help text (and optional ``flag`` / ``choices``) in its metadata."""
     if isinstance(default, (list, tuple)):
@@ -69,8 +82,9 @@ class PPOConfig:
     advantage_mode: str = _f(
         "two_channel",
         "two_channel: channels rg+rp and rs+rp, A = w A_g + (1-w) A_s (release); "
-        "three_channel: channels rg, rs, rp, A = w A_g + (1-w) A_s + A_p (paper)",
-        choices=("two_channel", "three_channel"),
+        "three_channel: channels rg, rs, rp, A = w A_g + (1-w) A_s + A_p (paper); "
+        "single: one channel rg + rs + rp, fixed reward weights (ManipTrans / DexMachina presets)",
+        choices=("two_channel", "three_channel", "single"),
     )
     timeout_bootstrap: str = _f(
         "current",
@@ -131,6 +145,27 @@ class EnvConfig:
 
 
 @dataclass
+class GuidanceConfig:
+    """Virtual object controllers whose gain decays as tracking improves (the DexMachina-like preset).
+
+    A PD wrench per object pulls it toward its reference pose (:mod:`contrack.sim.virtual_object`; gain in
+    1/s^2 per unit mass / inertia, critically damped). Training starts at ``gain_init``; every
+    ``check_every`` updates after ``wait_updates``, when the mean end progress of the training episodes
+    of the last ``check_every`` updates is at least ``progress_threshold``, the gain is multiplied by
+    ``decay``; it snaps to 0 below ``min_gain`` and is 0 for the last ``zero_fraction`` of the updates.
+    Evaluation always runs without guidance.
+    """
+
+    gain_init: float = _f(0.0, "initial virtual-object gain (1/s^2 per unit mass; 0 = no guidance)", flag="guidance-gain")
+    decay: float = _f(0.8, "factor applied to the gain when tracking is good", flag="guidance-decay")
+    check_every: int = _f(10, "updates between decay decisions", flag="guidance-check-every")
+    wait_updates: int = _f(20, "updates before the first decay decision", flag="guidance-wait")
+    progress_threshold: float = _f(0.8, "mean training-episode end progress needed to decay", flag="guidance-progress")
+    min_gain: float = _f(5.0, "the gain snaps to 0 below this", flag="guidance-min-gain")
+    zero_fraction: float = _f(0.2, "fraction of the final updates trained without guidance", flag="guidance-zero-fraction")
+
+
+@dataclass
 class RunConfig:
     """The training loop, logging and checkpoints."""
 
@@ -143,6 +178,10 @@ class RunConfig:
     torch_threads: int = _f(1, "torch intra-op threads (0 = leave torch's default); 1 is fastest for these small networks on a busy 2-core CPU")
     progress_bar: bool = _f(True, "show a progress bar")
     plots: bool = _f(True, "redraw the plots in RUN/plots at every checkpoint")
+    preset: str = _f("contrack", "method preset (sets defaults that explicit flags override): contrack; "
+                     "maniptrans (fixed reward weights, residual RL, reference-state init at random frames); "
+                     "dexmachina (fixed reward weights, virtual object controllers with decaying gains)",
+                     choices=("contrack", "maniptrans", "dexmachina"))
 
 
 @dataclass
@@ -153,6 +192,7 @@ class TrainConfig:
     dual: DualConfig = field(default_factory=DualConfig)
     reset: ResetConfig = field(default_factory=ResetConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
+    guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
     run: RunConfig = field(default_factory=RunConfig)
 
     def validate(self) -> TrainConfig:
@@ -176,6 +216,8 @@ class TrainConfig:
             (0.0 <= self.ppo.gamma <= 1.0 and 0.0 <= self.ppo.lam <= 1.0, "--gamma/--lam must be in [0, 1]"),
             (self.ppo.init_std > 0.0, "--init-std must be > 0"),
             (self.env.toy_frames >= 3, "--toy-frames must be >= 3"),
+            (self.guidance.gain_init >= 0.0 and 0.0 < self.guidance.decay <= 1.0, "--gain-init must be >= 0, --decay in (0, 1]"),
+            (self.guidance.check_every >= 1 and 0.0 <= self.guidance.zero_fraction <= 1.0, "bad guidance schedule"),
         ]  # fmt: skip
         for ok, message in checks:
             if not ok:
@@ -278,6 +320,14 @@ def with_overrides(config: Any, overrides: dict[tuple[str, ...], Any]) -> Any:
 def config_from_args(config: Any, args: argparse.Namespace) -> Any:
     """``config`` with every flag the user gave applied."""
     return with_overrides(config, given_overrides(args))
+
+
+def preset_config(overrides: dict[tuple[str, ...], Any]) -> TrainConfig:
+    """The default config, then the chosen ``run.preset``'s values, then the user's explicit ``overrides``."""
+    preset = overrides.get(("run", "preset"), RunConfig().preset)
+    if preset not in PRESETS:
+        raise UserError(f"unknown preset {preset!r} (expected one of {', '.join(PRESETS)})")
+    return with_overrides(with_overrides(TrainConfig(), {**PRESETS[preset], ("run", "preset"): preset}), overrides)
 
 
 def config_to_dict(config: Any) -> dict[str, Any]:

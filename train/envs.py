@@ -44,11 +44,9 @@ def make_env(clip: str, cfg: EnvConfig, num_envs: int, seed: int, evaluation: bo
 
 
 def _make_mujoco_env(clip: str, cfg: EnvConfig, num_envs: int, seed: int, evaluation: bool) -> Any:
-    try:
-        from contrack.sim import config as sim_config
-        from contrack.sim import env as sim_env
-    except ImportError as exc:  # pragma: no cover - until the simulation stage lands
-        raise UserError(f"the MuJoCo environment is not available ({exc}); use --env toy") from exc
+    from contrack.sim import config as sim_config
+    from contrack.sim import env as sim_env
+
     ecfg = sim_config.EnvConfig()
     reward = ecfg.reward
     if not cfg.contact_reward:

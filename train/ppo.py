@@ -15,7 +15,7 @@ import torch
 
 from contrack.train.config import PPOConfig
 from contrack.train.networks import ActorCritic
-from contrack.train.rollout_storage import RolloutStorage, mix_advantages
+from contrack.train.rollout_storage import CHANNELS, RolloutStorage, mix_advantages
 
 
 def gaussian_kl(mu0: torch.Tensor, std0: torch.Tensor, mu1: torch.Tensor, std1: torch.Tensor) -> torch.Tensor:
@@ -89,7 +89,7 @@ class PPO:
         stats = {k: v / max(n, 1) for k, v in sums.items()}
         stats["learning_rate"] = self.learning_rate
         stats["action_std"] = float(self.policy.action_std().mean().item())
-        for i, name in enumerate(("g", "s", "p")[: storage.num_channels]):
+        for i, name in enumerate(CHANNELS[c.advantage_mode]):
             stats[f"explained_var_{name}"] = explained_variance(storage.values[..., i], storage.returns[..., i])
         return stats
 

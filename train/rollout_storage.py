@@ -18,7 +18,7 @@ from collections.abc import Iterator
 import numpy as np
 import torch
 
-CHANNELS = {"two_channel": ("g", "s"), "three_channel": ("g", "s", "p")}
+CHANNELS = {"two_channel": ("g", "s"), "three_channel": ("g", "s", "p"), "single": ("sum",)}
 
 
 def channel_rewards(rg: np.ndarray, rs: np.ndarray, rp: np.ndarray, mode: str = "two_channel") -> np.ndarray:
@@ -27,6 +27,8 @@ def channel_rewards(rg: np.ndarray, rs: np.ndarray, rp: np.ndarray, mode: str = 
         out = np.stack([rg + rp, rs + rp], axis=-1)
     elif mode == "three_channel":
         out = np.stack([rg, rs, rp], axis=-1)
+    elif mode == "single":  # fixed reward weights: one return of rg + rs + rp (the baselines' presets)
+        out = (rg + rs + rp)[..., None]
     else:
         raise ValueError(f"unknown advantage mode {mode!r}")
     return out.astype(np.float32)
@@ -72,7 +74,9 @@ def standardize(advantages: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
 
 
 def mix_advantages(advantages: torch.Tensor, w_task: float, mode: str = "two_channel") -> torch.Tensor:
-    """``w A_g + (1 - w) A_s`` (+ ``A_p`` in the three-channel form); input (..., C), output (...)."""
+    """``w A_g + (1 - w) A_s`` (+ ``A_p`` in the three-channel form; the one advantage when single); (..., C) -> (...)."""
+    if mode == "single":
+        return advantages[..., 0]
     out = w_task * advantages[..., 0] + (1.0 - w_task) * advantages[..., 1]
     if mode == "three_channel":
         out = out + advantages[..., 2]

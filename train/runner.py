@@ -31,7 +31,7 @@ import torch
 from contrack.core.atomic import atomic_path, write_text_atomic
 from contrack.core.errors import UserError
 from contrack.sim.api import TrackingEnvAPI
-from contrack.train.config import TrainConfig, config_from_dict, config_to_dict, flag_of, with_overrides
+from contrack.train.config import GuidanceConfig, TrainConfig, config_from_dict, config_to_dict, flag_of, with_overrides
 from contrack.evaluation.metrics import METRIC_KEYS
 from contrack.train.dual import DualController
 from contrack.train.logger import RunLogger
@@ -45,6 +45,36 @@ CHECKPOINT_NAME = "last.pt"
 #: Run options a resumed run may change (they do not enter the training computation).
 RESUME_OVERRIDABLE = ("updates", "checkpoint_every", "keep_checkpoints", "eval_every", "eval_episodes", "torch_threads",
                       "progress_bar", "plots")
+
+
+class GuidanceSchedule:
+    """The decaying virtual-object gain of :class:`contrack.train.config.GuidanceConfig`."""
+
+    def __init__(self, cfg: GuidanceConfig, total_updates: int):
+        self.cfg = cfg
+        self.total_updates = int(total_updates)
+        self.gain = float(cfg.gain_init)
+        self.enabled = cfg.gain_init > 0.0
+        self._window: list[float] = []
+
+    def step(self, update: int, episode_end_progress: float) -> float:
+        """Record one update's mean training-episode end progress; return the gain for the next update."""
+        c = self.cfg
+        if np.isfinite(episode_end_progress):
+            self._window = (self._window + [float(episode_end_progress)])[-c.check_every :]
+        if self.gain > 0.0 and update >= c.wait_updates and update % c.check_every == 0 and len(self._window) == c.check_every:
+            if float(np.mean(self._window)) >= c.progress_threshold:
+                self.gain *= c.decay
+        if self.gain < c.min_gain or update >= (1.0 - c.zero_fraction) * self.total_updates:
+            self.gain = 0.0
+        return self.gain
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"gain": self.gain, "window": list(self._window)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore the gain and window (the schedule's length follows the resumed run's ``--updates``)."""
+        self.gain, self._window = float(state["gain"]), list(state["window"])
 
 
 def checkpoint_path(run_dir: str | Path) -> Path:
@@ -130,6 +160,8 @@ class Trainer:
         self.replay: dict | None = None  # reference-replay metrics of the periodic evaluation
         self._hist_now = np.zeros(self.num_frames, dtype=np.int64)
         self._stats = self._new_stats()
+        self.guidance = GuidanceSchedule(cfg.guidance, cfg.run.updates)
+        self._apply_guidance()
 
         ids = np.arange(self.num_envs)
         starts, states = self.library.sample(self.num_envs)
@@ -243,8 +275,19 @@ class Trainer:
         self.hist.append(self._hist_now.astype(np.int32))
         self._hist_now = np.zeros(self.num_frames, dtype=np.int64)
         row = self._row(ppo_stats, dual_stats, t1 - t0, t2 - t1)
+        if self.guidance.enabled:
+            row["guidance_gain"] = self.guidance.gain
+            self.guidance.step(self.update, row["episode_end_progress"])
+            self._apply_guidance()
         self._stats = self._new_stats()
         return row
+
+    def _apply_guidance(self) -> None:
+        """Give the training env the current virtual-object gain (evaluation envs never get one)."""
+        if self.guidance.enabled:
+            if not hasattr(self.env, "set_virtual_gain"):
+                raise UserError("guidance (--guidance-gain) needs an env with virtual object controllers (the MuJoCo env)")
+            self.env.set_virtual_gain(self.guidance.gain)
 
     def _row(self, ppo_stats: dict, dual_stats: dict, rollout_s: float, update_s: float) -> dict[str, float]:
         st = self._stats
@@ -378,6 +421,7 @@ class Trainer:
             "reset_hist_pending": self._hist_now.copy(),
             "eval_curve": list(self.eval_curve),
             "replay": self.replay,
+            "guidance": self.guidance.state_dict(),
             "rng": {
                 "generator": self.generator.get_state(),
                 "torch": torch.get_rng_state(),
@@ -410,6 +454,9 @@ class Trainer:
         self._hist_now = np.asarray(state["reset_hist_pending"]).copy()
         self.eval_curve = list(state["eval_curve"])
         self.replay = state.get("replay")
+        if state.get("guidance") is not None:
+            self.guidance.load_state_dict(state["guidance"])
+            self._apply_guidance()
         rng = state["rng"]
         self.generator.set_state(rng["generator"])
         torch.set_rng_state(rng["torch"])
