@@ -29,6 +29,7 @@ COMMAND_MODULES = [
     "contrack.cli.contacts_cmd",
     "contrack.cli.sim_cmd",
     "contrack.cli.train_cmd",
+    "contrack.cli.spider_cmd",
     "contrack.cli.export_cmd",
     "contrack.cli.render_cmd",
     "contrack.cli.report_cmd",

@@ -1,4 +1,4 @@
-"""``contrack render SOURCE --out video.mp4``: offscreen video of a rollout beside its reference."""
+"""``contrack render RUN|TRAJ|CLIP --out video.mp4``: offscreen video of a rollout beside its reference."""
 
 from __future__ import annotations
 
@@ -7,46 +7,53 @@ from pathlib import Path
 
 import numpy as np
 
-from contrack.evaluation.recording import record_rollout
+from contrack.evaluation.recording import Recording, record_rollout
 from contrack.export.render import RenderConfig, render_rollout
 
 
-def rollout_for(source: Path):
-    """(env, states, frames, label): a run's policy rollout, or a clip's reference replay (zero residual)."""
+def rollout_for(source: Path) -> tuple[object, Recording, str]:
+    """(env, recording, label) over the whole clip: a run's policy, a trajectory replayed open loop, or a
+    clip's reference replay (zero residual)."""
     from contrack.core.errors import field_error
-    from contrack.sim.config import EnvConfig
-    from contrack.sim.env import TrackingEnv
+    from contrack.datasets.trajectory import is_trajectory_file
+    from contrack.evaluation.trajectory_eval import load_trajectory, make_replay_env
 
     if source.is_dir():
         from contrack.train.rollout import policy_rollout
 
         r = policy_rollout(source)
-        return r.env, r.states, r.frames, f"policy of {source} ({r.method}, update {r.update})"
+        return r.env, r.recording, f"policy of {source} ({r.method}, update {r.update})"
+    if is_trajectory_file(source):
+        traj, clip = load_trajectory(source)
+        env = make_replay_env(clip)
+        return env, record_rollout(env, q_target=traj.q_target), f"trajectory {source.name} ({traj.method})"
     if not source.is_file():
-        raise field_error(source, "<file>", "does not exist", "a run folder or a clip file (.h5)")
-    env = TrackingEnv(source, EnvConfig(num_envs=1))
-    states, frames, _ = record_rollout(env, lambda obs: np.zeros((env.num_envs, env.action_dim), dtype=np.float32))
-    return env, states, frames, "reference replay"
+        raise field_error(source, "<file>", "does not exist", "a run folder, a trajectory file or a clip file (.h5)")
+    env = make_replay_env(source)
+    zero = np.zeros((1, env.action_dim), dtype=np.float32)
+    return env, record_rollout(env, lambda obs: zero), "reference replay"
 
 
 def _render(args: argparse.Namespace) -> int:
     from contrack.core.rotations import xyzw_to_wxyz
 
-    env, states, frames, label = rollout_for(Path(args.source))
+    env, rec, label = rollout_for(Path(args.source))
     ref = env.reference
     cfg = RenderConfig(width=args.width, height=args.height, fps=args.fps)
     info = render_rollout(
-        env.model, states, 1.0 / env.config.sim.control_dt, [o.body_id for o in env.scene.objects],
-        ref.obj_pos[frames], xyzw_to_wxyz(ref.obj_quat[frames]), args.out, cfg, palm_bodies=tuple(env.scene.ids.palm_body),
+        env.model, rec.states, 1.0 / env.config.sim.control_dt, [o.body_id for o in env.scene.objects],
+        ref.obj_pos[rec.frames], xyzw_to_wxyz(ref.obj_quat[rec.frames]), args.out, cfg,
+        palm_bodies=tuple(env.scene.ids.palm_body),
     )  # fmt: skip
-    end = "the whole clip" if frames[-1] >= env.num_frames - 1 else f"until the object broke the thresholds at frame {frames[-1]} of {env.num_frames - 1}"
-    print(f"wrote {info['path']}: {info['frames']} frames at {info['fps']:g} fps, {label} {end} (green ghost = reference object pose)")
+    broke = "stays within 0.10 m / 1.00 rad" if rec.broke_at is None else f"breaks 0.10 m / 1.00 rad at frame {rec.broke_at} of {env.num_frames - 1}"
+    print(f"wrote {info['path']}: {info['frames']} frames at {info['fps']:g} fps, {label}; the object {broke} "
+          "(green ghost = reference object pose)")  # fmt: skip
     return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("render", help="offscreen mp4 of a rollout with the reference object pose as a ghost")
-    p.add_argument("source", help="run folder (the trained policy) or clip file (reference replay in simulation)")
+    p.add_argument("source", help="run folder (its policy), trajectory file (replayed open loop) or clip file (reference replay)")
     p.add_argument("--out", required=True, help="output video (.mp4)")
     p.add_argument("--width", type=int, default=RenderConfig.width)
     p.add_argument("--height", type=int, default=RenderConfig.height)

@@ -36,8 +36,8 @@ class Budget:
     updates: int = 200
     envs: int = 64
     seed: int = 0
-    spider_samples: int = 64
-    spider_iterations: int = 8
+    spider_samples: int = 128
+    spider_iterations: int = 16
     train_overrides: dict[tuple[str, ...], Any] = field(default_factory=dict)  # e.g. {("ppo", "init_std"): 0.5}
 
 
@@ -122,12 +122,14 @@ def _spider(clip: Path, traj: Path, budget: Budget, run_missing: bool, log: Call
         return cached, "disk"
     if not run_missing:
         return None, "missing"
-    from contrack.baselines.sampling import SamplingConfig
+    import dataclasses
+
     from contrack.baselines.spider import SpiderConfig, run_spider
 
     log(f"report: sampling spider on {clip.stem} ({budget.spider_samples} samples x {budget.spider_iterations} iterations)")
-    cfg = SpiderConfig(sampling=SamplingConfig(num_samples=budget.spider_samples, max_iterations=budget.spider_iterations),
-                       seed=budget.seed)  # fmt: skip
+    base = SpiderConfig()
+    sampling = dataclasses.replace(base.sampling, num_samples=budget.spider_samples, max_iterations=budget.spider_iterations)
+    cfg = dataclasses.replace(base, sampling=sampling, seed=budget.seed)
     result = run_spider(clip, cfg, out=traj, progress=False)
     write_text_atomic(metrics_path, json.dumps(result.metrics, indent=2) + "\n")
     return result.metrics, "computed now"

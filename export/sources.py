@@ -30,11 +30,13 @@ def load_joint_source(path: str | Path) -> JointSource:
 
         traj = run_trajectory(path)
         return JointSource(traj.q_target, traj.rate_hz, [side_of(v) for v in traj.is_rhand],
-                           {"source": "run", "run": str(path), "clip": traj.clip, "method": traj.method})  # fmt: skip
+                           {"source": "run (deterministic policy rollout in simulation, whole clip)", "run": str(path), "clip": traj.clip,
+                            "method": traj.method, "rollout": traj.params})  # fmt: skip
     if is_trajectory_file(path):
         traj = read_trajectory(path)
         return JointSource(traj.q_target, traj.rate_hz, [side_of(v) for v in traj.is_rhand],
-                           {"source": "trajectory", "trajectory": str(path), "clip": traj.clip, "method": traj.method})  # fmt: skip
+                           {"source": "trajectory", "trajectory": str(path), "clip": traj.clip, "method": traj.method,
+                            "trajectory_params": traj.params})  # fmt: skip
     if not path.exists():
         raise field_error(path, "<file>", "does not exist", "a run folder, a trajectory file or a clip file")
     from contrack.datasets.clip import read_clip

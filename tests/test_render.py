@@ -31,7 +31,8 @@ def test_render_frame_count_and_content(tmp_path):
 
     clip = make_toy_clip(seconds=1.0, fps=30.0)
     env = TrackingEnv(clip, EnvConfig(num_envs=1))
-    states, frames, targets = record_rollout(env, lambda obs: np.zeros((1, env.action_dim), np.float32))
+    rec = record_rollout(env, lambda obs: np.zeros((1, env.action_dim), np.float32))
+    states, frames, targets = rec.states, rec.frames, rec.q_target
     assert len(states) == len(frames) == len(targets) and frames[0] == 0
     ref = env.reference
     info = render_rollout(
