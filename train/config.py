@@ -170,6 +170,7 @@ class RunConfig:
     """The training loop, logging and checkpoints."""
 
     updates: int = _f(200, "total PPO updates (release/paper: 5000)")
+    max_minutes: float = _f(0.0, "stop after this much wall-clock time (evaluating and checkpointing), 0 = no limit")
     seed: int = _f(0, "seed of networks, action noise, reset sampling and the env")
     checkpoint_every: int = _f(50, "write the checkpoint every K updates (and at the end)")
     keep_checkpoints: bool = _f(False, "also keep a numbered copy of every checkpoint")

@@ -354,12 +354,16 @@ class Trainer:
         if self.run_dir is not None:
             self.write_config()
         rows = []
+        deadline = time.monotonic() + 60.0 * rcfg.max_minutes if rcfg.max_minutes > 0 else None
         try:
             if rcfg.eval_every > 0 and self.update == 0 and not self.eval_curve:
                 self._eval_point()
             while self.update < target:
                 row = self.train_update()
-                if rcfg.eval_every > 0 and (self.update % rcfg.eval_every == 0 or self.update == rcfg.updates):
+                out_of_time = deadline is not None and time.monotonic() >= deadline
+                if out_of_time:
+                    target = self.update  # the wall-clock budget is spent: this update is the last
+                if rcfg.eval_every > 0 and (self.update % rcfg.eval_every == 0 or self.update == rcfg.updates or out_of_time):
                     ev = self._eval_point()
                     row.update({f"eval_{k}": (float("nan") if ev[k] is None else ev[k]) for k in METRIC_KEYS})
                 rows.append(row)

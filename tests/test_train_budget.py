@@ -1,0 +1,17 @@
+"""`--max-minutes`: training stops at the wall-clock budget, evaluated and checkpointed."""
+
+from __future__ import annotations
+
+from contrack.train.config import TrainConfig, with_overrides
+from contrack.train.runner import Trainer, checkpoint_path
+
+
+def test_max_minutes_stops_training_with_a_checkpoint(tmp_path):
+    cfg = with_overrides(TrainConfig(), {("env", "kind"): "toy", ("env", "num_envs"): 4, ("ppo", "num_minibatches"): 1,
+                                         ("run", "updates"): 1000, ("run", "max_minutes"): 1e-6, ("run", "eval_every"): 500,
+                                         ("run", "progress_bar"): False, ("run", "plots"): False})  # fmt: skip
+    trainer = Trainer("toy", cfg, tmp_path / "run")
+    rows = trainer.train()
+    assert trainer.update == 1 and len(rows) == 1
+    assert "eval_progress" in rows[-1]  # the last update is evaluated
+    assert checkpoint_path(tmp_path / "run").is_file()
