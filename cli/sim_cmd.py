@@ -43,7 +43,7 @@ def replay_metrics(clip_path: str | Path, nthread: int = 0) -> dict:
     return result
 
 
-def _fmt(value: object) -> str:
+def format_value(value: object) -> str:
     if value is None:
         return "n/a"
     if isinstance(value, float):
@@ -60,7 +60,7 @@ def _replay(args: argparse.Namespace) -> int:
     print(f"method    {result['method']} (zero residual from frame 0)")
     for key in ("progress", "success_rate", "obj_pos_err_m", "obj_rot_err_rad", "arm_err_rad", "finger_err_rad",
                 "contact_precision", "contact_recall", "contact_f1", "contact_pt_err_m"):  # fmt: skip
-        print(f"{key:<18}{_fmt(result[key])}")
+        print(f"{key:<18}{format_value(result[key])}")
     return 0
 
 

@@ -11,23 +11,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import sys
 from pathlib import Path
 
+from contrack.cli.sim_cmd import format_value
 from contrack.core.errors import UserError
-
-ROWS = ("progress", "success_rate", "obj_pos_err_m", "obj_rot_err_rad", "arm_err_rad", "finger_err_rad",
-        "contact_precision", "contact_recall", "contact_f1", "contact_pt_err_m")  # fmt: skip
-
-
-def _fmt(value: object) -> str:
-    if value is None:
-        return "n/a"
-    if isinstance(value, float):
-        return "nan" if math.isnan(value) else f"{value:.4f}"
-    return str(value)
-
+from contrack.evaluation.metrics import METRIC_KEYS
 
 def config_from_args(args: argparse.Namespace):
     """The :class:`~contrack.baselines.spider.SpiderConfig` the flags ask for."""
@@ -77,8 +66,8 @@ def _spider(args: argparse.Namespace) -> int:
     print(f"clip       {result.metrics['clip']}")
     print(f"trajectory {out}  ({len(result.windows)} windows, {result.wall_s:.1f} s)")
     print(f"{'':<20}{result.metrics['method']:>14}{'replay':>14}")
-    for key in ROWS:
-        print(f"{key:<20}{_fmt(result.metrics[key]):>14}{_fmt(result.replay[key]):>14}")
+    for key in METRIC_KEYS:
+        print(f"{key:<20}{format_value(result.metrics[key]):>14}{format_value(result.replay[key]):>14}")
     return 0
 
 

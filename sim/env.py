@@ -254,17 +254,21 @@ class TrackingEnv:
         return self._actor.copy(), self._obs.copy()
 
     # ---- step -------------------------------------------------------------------------------------
-    def step(self, actions: np.ndarray) -> StepResult:
-        n = self.num_envs
+    def _running(self) -> tuple[np.ndarray | None, np.ndarray] | None:
+        """``(ids, frames)`` of the envs still running (``ids`` None when all are), or None when none is."""
         active = ~self.done
-        all_active = bool(active.all())
-        ids = None if all_active else np.flatnonzero(active)
-        if ids is not None and ids.size == 0:
+        if active.all():
+            return None, np.minimum(self.frame, self.num_frames - 1)
+        ids = np.flatnonzero(active)
+        return (ids, np.minimum(self.frame[ids], self.num_frames - 1)) if ids.size else None
+
+    def step(self, actions: np.ndarray) -> StepResult:
+        running = self._running()
+        if running is None:
             return self._all_frozen()
-        f_all = np.minimum(self.frame, self.num_frames - 1)
-        f = f_all if all_active else f_all[ids]
-        a = np.asarray(actions, dtype=np.float64).reshape(n, self.action_dim)
-        if not all_active:
+        ids, f = running
+        a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, self.action_dim)
+        if ids is not None:
             a = a[ids]
         a = np.clip(np.nan_to_num(a, nan=0.0, posinf=1.0, neginf=-1.0), -1.0, 1.0)
         q_tar = self._q_ref_flat[f] + a * self.action_scale
@@ -279,16 +283,12 @@ class TrackingEnv:
         open-loop trajectories (the sampling baseline's, :mod:`contrack.evaluation.trajectory_eval`)
         replay exactly through this method whatever their distance from the reference.
         """
-        n = self.num_envs
-        active = ~self.done
-        all_active = bool(active.all())
-        ids = None if all_active else np.flatnonzero(active)
-        if ids is not None and ids.size == 0:
+        running = self._running()
+        if running is None:
             return self._all_frozen()
-        f_all = np.minimum(self.frame, self.num_frames - 1)
-        f = f_all if all_active else f_all[ids]
-        q_tar = np.asarray(q_target, dtype=np.float64).reshape(n, self.action_dim)
-        q_tar = q_tar if all_active else q_tar[ids]
+        ids, f = running
+        q_tar = np.asarray(q_target, dtype=np.float64).reshape(self.num_envs, self.action_dim)
+        q_tar = q_tar if ids is None else q_tar[ids]
         if not np.isfinite(q_tar).all():
             raise ValueError("step_targets: non-finite joint targets")
         return self._advance(np.array(q_tar, dtype=np.float64), f, ids)
