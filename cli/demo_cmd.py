@@ -1,7 +1,8 @@
 """``contrack demo``: the whole chain on built-in data, end to end, in minutes on a laptop CPU.
 
-The demo runs each stage that exists, in pipeline order, on a clip it generates itself, and prints
-plainly which stages are not built yet.
+The demo runs every stage in pipeline order on a clip it generates itself (a synthetic GRAB-layout
+hand-over of a cube): synthetic data, retargeting, contacts, inspection, replay, a short ConTrack training
+run, the sampling baseline, evaluation side by side, the real-robot CSV export and a rendered video.
 """
 
 from __future__ import annotations
@@ -25,6 +26,10 @@ class DemoContext:
     @property
     def run(self) -> Path:
         return self.out / "run"
+
+    @property
+    def spider(self) -> Path:
+        return self.out / "spider.h5"
 
     @property
     def data(self) -> Path:
@@ -85,12 +90,18 @@ def _train(ctx: DemoContext) -> None:
     _run("train", str(ctx.clip), "--out", str(ctx.run), "--updates", str(ctx.updates), "--init-std", "0.5", "--eval-every", "50")
 
 
+def _spider(ctx: DemoContext) -> None:
+    # A smaller sampling budget than the default (128 x 16) keeps the demo short.
+    _run("spider", str(ctx.clip), "--out", str(ctx.spider), "--samples", "64", "--iterations", "8", "--no-progress")
+
+
 def _eval(ctx: DemoContext) -> None:
+    from contrack.evaluation.trajectory_eval import evaluate_trajectory
     from contrack.train.evaluate_run import compare_with_replay, format_comparison
 
     policy, replay = compare_with_replay(ctx.run)
-    print(f"$ contrack eval {ctx.run}   (next to the reference replay)")
-    print(format_comparison([policy, replay]))
+    print(f"$ contrack eval {ctx.run}; contrack eval {ctx.spider}   (next to the reference replay)")
+    print(format_comparison([policy, evaluate_trajectory(ctx.spider), replay]))
 
 
 def _export(ctx: DemoContext) -> None:
@@ -112,14 +123,12 @@ STEPS: list[DemoStep] = [
     DemoStep("robot fk", _fk),
     DemoStep("replay (reference in simulation)", _replay),
     DemoStep("train (ConTrack, short CPU run)", _train),
-    DemoStep("eval (policy vs reference replay)", _eval),
+    DemoStep("spider (sampling baseline, no learning)", _spider),
+    DemoStep("eval (ConTrack policy, spider, reference replay)", _eval),
     DemoStep("export-real (policy, CSV per arm)", _export),
     DemoStep("render (policy rollout)", _render),
 ]
 
-NOT_BUILT: list[str] = [
-    "sampling baseline (contrack spider)",
-]
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -134,10 +143,6 @@ def _demo(args: argparse.Namespace) -> int:
         timings[step.name] = round(time.perf_counter() - start, 2)
     print("\n=== demo finished ===")
     print("stage timings (s): " + json.dumps(timings))
-    if NOT_BUILT:
-        print("not built yet (the demo skips them):")
-        for name in NOT_BUILT:
-            print(f"  - {name}")
     print(f"outputs in {out}/")
     return 0
 
