@@ -11,7 +11,7 @@ from contrack.evaluation.recording import Recording, record_rollout
 from contrack.export.render import RenderConfig, render_rollout
 
 
-def rollout_for(source: Path) -> tuple[object, Recording, str]:
+def rollout_for(source: Path, checkpoint: str = "last") -> tuple[object, Recording, str]:
     """(env, recording, label) over the whole clip: a run's policy, a trajectory replayed open loop, or a
     clip's reference replay (zero residual)."""
     from contrack.core.errors import field_error
@@ -21,8 +21,8 @@ def rollout_for(source: Path) -> tuple[object, Recording, str]:
     if source.is_dir():
         from contrack.train.rollout import policy_rollout
 
-        r = policy_rollout(source)
-        return r.env, r.recording, f"policy of {source} ({r.method}, update {r.update})"
+        r = policy_rollout(source, checkpoint)
+        return r.env, r.recording, f"policy of {source} ({r.method}, {checkpoint} checkpoint, update {r.update})"
     if is_trajectory_file(source):
         traj, clip = load_trajectory(source)
         env = make_replay_env(clip)
@@ -37,7 +37,7 @@ def rollout_for(source: Path) -> tuple[object, Recording, str]:
 def _render(args: argparse.Namespace) -> int:
     from contrack.core.rotations import xyzw_to_wxyz
 
-    env, rec, label = rollout_for(Path(args.source))
+    env, rec, label = rollout_for(Path(args.source), args.checkpoint)
     ref = env.reference
     cfg = RenderConfig(width=args.width, height=args.height, fps=args.fps)
     info = render_rollout(
@@ -57,5 +57,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output video (.mp4)")
     p.add_argument("--width", type=int, default=RenderConfig.width)
     p.add_argument("--height", type=int, default=RenderConfig.height)
+    p.add_argument("--checkpoint", choices=("last", "best"), default="last", help="which checkpoint of a run folder (default last)")
     p.add_argument("--fps", type=float, default=RenderConfig.fps, help="video frame rate (simulation frames are subsampled)")
     p.set_defaults(func=_render)

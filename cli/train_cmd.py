@@ -85,7 +85,7 @@ def _eval(args: argparse.Namespace) -> int:
         return 0
     from contrack.train.evaluate_run import evaluate_run, format_metrics
 
-    metrics = evaluate_run(args.run, args.episodes)
+    metrics = evaluate_run(args.run, args.episodes, checkpoint=args.checkpoint)
     print(json.dumps(metrics) if args.json else format_metrics(metrics))
     return 0
 
@@ -124,6 +124,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="evaluate a trained run or a trajectory file from frame 0 (SPEC-9 metrics)")
     p.add_argument("run", help="run folder written by contrack train, or a trajectory file (contrack spider --out)")
     p.add_argument("--episodes", type=int, default=1, metavar="M", help="evaluation episodes (default: 1)")
+    p.add_argument("--checkpoint", choices=("last", "best"), default="last",
+                   help="a run's last checkpoint, or the best periodic evaluation's (training with --eval-every)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_eval)
 

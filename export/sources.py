@@ -20,7 +20,7 @@ class JointSource:
     provenance: dict[str, Any]
 
 
-def load_joint_source(path: str | Path) -> JointSource:
+def load_joint_source(path: str | Path, checkpoint: str = "last") -> JointSource:
     """Joint targets from ``path``: a run folder (deterministic policy rollout), a trajectory, or a clip."""
     from contrack.datasets.trajectory import is_trajectory_file, read_trajectory
 
@@ -28,7 +28,7 @@ def load_joint_source(path: str | Path) -> JointSource:
     if path.is_dir():
         from contrack.train.rollout import run_trajectory  # policy rollout in simulation
 
-        traj = run_trajectory(path)
+        traj = run_trajectory(path, checkpoint)
         return JointSource(traj.q_target, traj.rate_hz, [side_of(v) for v in traj.is_rhand],
                            {"source": "run (deterministic policy rollout in simulation, whole clip)", "run": str(path), "clip": traj.clip,
                             "method": traj.method, "rollout": traj.params})  # fmt: skip

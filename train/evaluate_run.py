@@ -36,10 +36,13 @@ def check_run_dir(run_dir: str | Path) -> Path:
     return run_dir
 
 
-def load_policy(run_dir: str | Path) -> tuple[ActorCritic, TrainConfig, dict[str, Any]]:
-    """The trained policy of a run folder, its config and the checkpoint's bookkeeping."""
+def load_policy(run_dir: str | Path, checkpoint: str = "last") -> tuple[ActorCritic, TrainConfig, dict[str, Any]]:
+    """The trained policy of a run folder (``checkpoint`` last or best), its config and the checkpoint's bookkeeping."""
     run_dir = check_run_dir(run_dir)
-    state = load_checkpoint(checkpoint_path(run_dir))
+    path = checkpoint_path(run_dir, checkpoint)
+    if not path.is_file():
+        raise UserError(f"{run_dir}: no checkpoints/{path.name} (best checkpoints are written at periodic evaluations: train with --eval-every K)")
+    state = load_checkpoint(path)
     cfg = config_from_dict(TrainConfig, state["config"])
     meta = json.loads((run_dir / "config.json").read_text())["env"]
     policy = build_policy(cfg, meta["obs_dim"], meta["critic_obs_dim"], meta["action_dim"])
@@ -59,14 +62,14 @@ def train_run(clip: str, cfg: TrainConfig, run_dir: Path, progress: Callable[[di
     return trainer
 
 
-def evaluate_run(run_dir: str | Path, episodes: int = 1, write: bool = True) -> dict[str, Any]:
-    """SPEC-9 metrics of a run's policy from frame 0; written to ``RUN/eval.json`` when ``write``."""
+def evaluate_run(run_dir: str | Path, episodes: int = 1, write: bool = True, checkpoint: str = "last") -> dict[str, Any]:
+    """SPEC-9 metrics of a run's policy from frame 0; written to ``RUN/eval.json`` (``eval_best.json``) when ``write``."""
     from contrack.train.ablate import method_name
     from contrack.train.envs import evaluate_clip
 
     if episodes < 1:
         raise UserError("--episodes must be >= 1")
-    policy, cfg, info = load_policy(run_dir)
+    policy, cfg, info = load_policy(run_dir, checkpoint)
     metrics, _ = evaluate_clip(info["clip"], cfg.env, policy.policy_fn(), episodes, seed=cfg.run.seed + 7919,
                                method=method_name(cfg))  # fmt: skip
     out: dict[str, Any] = {"clip": Path(info["clip"]).stem, "method": method_name(cfg), "episodes": episodes}
@@ -74,10 +77,11 @@ def evaluate_run(run_dir: str | Path, episodes: int = 1, write: bool = True) -> 
         out[key] = metrics.get(key)
     for key in METRIC_KEYS:
         out[f"{key}_std"] = metrics.get(f"{key}_std")
-    out.update({"run": str(run_dir), "updates": info["update"], "env_steps": info["env_steps"]})
+    out.update({"run": str(run_dir), "checkpoint": checkpoint, "updates": info["update"], "env_steps": info["env_steps"]})
     out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
     if write:
-        write_text_atomic(Path(run_dir) / "eval.json", json.dumps(out, indent=2) + "\n")
+        name = "eval.json" if checkpoint == "last" else f"eval_{checkpoint}.json"
+        write_text_atomic(Path(run_dir) / name, json.dumps(out, indent=2) + "\n")
     return out
 
 

@@ -27,13 +27,13 @@ class PolicyRollout:
     update: int
 
 
-def policy_rollout(run_dir: str | Path) -> PolicyRollout:
-    """Run the policy of ``run_dir`` once from the reference frame-0 state over the whole clip."""
+def policy_rollout(run_dir: str | Path, checkpoint: str = "last") -> PolicyRollout:
+    """Run the policy of ``run_dir`` (its ``last`` or ``best`` checkpoint) once from the reference frame-0 state over the whole clip."""
     from contrack.evaluation.trajectory_eval import make_replay_env
     from contrack.train.ablate import method_name
     from contrack.train.evaluate_run import load_policy
 
-    policy, cfg, info = load_policy(run_dir)
+    policy, cfg, info = load_policy(run_dir, checkpoint)
     env = make_replay_env(info["clip"])
     expected = policy.actor[0].in_features
     if env.obs_dim != expected:
@@ -42,9 +42,9 @@ def policy_rollout(run_dir: str | Path) -> PolicyRollout:
     return PolicyRollout(env, recording, str(info["clip"]), method_name(cfg), int(info["update"]))
 
 
-def run_trajectory(run_dir: str | Path) -> Trajectory:
+def run_trajectory(run_dir: str | Path, checkpoint: str = "last") -> Trajectory:
     """The policy rollout of a run as a :class:`Trajectory` (joint targets at the 60 Hz action rate)."""
-    r = policy_rollout(run_dir)
+    r = policy_rollout(run_dir, checkpoint)
     env, rec = r.env, r.recording
     qpos, _ = env.layout.joints(rec.states[1:])
     obj_pos, obj_quat = env.layout.object_poses(rec.states[1:])
@@ -58,5 +58,5 @@ def run_trajectory(run_dir: str | Path) -> Trajectory:
         qpos=qpos,
         object_pos=obj_pos,
         object_quat_xyzw=obj_quat,
-        params={"run": str(run_dir), "update": r.update, "num_frames": int(env.num_frames), "broke_at_frame": rec.broke_at},
+        params={"run": str(run_dir), "checkpoint": checkpoint, "update": r.update, "num_frames": int(env.num_frames), "broke_at_frame": rec.broke_at},
     )

@@ -77,8 +77,15 @@ class GuidanceSchedule:
         self.gain, self._window = float(state["gain"]), list(state["window"])
 
 
-def checkpoint_path(run_dir: str | Path) -> Path:
-    return Path(run_dir) / "checkpoints" / CHECKPOINT_NAME
+BEST_CHECKPOINT_NAME = "best.pt"
+"""Written at every periodic evaluation that beats the best so far (progress, then contact F1)."""
+
+
+def checkpoint_path(run_dir: str | Path, which: str = "last") -> Path:
+    """``RUN/checkpoints/last.pt`` (resume point) or ``best.pt`` (best periodic evaluation)."""
+    if which not in ("last", "best"):
+        raise UserError(f"--checkpoint must be 'last' or 'best' (got {which!r})")
+    return Path(run_dir) / "checkpoints" / (CHECKPOINT_NAME if which == "last" else BEST_CHECKPOINT_NAME)
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -158,6 +165,7 @@ class Trainer:
         self.hist: list[np.ndarray] = []
         self.eval_curve: list[dict[str, float]] = []
         self.replay: dict | None = None  # reference-replay metrics of the periodic evaluation
+        self.best: dict[str, float] | None = None  # the best periodic evaluation: update, progress, contact_f1
         self._hist_now = np.zeros(self.num_frames, dtype=np.int64)
         self._stats = self._new_stats()
         self.guidance = GuidanceSchedule(cfg.guidance, cfg.run.updates)
@@ -386,6 +394,12 @@ class Trainer:
         ev = self.evaluate()
         self.eval_curve.append({"update": self.update, **{k: (float("nan") if v is None else v) for k, v in ev.items()
                                                           if k in METRIC_KEYS or k.endswith("_std")}})
+        score = (float(ev.get("progress") or 0.0), float(ev.get("contact_f1") or 0.0))
+        if self.best is None or score > (self.best["progress"], self.best["contact_f1"]):
+            self.best = {"update": self.update, "progress": score[0], "contact_f1": score[1]}
+            if self.run_dir is not None:
+                with atomic_path(checkpoint_path(self.run_dir, "best")) as tmp:
+                    torch.save(self.state_dict(), tmp)
         return ev
 
     # ------------------------------------------------------------------ persistence
@@ -426,6 +440,7 @@ class Trainer:
             "eval_curve": list(self.eval_curve),
             "replay": self.replay,
             "guidance": self.guidance.state_dict(),
+            "best": self.best,
             "rng": {
                 "generator": self.generator.get_state(),
                 "torch": torch.get_rng_state(),
@@ -458,6 +473,7 @@ class Trainer:
         self._hist_now = np.asarray(state["reset_hist_pending"]).copy()
         self.eval_curve = list(state["eval_curve"])
         self.replay = state.get("replay")
+        self.best = state.get("best")
         if state.get("guidance") is not None:
             self.guidance.load_state_dict(state["guidance"])
             self._apply_guidance()
