@@ -28,6 +28,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from contrack.core.errors import UserError, field_error
+from contrack.core.safe_pickle import load_npy, unwrap
 from contrack.datasets.human_motion import HandMotion, HumanMotion, ObjectMotion, check_array, check_finite, continuous_quats, hand_from_mano, select_frames
 from contrack.datasets.meshio import load_mesh
 from contrack.human.mano import ManoModel, find_mano_file, fix_left_shapedirs, hand_pose_to_full, load_mano
@@ -72,12 +73,9 @@ def _search_up(start: Path, rel: str, levels: int = 5) -> Path | None:
     return None
 
 
-def _load_pickled(path: Path) -> Any:
-    try:
-        arr = np.load(path, allow_pickle=True)
-    except (ValueError, OSError, EOFError) as exc:
-        raise field_error(path, "file", f"cannot read ({exc})", "a numpy .npy file") from None
-    return arr.item() if isinstance(arr, np.ndarray) and arr.dtype == object and arr.ndim == 0 else arr
+def _load_pickled(path: Path, expected: str) -> Any:
+    """A ``.npy`` file's array (object arrays via :mod:`contrack.core.safe_pickle`), 0-d object arrays unwrapped."""
+    return unwrap(load_npy(path, expected=expected))
 
 
 def read_arctic(
@@ -109,10 +107,10 @@ def read_arctic(
     mano_path, obj_path = resolve_sequence(sequence, root)
     seq_name = mano_path.name[: -len(".mano.npy")]
     obj_name = seq_name.split("_")[0]
-    hands_raw = _load_pickled(mano_path)
+    hands_raw = _load_pickled(mano_path, "an ARCTIC .mano.npy (pickled dict of MANO parameters)")
     if not isinstance(hands_raw, dict) or not ({"right", "left"} & set(hands_raw)):
         raise field_error(mano_path, "file", f"holds {type(hands_raw).__name__}", "a dict with 'right' / 'left' MANO parameters")
-    obj_raw = check_array(_load_pickled(obj_path), (None, 7), obj_path, "object", shape_text="(T, 7): angle, axis-angle (3), translation mm (3)")
+    obj_raw = check_array(_load_pickled(obj_path, "an ARCTIC .object.npy ((T, 7) array)"), (None, 7), obj_path, "object", shape_text="(T, 7): angle, axis-angle (3), translation mm (3)")
     T_total = len(obj_raw)
     start, end = select_frames(T_total, frames, obj_path)
     sl = slice(start, end)

@@ -6,7 +6,7 @@ Layout (after GRAB's ``unzip_grab.py``)::
     ROOT/tools/object_meshes/contact_meshes/<object>.ply, table.ply
     ROOT/tools/subject_meshes/{male,female}/s1_{l,r}hand.ply     # personal MANO templates (vtemp)
 
-Each ``.npz`` entry is a 0-d object array (``allow_pickle``): ``framerate`` (120), ``n_frames``,
+Each ``.npz`` entry is a 0-d object array (a pickle, read by :mod:`contrack.core.safe_pickle`): ``framerate`` (120), ``n_frames``,
 ``n_comps``, ``sbj_id``, ``obj_name``, ``motion_intent``, ``lhand`` / ``rhand``
 ``{'params': {global_orient, hand_pose (T, n_comps), transl, fullpose}, 'vtemp': <relative .ply>}``,
 ``object`` / ``table`` ``{'params': {global_orient, transl}, 'object_mesh' | 'table_mesh': <relative .ply>}``
@@ -29,7 +29,6 @@ Conventions applied:
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 from typing import Any, Literal
 
@@ -37,6 +36,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from contrack.core.errors import UserError, field_error
+from contrack.core.safe_pickle import load_npz, unwrap
 from contrack.datasets.human_motion import (
     HandMotion,
     HumanMotion,
@@ -55,19 +55,13 @@ Ground = Literal["object", "table", "none"]
 _HAND_KEYS = {"left": "lhand", "right": "rhand"}
 
 
-def _item(npz: Any, key: str) -> Any:
-    v = npz[key]
-    return v.item() if isinstance(v, np.ndarray) and v.dtype == object and v.ndim == 0 else v
-
-
 def load_grab_npz(path: str | Path) -> dict[str, Any]:
-    """All entries of a GRAB sequence file, 0-d object arrays unwrapped."""
-    path = Path(path)
-    try:
-        with np.load(path, allow_pickle=True) as npz:
-            return {k: _item(npz, k) for k in npz.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
-        raise field_error(path, "file", f"cannot read ({exc})", "a GRAB sequence .npz") from None
+    """All entries of a GRAB sequence file, 0-d object arrays unwrapped.
+
+    The object arrays are unpickled by :mod:`contrack.core.safe_pickle` (numpy data only; a file naming any
+    other global is refused before any of it runs).
+    """
+    return {k: unwrap(v) for k, v in load_npz(path, expected="a GRAB sequence .npz").items()}
 
 
 def _available(grab_dir: Path, limit: int = 6) -> str:

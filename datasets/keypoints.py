@@ -29,7 +29,6 @@ this format from any :class:`HumanMotion` (e.g. one read from GRAB).
 from __future__ import annotations
 
 import re
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +36,7 @@ from scipy.spatial.transform import Rotation
 
 from contrack.core.atomic import atomic_path
 from contrack.core.errors import field_error
+from contrack.core.safe_pickle import load_npz
 from contrack.datasets.human_motion import HandMotion, HumanMotion, ObjectMotion, check_array, check_finite, continuous_quats, select_frames
 from contrack.human.mano import MANO_FROM_OPENPOSE, OPENPOSE_FROM_MANO
 
@@ -52,11 +52,7 @@ def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = 
     path = Path(path)
     if not path.is_file():
         raise field_error(path, "file", "not found", "a keypoint .npz file")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            data = {k: npz[k] for k in npz.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
-        raise field_error(path, "file", f"cannot read ({exc})", "a keypoint .npz (numpy savez, no pickles)") from None
+    data = load_npz(path, allow_objects=False, expected="a keypoint .npz (numpy savez, no pickles)")
     if "fps" not in data:
         raise field_error(path, "fps", "missing", "() frame rate in Hz")
     fps = float(check_array(data["fps"], (), path, "fps"))

@@ -6,8 +6,9 @@ The MANO layer maps shape, pose and translation to a posed hand mesh. Written fr
 Loading
     :func:`load_mano` reads ``MANO_RIGHT.pkl`` / ``MANO_LEFT.pkl``. The licensed files hold chumpy objects
     (``shapedirs`` and friends) and a scipy sparse ``J_regressor``; they are unpickled **without chumpy** by
-    mapping every chumpy class to a small stand-in that keeps the pickled array data. Plain-numpy pickles
-    (such as the generated model of :mod:`contrack.human.synthetic_mano`) load the same way.
+    :mod:`contrack.core.safe_pickle`, which maps every chumpy class to a small stand-in that keeps the pickled
+    array data and refuses any other global (no code from the file runs). Plain-numpy pickles (such as the
+    generated model of :mod:`contrack.human.synthetic_mano`) load the same way.
 
 Forward pass (:func:`mano_forward`), vectorised over frames ``T``:
 
@@ -33,7 +34,6 @@ flips it (guarded as in common practice); apply it only for data fitted with the
 
 from __future__ import annotations
 
-import pickle
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -42,6 +42,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from contrack.core.errors import UserError, field_error
+from contrack.core.safe_pickle import load_pickle, plain_value
 
 Side = Literal["left", "right"]
 
@@ -98,75 +99,11 @@ _REQUIRED_SHAPES: dict[str, tuple[int, ...]] = {
 
 
 # ---------------------------------------------------------------------------------------------------------
-# Loading without chumpy
-
-
-class _ChumpyStandIn:
-    """Takes the place of any chumpy class while unpickling; keeps the pickled attribute dict."""
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        self.__dict__["_args"] = args
-
-    def __setstate__(self, state: Any) -> None:
-        if isinstance(state, tuple) and len(state) == 2:  # (dict, slots)
-            state = {**(state[0] or {}), **(state[1] or {})}
-        self.__dict__.update(state if isinstance(state, dict) else {"x": state})
-
-    def to_array(self) -> np.ndarray:
-        """The array a chumpy ``Ch`` holds (its ``x``); derived chumpy expressions are not evaluated."""
-        if "x" in self.__dict__:
-            x = self.__dict__["x"]
-            return x.to_array() if isinstance(x, _ChumpyStandIn) else np.asarray(x)
-        raise ValueError(f"a derived chumpy expression, not plain array data (attributes {sorted(self.__dict__)})")
-
-
-class _SparseStandIn:
-    """Takes the place of a scipy sparse matrix class while unpickling (robust across scipy versions)."""
-
-    _format = "csc"
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        pass
-
-    def __setstate__(self, state: Any) -> None:
-        if isinstance(state, tuple) and len(state) == 2:
-            state = {**(state[0] or {}), **(state[1] or {})}
-        self.__dict__.update(state)
-
-    def to_array(self) -> np.ndarray:
-        import scipy.sparse as sp
-
-        d = self.__dict__
-        shape = tuple(d.get("_shape", d.get("shape")))
-        fmt = self._format
-        if fmt == "coo":
-            row = d.get("row", d.get("coords", (None, None))[0])
-            col = d.get("col", d.get("coords", (None, None))[1])
-            return sp.coo_matrix((d["data"], (row, col)), shape=shape).toarray()
-        cls = sp.csr_matrix if fmt == "csr" else sp.csc_matrix
-        return cls((d["data"], d["indices"], d["indptr"]), shape=shape).toarray()
-
-
-def _sparse_class(fmt: str) -> type:
-    return type(f"_Sparse_{fmt}", (_SparseStandIn,), {"_format": fmt})
-
-
-class _ManoUnpickler(pickle.Unpickler):
-    def find_class(self, module: str, name: str) -> Any:
-        if module == "chumpy" or module.startswith("chumpy."):
-            return _ChumpyStandIn
-        if module.startswith("scipy.sparse"):
-            for fmt in ("csc", "csr", "coo"):
-                if name.startswith(fmt + "_"):
-                    return _sparse_class(fmt)
-        if module.startswith("numpy.core"):  # pickles from numpy < 2
-            module = "numpy._core" + module[len("numpy.core") :]
-        return super().find_class(module, name)
+# Loading without chumpy (and without running code from the file)
 
 
 def _to_plain(value: Any) -> Any:
-    if isinstance(value, (_ChumpyStandIn, _SparseStandIn)):
-        return value.to_array()
+    value = plain_value(value)
     if hasattr(value, "toarray") and callable(value.toarray):  # a real scipy sparse matrix
         return np.asarray(value.toarray())
     return value
@@ -175,16 +112,14 @@ def _to_plain(value: Any) -> Any:
 def load_mano_pickle(path: str | Path) -> dict[str, Any]:
     """Unpickle a MANO model file into a dict of numpy arrays (and strings), without chumpy.
 
-    Chumpy objects become their arrays, scipy sparse matrices become dense arrays.
+    The pickle goes through :mod:`contrack.core.safe_pickle` (numpy, scipy.sparse and chumpy classes only;
+    anything else is refused before it runs). Chumpy objects become their arrays, scipy sparse matrices
+    become dense arrays.
     """
     path = Path(path)
     if not path.is_file():
         raise field_error(path, "file", "MANO model file not found", "MANO_RIGHT.pkl / MANO_LEFT.pkl from the MANO site")
-    try:
-        with path.open("rb") as fh:
-            raw = _ManoUnpickler(fh, encoding="latin1").load()
-    except (pickle.UnpicklingError, EOFError, AttributeError, ModuleNotFoundError, ValueError) as exc:
-        raise field_error(path, "file", f"cannot unpickle ({exc})", "a MANO model pickle") from None
+    raw = load_pickle(path, expected="a MANO model pickle")
     if not isinstance(raw, dict):
         raise field_error(path, "file", f"holds a {type(raw).__name__}", "a dict of MANO arrays")
     out: dict[str, Any] = {}
