@@ -119,15 +119,16 @@ def _read_motion(args: argparse.Namespace):
     if args.dataset == "grab":
         from contrack.datasets.grab import read_grab
 
-        return read_grab(args.sequence, root=args.root, mano=args.mano_dir, frames=frames, ground=args.ground)
+        return read_grab(args.sequence, root=args.root, mano=args.mano_dir, frames=frames, ground=args.ground,
+                         force=args.force)
     if args.dataset == "arctic":
         from contrack.datasets.arctic import read_arctic
 
         return read_arctic(args.sequence, root=args.root, mano=args.mano_dir, frames=frames, ground=args.ground,
-                           fix_left=args.fix_left)
+                           fix_left=args.fix_left, force=args.force)
     from contrack.datasets.keypoints import read_keypoints
 
-    return read_keypoints(args.sequence, frames=frames)
+    return read_keypoints(args.sequence, frames=frames, force=args.force)
 
 
 def _retarget(args: argparse.Namespace) -> int:
@@ -143,7 +144,7 @@ def _retarget(args: argparse.Namespace) -> int:
     log(f"read {motion.source} {motion.sequence_id}: {motion.n_frames} frames at {motion.fps:g} fps, "
         f"hands {', '.join(motion.sides)}, objects {', '.join(o.name for o in motion.objects) or 'none'}")
     params = {"dataset": args.dataset, "input": str(args.sequence), "frames": args.frames,
-              "mano_dir": getattr(args, "mano_dir", None)}
+              "mano_dir": getattr(args, "mano_dir", None), "force": bool(args.force)}
     result = retarget_motion(motion, config, smooth, log=log, stage_params=params)
     out = write_clip(result.clip, args.out)
     summary = result.diagnostics.summary()
@@ -175,6 +176,9 @@ def _add_common(p: argparse.ArgumentParser, mano: bool) -> None:
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override any RetargetConfig / SmoothConfig field, e.g. --set tip_cost=2 (repeatable)")
     p.add_argument("--json", action="store_true", help="print one JSON summary line instead of the table")
+    p.add_argument("--force", action="store_true",
+                   help="accept implausible input: frame rate outside (1, 1000] Hz, hands / objects more than a few "
+                   "metres from the origin or each other, a mesh in millimetres (ARCTIC: an object in metres)")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -31,6 +31,7 @@ from contrack.core.errors import UserError, field_error
 from contrack.core.safe_pickle import load_npy, unwrap
 from contrack.datasets.human_motion import HandMotion, HumanMotion, ObjectMotion, check_array, check_finite, continuous_quats, hand_from_mano, select_frames
 from contrack.datasets.meshio import load_mesh
+from contrack.datasets.plausibility import check_motion, implausible
 from contrack.human.mano import ManoModel, find_mano_file, fix_left_shapedirs, hand_pose_to_full, load_mano
 
 ARCTIC_FPS = 30.0
@@ -88,6 +89,7 @@ def read_arctic(
     with_vertices: bool = True,
     fix_left: bool = False,
     models: dict[str, ManoModel] | None = None,
+    force: bool = False,
 ) -> HumanMotion:
     """Read one ARCTIC sequence.
 
@@ -100,9 +102,12 @@ def read_arctic(
         with_vertices: also compute MANO vertices.
         fix_left: apply the left-hand shapedirs fix (ARCTIC itself does not).
         models: already loaded models by side.
+        force: accept implausible data (:mod:`contrack.datasets.plausibility`, and an object translation
+            that looks like metres rather than ARCTIC's millimetres: :func:`check_object_units`).
 
     Raises:
-        UserError: unknown sequence, missing MANO / mesh file, wrong shapes, bad frame range, NaN poses.
+        UserError: unknown sequence, missing MANO / mesh file, wrong shapes, bad frame range, NaN poses,
+            implausible data (unless ``force``).
     """
     mano_path, obj_path = resolve_sequence(sequence, root)
     seq_name = mano_path.name[: -len(".mano.npy")]
@@ -186,7 +191,8 @@ def read_arctic(
         ObjectMotion(f"{obj_name}_bottom", *parts["bottom"], transl + offset, continuous_quats(rot.as_quat())),
         ObjectMotion(f"{obj_name}_top", *parts["top"], transl + offset, continuous_quats(top_rot.as_quat())),
     ]
-    return HumanMotion(
+    check_object_units(obj_path, obj_raw[sl, 4:7], [h.wrist_position - offset for h in hands], force=force)
+    motion = HumanMotion(
         fps=ARCTIC_FPS,
         source="arctic",
         sequence_id=f"{mano_path.parent.name}/{seq_name}",
@@ -205,6 +211,32 @@ def read_arctic(
             "left_shapedirs_fix": bool(fix_left),
         },
     )
+    check_motion(motion, mano_path, force=force)
+    return motion
+
+
+def check_object_units(path: Path, transl_file: np.ndarray, wrists: list[np.ndarray], *, force: bool = False) -> None:
+    """Refuse (unless ``force``) an object translation (T, 3, file units) that fits the hands better read as metres.
+
+    ``wrists``: (T, 3) wrist positions in ARCTIC's frame (m), one per hand.
+
+    ARCTIC stores the object translation in millimetres. Read both ways, the object's median distance to
+    the nearest hand wrist (m) is smaller in the right unit; a file already in metres (a converted copy)
+    otherwise leaves the object a few millimetres from the origin, away from the hands, and gives 0 % contact.
+    """
+    if not wrists:
+        return
+    W = np.stack(wrists)  # (H, T, 3)
+
+    def gap(t: np.ndarray) -> float:
+        return float(np.median(np.linalg.norm(W - t[None], axis=-1).min(axis=0)))
+
+    as_mm, as_m = gap(transl_file * 1e-3), gap(transl_file)
+    if as_m < as_mm:
+        implausible(
+            path, "object translation", f"looks like metres (the object is {as_m:.3g} m from the nearest hand read as "
+            f"metres, {as_mm:.3g} m read as millimetres)", "millimetres, as ARCTIC stores it", force,
+        )  # fmt: skip
 
 
 def _mano_location(mano: str | Path | None, seq_path: Path) -> Path:
@@ -216,4 +248,4 @@ def _mano_location(mano: str | Path | None, seq_path: Path) -> Path:
     return found
 
 
-__all__ = ["ARCTIC_FPS", "ARTICULATION_AXIS", "read_arctic", "resolve_sequence"]
+__all__ = ["ARCTIC_FPS", "ARTICULATION_AXIS", "check_object_units", "read_arctic", "resolve_sequence"]

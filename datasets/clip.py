@@ -37,7 +37,7 @@ import numpy as np
 
 from contrack import __version__
 from contrack.core.atomic import atomic_path
-from contrack.robot.spec import Side, side_of
+from contrack.robot.spec import Side, clip_urdf_name, side_of
 
 SCHEMA_VERSION = "contrack-clip/1"
 """Written to ``meta.attrs['schema_version']``. Release files have no ``meta`` group."""
@@ -156,7 +156,7 @@ class Clip:
         self.fps = np.asarray(self.fps, dtype=np.float32)
         self.articulations = {k: np.asarray(v, dtype=np.float32) for k, v in self.articulations.items()}
         if not self.urdf_name:
-            self.urdf_name = [f"xarm7_xhand_{side}_hand.urdf" for side in self.sides]
+            self.urdf_name = [clip_urdf_name(side) for side in self.sides]
 
     # ---- derived facts ----------------------------------------------------------------------------
     @property

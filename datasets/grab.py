@@ -48,6 +48,7 @@ from contrack.datasets.human_motion import (
     select_frames,
 )
 from contrack.datasets.meshio import load_mesh
+from contrack.datasets.plausibility import check_fps, check_motion
 from contrack.human.mano import N_VERTICES, ManoModel, find_mano_file, fix_left_shapedirs, hand_pose_to_full, load_mano
 
 GRAB_FPS = 120.0
@@ -115,6 +116,26 @@ def _param(params: dict[str, Any], name: str, width: int | None, T: int, path: P
     return check_array(params[name], (T, width), path, f"{key}.params.{name}", shape_text=text)
 
 
+def _ndim(value: Any) -> int:
+    """``np.ndim`` of a value from the file, -1 when it is not array-like (ragged lists, odd objects)."""
+    try:
+        return int(np.ndim(value))
+    except (TypeError, ValueError):
+        return -1
+
+
+def _count(value: Any, path: Path, field: str) -> int:
+    """An integer count stored in the file (a Python or numpy integer, or an integral float)."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        arr = np.asarray(None)
+    if arr.size != 1 or arr.dtype.kind not in "iuf" or not np.isfinite(arr).all() or float(arr.reshape(())) % 1:
+        shown = repr(value)[:40] if isinstance(value, (str, bytes, int, float)) else f"a {type(value).__name__}"
+        raise field_error(path, field, f"{shown}, not a whole number", "an integer count")
+    return int(arr.reshape(()))
+
+
 def _relative_file(rel: Any, data_root: Path, seq_path: Path, path: Path, field: str) -> Path:
     if not isinstance(rel, (str, Path)):
         raise field_error(path, field, f"not a path ({type(rel).__name__})", "a path relative to the GRAB root")
@@ -135,6 +156,7 @@ def read_grab(
     with_vertices: bool = True,
     fix_left: bool = False,
     models: dict[str, ManoModel] | None = None,
+    force: bool = False,
 ) -> HumanMotion:
     """Read one GRAB sequence.
 
@@ -147,9 +169,12 @@ def read_grab(
         with_vertices: also compute MANO vertices (T, 778, 3).
         fix_left: apply the left-hand shapedirs fix (irrelevant for GRAB, which uses templates).
         models: already loaded models by side (skips loading).
+        force: accept implausible data (:mod:`contrack.datasets.plausibility`: frame rate outside
+            (1, 1000] Hz, hands / objects metres away, a mesh in millimetres).
 
     Raises:
-        UserError: unknown sequence, missing MANO / mesh file, wrong shapes, bad frame range, NaN poses.
+        UserError: unknown sequence, missing MANO / mesh file, wrong shapes, bad frame range, NaN poses,
+            a frame rate that is not a positive number, implausible data (unless ``force``).
     """
     seq_path, data_root = resolve_sequence(sequence, root)
     data = load_grab_npz(seq_path)
@@ -159,13 +184,13 @@ def read_grab(
     obj_params = _params(data["object"], path, "object")
     if "transl" not in obj_params:
         raise field_error(path, "object.params.transl", "missing", "(T, 3) array")
-    T_file = int(np.asarray(obj_params["transl"]).shape[0]) if np.ndim(obj_params["transl"]) == 2 else -1
-    T_total = int(data.get("n_frames", T_file))
+    T_file = int(np.shape(obj_params["transl"])[0]) if _ndim(obj_params["transl"]) == 2 else -1
+    T_total = _count(data["n_frames"], path, "n_frames") if "n_frames" in data else T_file
     if T_total <= 0:
         raise field_error(path, "n_frames", f"{T_total}", "a positive frame count")
     start, end = select_frames(T_total, frames, path)
     sl = slice(start, end)
-    fps = float(data.get("framerate", GRAB_FPS))
+    fps = check_fps(data.get("framerate", GRAB_FPS), path, "framerate", force=force)
 
     # Object pose: world = R^T v + t.
     o_go = _param(obj_params, "global_orient", 3, T_total, path, "object")
@@ -205,9 +230,9 @@ def read_grab(
             continue
         block = data[key]
         p = _params(block, path, key)
-        n_comps = int(np.shape(p.get("hand_pose", np.zeros((0, 0))))[1]) if np.ndim(p.get("hand_pose")) == 2 else 0
-        if "n_comps" in data and n_comps != int(data["n_comps"]):
-            raise field_error(path, f"{key}.params.hand_pose", f"{n_comps} components", f"(T, n_comps={int(data['n_comps'])})")
+        n_comps = int(np.shape(p["hand_pose"])[1]) if _ndim(p.get("hand_pose")) == 2 else 0
+        if "n_comps" in data and n_comps != (file_comps := _count(data["n_comps"], path, "n_comps")):
+            raise field_error(path, f"{key}.params.hand_pose", f"{n_comps} components", f"(T, n_comps={file_comps})")
         if not 0 < n_comps <= 45:
             raise field_error(path, f"{key}.params.hand_pose", f"shape {np.shape(p.get('hand_pose'))}", "(T, n_comps) with 1 <= n_comps <= 45")
         go = _param(p, "global_orient", 3, T_total, path, key)[sl]
@@ -253,9 +278,9 @@ def read_grab(
         "object_rotation": "world = R^T v + t (GRAB row-vector convention), converted",
     }
     contact = data.get("contact")
-    if isinstance(contact, dict) and np.ndim(contact.get("object")) == 2 and np.shape(contact["object"])[0] == T_total:
+    if isinstance(contact, dict) and _ndim(contact.get("object")) == 2 and np.shape(contact["object"])[0] == T_total:
         meta["contact_object_labels"] = np.asarray(contact["object"])[sl]
-    return HumanMotion(
+    motion = HumanMotion(
         fps=fps,
         source="grab",
         sequence_id=f"{seq_path.parent.name}/{seq_path.stem}",
@@ -265,6 +290,8 @@ def read_grab(
         world_offset=offset,
         meta=meta,
     )
+    check_motion(motion, path, force=force)
+    return motion
 
 
 __all__ = ["GRAB_FPS", "load_grab_npz", "read_grab", "resolve_sequence"]

@@ -38,16 +38,20 @@ from contrack.core.atomic import atomic_path
 from contrack.core.errors import field_error
 from contrack.core.safe_pickle import load_npz
 from contrack.datasets.human_motion import HandMotion, HumanMotion, ObjectMotion, check_array, check_finite, continuous_quats, select_frames
+from contrack.datasets.plausibility import check_fps, check_motion
 from contrack.human.mano import MANO_FROM_OPENPOSE, OPENPOSE_FROM_MANO
 
 FORMAT_VERSION = 1
 
 
-def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = None) -> HumanMotion:
+def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = None, force: bool = False) -> HumanMotion:
     """Read a keypoint ``.npz`` (see the module doc).
 
+    ``force`` accepts implausible data (:mod:`contrack.datasets.plausibility`).
+
     Raises:
-        UserError: missing file / key, wrong shapes, bad frame range, NaN values, zero quaternions.
+        UserError: missing file / key, wrong shapes, bad frame range, NaN values, zero quaternions, a frame
+            rate that is not a positive number, implausible data (unless ``force``).
     """
     path = Path(path)
     if not path.is_file():
@@ -55,9 +59,7 @@ def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = 
     data = load_npz(path, allow_objects=False, expected="a keypoint .npz (numpy savez, no pickles)")
     if "fps" not in data:
         raise field_error(path, "fps", "missing", "() frame rate in Hz")
-    fps = float(check_array(data["fps"], (), path, "fps"))
-    if not np.isfinite(fps) or fps <= 0:
-        raise field_error(path, "fps", f"{fps}", "a positive frame rate")
+    fps = check_fps(data["fps"], path, "fps", force=force)
     present = [s for s in ("right", "left") if f"keypoints_{s}" in data]
     order_hint = [str(s) for s in np.atleast_1d(data.get("sides", np.array(present)))]
     sides = [s for s in order_hint if s in present] + [s for s in present if s not in order_hint]
@@ -114,7 +116,7 @@ def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = 
             a = check_array(v, (T_total,), path, k)[sl]
             check_finite(a, path, k, start)
             arts[(int(m.group(1)), int(m.group(2)))] = a
-    return HumanMotion(
+    motion = HumanMotion(
         fps=fps,
         source=str(data.get("source", "keypoints")),
         sequence_id=str(data.get("sequence_id", path.stem)),
@@ -124,6 +126,8 @@ def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = 
         articulations=arts,
         meta={"file": str(path), "keypoint_order_in_file": order},
     )
+    check_motion(motion, path, force=force)
+    return motion
 
 
 def write_keypoints(path: str | Path, motion: HumanMotion, *, keypoint_order: str = "mano") -> Path:

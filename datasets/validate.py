@@ -4,7 +4,8 @@ Each problem becomes a :class:`contrack.core.errors.Violation` printed as
 ``path: field: problem (expected ...)``. Checked: the file is HDF5 and readable (not truncated),
 required keys exist, shapes and dtypes, frame counts agree between groups, finite values where they
 are required, unit quaternions, contact points NaN exactly where ``is_contact == 0``, face indices in
-range, ``qpos`` within the joint limits of the hand's side, and our extension groups when present.
+range, ``qpos`` within the joint limits of the hand's side, ``urdf_name`` one we have a model for (of the
+hand's side), and our extension groups when present.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import h5py
 import numpy as np
 
 from contrack.core.errors import ValidationError, Violation
-from contrack.robot.spec import N_JOINTS, joint_limits, side_of, urdf_joint_names
+from contrack.robot.spec import CLIP_URDF_NAMES, N_JOINTS, joint_limits, side_of, urdf_joint_names
 
 QUAT_NORM_TOL = 1e-3
 """Largest accepted | |q| - 1 | for stored quaternions (the release files hold float32 unit quaternions)."""
@@ -177,6 +178,18 @@ def _check_meta(c: _Checker, f: h5py.File) -> None:
             c.add("meta.frame_range", f"value {fr.tolist()}", "[start, end) with end > start")
 
 
+def _check_urdf_names(c: _Checker, names: np.ndarray, is_rhand: np.ndarray | None) -> None:
+    """Each hand's ``urdf_name`` is a robot we have a model for, of the hand's side."""
+    known = " or ".join(sorted(CLIP_URDF_NAMES))
+    for h, raw in enumerate(names.tolist()):
+        name = raw.decode("utf-8", "replace") if isinstance(raw, bytes) else str(raw)
+        side = CLIP_URDF_NAMES.get(name)
+        if side is None:
+            c.add(f"urdf_name[{h}]", f"'{name[:80]}': no model for this robot", f"{known} (xArm7 + XHAND1)")
+        elif is_rhand is not None and h < len(is_rhand) and side != side_of(is_rhand[h]):
+            c.add(f"urdf_name[{h}]", f"'{name}' is a {side} arm but is_rhand[{h}] = {int(is_rhand[h])}", f"the {side_of(is_rhand[h])} arm's URDF")
+
+
 def _check_body(c: _Checker, f: h5py.File) -> None:
     for key in _REQUIRED_TOP:
         if key not in f:
@@ -214,6 +227,8 @@ def _check_body(c: _Checker, f: h5py.File) -> None:
                     is_rhand = a
             elif key == "fps" and (not np.isfinite(a).all() or (a <= 0).any()):
                 c.add(key, f"values {a.tolist()}", "positive frame rates")
+            elif key == "urdf_name":
+                _check_urdf_names(c, a, is_rhand)
 
     if qpos is not None and c.finite("qpos", qpos) and is_rhand is not None:
         for h, flag in enumerate(is_rhand):

@@ -114,6 +114,15 @@ def side_of(is_rhand: int | bool) -> Side:
     return "right" if int(is_rhand) else "left"
 
 
+def clip_urdf_name(side: Side) -> str:
+    """The ``urdf_name`` a clip stores for one arm + hand of this embodiment (as the release clips do)."""
+    return f"xarm7_xhand_{side}_hand.urdf"
+
+
+CLIP_URDF_NAMES: dict[str, Side] = {clip_urdf_name(s): s for s in SIDES}
+"""Every ``urdf_name`` we have a model for, and its side: the release's ``xarm7_xhand_{right,left}_hand.urdf``."""
+
+
 # ---- frames ---------------------------------------------------------------------------------------
 
 PALM_LINK = "{side}_hand_link"
