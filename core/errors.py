@@ -40,3 +40,9 @@ class ValidationError(UserError):
 def field_error(path: str | Path, field: str, problem: str, expected: str = "") -> UserError:
     """Build a :class:`UserError` whose message has the ``path: field: problem (expected ...)`` form."""
     return UserError(str(Violation(str(path), field, problem, expected)))
+
+
+def exception_line(exc: BaseException, limit: int = 300) -> str:
+    """``ExcType: message`` of a library exception on one line (whitespace collapsed, at most ``limit`` chars)."""
+    text = " ".join(f"{exc.__class__.__name__}: {exc}".split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."

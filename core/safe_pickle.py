@@ -41,6 +41,7 @@ import math
 import os
 import pickle
 import pickletools
+import tokenize
 import zipfile
 import zlib
 from pathlib import Path
@@ -48,7 +49,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from contrack.core.errors import UserError, field_error
+from contrack.core.errors import UserError, exception_line, field_error
 
 # ---------------------------------------------------------------------------------------------------------
 # Stand-ins for chumpy and scipy.sparse objects
@@ -103,7 +104,7 @@ class SparseStandIn:
             cls = sp.csr_matrix if self.format == "csr" else sp.csc_matrix
             return cls((d["data"], d["indices"], d["indptr"]), shape=shape).toarray()
         except (KeyError, TypeError, ValueError, IndexError) as exc:
-            raise ValueError(f"a {self.format} sparse matrix without readable data ({exc.__class__.__name__}: {exc})") from None
+            raise ValueError(f"a {self.format} sparse matrix without readable data ({exception_line(exc)})") from None
 
 
 _SPARSE_CLASSES = {fmt: type(f"Sparse_{fmt}", (SparseStandIn,), {"format": fmt}) for fmt in ("csc", "csr", "coo")}
@@ -252,7 +253,7 @@ def refusal(path: str | Path, what: str) -> UserError:
     return UserError(f"{path}: pickle refers to {what}, which a data file must not contain")
 
 
-def check_pickle(data: bytes, path: str | Path, expected: str = "a data pickle") -> None:
+def check_pickle(data: bytes, path: str | Path, expected: str = "a data pickle", field: str = "file") -> None:
     """Refuse ``data`` (UserError) when it names anything outside the allowlist or is not a pickle."""
     try:
         refs = pickle_globals(data)
@@ -260,21 +261,26 @@ def check_pickle(data: bytes, path: str | Path, expected: str = "a data pickle")
         raise refusal(path, exc.what) from None
     except (ValueError, EOFError, UnicodeDecodeError) as exc:
         what = describe_content(data[:64])
-        raise field_error(path, "file", f"{what}, not a readable pickle ({exc})", expected) from None
+        problem = "truncated or corrupted pickle" if what == "a pickle" else f"{what}, not a pickle"
+        raise field_error(path, field, f"{problem} ({exception_line(exc)})", expected) from None
     for module, name in refs:
         if resolve_global(module, name) is None:
             raise refusal(path, f"{module}.{name}")
 
 
-def loads(data: bytes, path: str | Path, expected: str = "a data pickle") -> Any:
-    """Unpickle ``data`` after :func:`check_pickle`, through the restricted unpickler (latin-1 for Python 2)."""
-    check_pickle(data, path, expected)
+def loads(data: bytes, path: str | Path, expected: str = "a data pickle", field: str = "file") -> Any:
+    """Unpickle ``data`` after :func:`check_pickle`, through the restricted unpickler (latin-1 for Python 2).
+
+    ``path`` names the file in messages (a refusal reads ``PATH: pickle refers to ...``), ``field`` the
+    part of it (an ``.npz`` member) in other errors.
+    """
+    check_pickle(data, path, expected, field)
     try:
         return _RestrictedUnpickler(io.BytesIO(data), encoding="latin1").load()
     except _Refused as exc:
         raise refusal(path, exc.what) from None
     except Exception as exc:  # noqa: BLE001 - only allowlisted constructors ran; any failure is bad data
-        raise field_error(path, "file", f"cannot unpickle ({exc.__class__.__name__}: {exc})", expected) from None
+        raise field_error(path, field, f"cannot unpickle ({exception_line(exc)})", expected) from None
 
 
 def load_pickle(path: str | Path, expected: str = "a data pickle") -> Any:
@@ -320,16 +326,19 @@ def describe_content(head: bytes) -> str:
 def _read_npy(fh: IO[bytes], size: int, path: Path, field: str, allow_objects: bool, expected: str) -> np.ndarray:
     """One ``.npy`` stream of ``size`` bytes: header, then raw data or a pickle (restricted)."""
     fmt = np.lib.format
-    version = fmt.read_magic(fh)
-    if version not in ((1, 0), (2, 0), (3, 0)):
-        raise field_error(path, field, f".npy format version {version[0]}.{version[1]}", f"{expected} (.npy format 1.0 to 3.0)")
-    read_header = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
-    shape, fortran, dtype = read_header(fh)
+    try:
+        version = fmt.read_magic(fh)
+        if version not in ((1, 0), (2, 0), (3, 0)):
+            raise ValueError(f".npy format version {version[0]}.{version[1]} (numpy writes 1.0 to 3.0)")
+        read_header = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+        shape, fortran, dtype = read_header(fh)
+    except (ValueError, SyntaxError, tokenize.TokenError) as exc:  # numpy parses the header as Python literals
+        raise field_error(path, field, f"not a readable .npy header ({exception_line(exc)})", expected) from None
     rest = fh.read()
     if dtype.hasobject:
         if not allow_objects:
             raise field_error(path, field, "holds pickled Python objects (an object array)", expected)
-        arr = loads(rest, path, expected)
+        arr = loads(rest, path, expected, field)
         if not isinstance(arr, np.ndarray):
             raise field_error(path, field, f"pickle holds a {type(arr).__name__}", f"{expected} (a pickled array)")
         return arr
@@ -359,7 +368,7 @@ def load_npy(path: str | Path, *, allow_objects: bool = True, expected: str = "a
     except UserError:
         raise
     except _READ_ERRORS as exc:
-        raise field_error(path, "file", f"cannot read ({exc.__class__.__name__}: {exc})", expected) from None
+        raise field_error(path, "file", f"cannot read ({exception_line(exc)})", expected) from None
 
 
 def load_npz(path: str | Path, *, allow_objects: bool = True, expected: str = "a numpy .npz file") -> dict[str, np.ndarray]:
@@ -382,7 +391,7 @@ def load_npz(path: str | Path, *, allow_objects: bool = True, expected: str = "a
     except UserError:
         raise
     except _READ_ERRORS as exc:
-        raise field_error(path, "file", f"cannot read ({exc.__class__.__name__}: {exc})", expected) from None
+        raise field_error(path, "file", f"cannot read ({exception_line(exc)})", expected) from None
 
 
 def unwrap(value: Any) -> Any:

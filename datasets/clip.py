@@ -37,6 +37,7 @@ import numpy as np
 
 from contrack import __version__
 from contrack.core.atomic import atomic_path
+from contrack.core.errors import exception_line, field_error
 from contrack.robot.spec import Side, clip_urdf_name, side_of
 
 SCHEMA_VERSION = "contrack-clip/1"
@@ -360,36 +361,43 @@ def read_clip(path: str | Path, validate: bool = True) -> Clip:
     path = Path(path)
     if validate:
         raise_if_invalid(path)
-    with h5py.File(path, "r") as f:
-        objects = []
-        for key in _numeric_keys(f["object_tracks"]):
-            g = f["object_tracks"][key]
-            objects.append(
-                ObjectTrack(
-                    g["translations"][()],
-                    g["orientations_xyzw"][()],
-                    g["vertices"][()],
-                    g["faces"][()],
-                    _decode(g["log_path"][()]) if "log_path" in g else "",
-                )
+    try:
+        with h5py.File(path, "r") as f:
+            return _read_open(f, path)
+    except (OSError, KeyError, RuntimeError, ValueError, TypeError, IndexError) as exc:  # corrupted, not validated
+        raise field_error(path, "<file>", f"cannot be read ({exception_line(exc)})", "a complete clip file (truncated?)") from None
+
+
+def _read_open(f: h5py.File, path: Path) -> Clip:
+    objects = []
+    for key in _numeric_keys(f["object_tracks"]):
+        g = f["object_tracks"][key]
+        objects.append(
+            ObjectTrack(
+                g["translations"][()],
+                g["orientations_xyzw"][()],
+                g["vertices"][()],
+                g["faces"][()],
+                _decode(g["log_path"][()]) if "log_path" in g else "",
             )
-        articulations = {}
-        for key in f.keys():
-            if key.startswith("articulation_"):
-                _, i, j = key.split("_")
-                articulations[(int(i), int(j))] = f[key][()]
-        return Clip(
-            qpos=f["qpos"][()],
-            base_translation=f["base_translation"][()],
-            is_rhand=f["is_rhand"][()],
-            fps=f["fps"][()],
-            objects=objects,
-            urdf_name=[_decode(n) for n in f["urdf_name"][()]] if "urdf_name" in f else [],
-            contacts=_read_contact_set(f["contacts"], "segment_names") if "contacts" in f else None,
-            link_contacts=_read_contact_set(f["link_contacts"], "link_names") if "link_contacts" in f else None,
-            articulations=articulations,
-            human=_read_free_group(f["human"]) if "human" in f else {},
-            robot=_read_free_group(f["robot"]) if "robot" in f else {},
-            meta=_read_meta(f["meta"]) if "meta" in f else None,
-            source_path=path,
         )
+    articulations = {}
+    for key in f.keys():
+        if key.startswith("articulation_"):
+            _, i, j = key.split("_")
+            articulations[(int(i), int(j))] = f[key][()]
+    return Clip(
+        qpos=f["qpos"][()],
+        base_translation=f["base_translation"][()],
+        is_rhand=f["is_rhand"][()],
+        fps=f["fps"][()],
+        objects=objects,
+        urdf_name=[_decode(n) for n in f["urdf_name"][()]] if "urdf_name" in f else [],
+        contacts=_read_contact_set(f["contacts"], "segment_names") if "contacts" in f else None,
+        link_contacts=_read_contact_set(f["link_contacts"], "link_names") if "link_contacts" in f else None,
+        articulations=articulations,
+        human=_read_free_group(f["human"]) if "human" in f else {},
+        robot=_read_free_group(f["robot"]) if "robot" in f else {},
+        meta=_read_meta(f["meta"]) if "meta" in f else None,
+        source_path=path,
+    )

@@ -43,6 +43,8 @@ from contrack.datasets.human_motion import (
     ObjectMotion,
     check_array,
     check_finite,
+    check_number,
+    check_text,
     continuous_quats,
     hand_from_mano,
     select_frames,
@@ -126,14 +128,7 @@ def _ndim(value: Any) -> int:
 
 def _count(value: Any, path: Path, field: str) -> int:
     """An integer count stored in the file (a Python or numpy integer, or an integral float)."""
-    try:
-        arr = np.asarray(value)
-    except (TypeError, ValueError):
-        arr = np.asarray(None)
-    if arr.size != 1 or arr.dtype.kind not in "iuf" or not np.isfinite(arr).all() or float(arr.reshape(())) % 1:
-        shown = repr(value)[:40] if isinstance(value, (str, bytes, int, float)) else f"a {type(value).__name__}"
-        raise field_error(path, field, f"{shown}, not a whole number", "an integer count")
-    return int(arr.reshape(()))
+    return int(check_number(value, path, field, "an integer count", integer=True))
 
 
 def _relative_file(rel: Any, data_root: Path, seq_path: Path, path: Path, field: str) -> Path:
@@ -188,6 +183,8 @@ def read_grab(
     T_total = _count(data["n_frames"], path, "n_frames") if "n_frames" in data else T_file
     if T_total <= 0:
         raise field_error(path, "n_frames", f"{T_total}", "a positive frame count")
+    if T_file > 0 and T_total != T_file:
+        raise field_error(path, "n_frames", f"{T_total}", f"the {T_file} frames of object.params.transl")
     start, end = select_frames(T_total, frames, path)
     sl = slice(start, end)
     fps = check_fps(data.get("framerate", GRAB_FPS), path, "framerate", force=force)
@@ -197,7 +194,7 @@ def read_grab(
     o_tr = _param(obj_params, "transl", 3, T_total, path, "object")
     check_finite(o_go[sl], path, "object.params.global_orient", start)
     check_finite(o_tr[sl], path, "object.params.transl", start)
-    obj_name = str(data.get("obj_name", "object"))
+    obj_name = check_text(data.get("obj_name", "object"), path, "obj_name")
     obj_v, obj_f = load_mesh(
         _relative_file(data["object"].get("object_mesh"), data_root, seq_path, path, "object.object_mesh"),
         field="object.object_mesh",
@@ -270,9 +267,9 @@ def read_grab(
     obj = ObjectMotion(obj_name, obj_v, obj_f, o_tr[sl] + offset, obj_q)
     meta: dict[str, Any] = {
         "file": str(seq_path),
-        "subject": str(data.get("sbj_id", "")),
+        "subject": check_text(data.get("sbj_id", ""), path, "sbj_id"),
         "object": obj_name,
-        "intent": str(data.get("motion_intent", "")),
+        "intent": check_text(data.get("motion_intent", ""), path, "motion_intent"),
         "ground": ground,
         "hand_pose": f"PCA {n_comps} components, flat_hand_mean=True, subject vtemp",
         "object_rotation": "world = R^T v + t (GRAB row-vector convention), converted",

@@ -216,12 +216,59 @@ def check_array(
     return a
 
 
+def check_number(value: Any, path: str | Path, name: str, expected: str, *, integer: bool = False) -> float:
+    """One number stored in a file (a Python / numpy scalar or a one-element array), or a UserError."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        arr = np.asarray(None)
+    ok = arr.size == 1 and arr.dtype.kind in "iuf"
+    if ok and integer:
+        ok = bool(np.isfinite(arr).all()) and float(arr.reshape(())) % 1 == 0
+    if not ok:
+        item = arr.reshape(()).item() if arr.size == 1 and arr.dtype.kind != "O" else value
+        if isinstance(item, (str, bytes, int, float, bool)):
+            shown = repr(item)[:40]
+        elif isinstance(item, np.ndarray):
+            shown = f"an array of shape {item.shape}"
+        else:
+            shown = f"a {type(item).__name__}"
+        raise field_error(path, name, f"{shown}, not {'a whole number' if integer else 'a number'}", expected)
+    return float(arr.reshape(()))
+
+
+def check_text(value: Any, path: str | Path, name: str, limit: int = 200) -> str:
+    """A short printable name stored in a file (str, bytes or a 0-d array of them), or a UserError."""
+    item = value.item() if isinstance(value, np.ndarray) and value.size == 1 else value
+    try:
+        text = item.decode("utf-8") if isinstance(item, bytes) else item
+        ok = isinstance(text, str) and len(text) <= limit and text.isprintable() and bool(text.encode("utf-8"))
+    except (UnicodeDecodeError, UnicodeEncodeError):
+        ok = False
+    if not ok:
+        shown = repr(item)[:40] if isinstance(item, (str, bytes)) else f"a {type(item).__name__}"
+        raise field_error(path, name, f"{shown}, not a printable name", f"a UTF-8 name of at most {limit} characters")
+    return text
+
+
+MAX_ABS_VALUE = 1e6
+"""Largest magnitude :func:`check_finite` accepts: no position (m, or mm for ARCTIC objects), angle (rad) or
+coefficient of the supported datasets comes near it; a larger number is a corrupted one."""
+
+
 def check_finite(arr: np.ndarray, path: str | Path, name: str, first_frame: int = 0) -> None:
-    """UserError naming the first frame with a NaN / inf in ``arr`` (frames on axis 0)."""
-    bad = ~np.isfinite(arr.reshape(len(arr), -1)).all(axis=1) if arr.ndim > 1 else ~np.isfinite(arr)
+    """UserError naming the first frame with a NaN / inf, or a magnitude above :data:`MAX_ABS_VALUE`, in ``arr``
+    (frames on axis 0)."""
+    flat = arr.reshape(len(arr), -1) if arr.ndim > 1 else arr.reshape(-1, 1)
+    bad = ~np.isfinite(flat).all(axis=1)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
         raise field_error(path, name, f"non-finite value at frame {first_frame + k} ({int(bad.sum())} frames)", "finite values")
+    huge = (np.abs(flat) > MAX_ABS_VALUE).any(axis=1)
+    if huge.any():
+        k = int(np.flatnonzero(huge)[0])
+        raise field_error(path, name, f"value {np.abs(flat[k]).max():.3g} at frame {first_frame + k} ({int(huge.sum())} frames)",
+                          f"magnitudes below {MAX_ABS_VALUE:g} (a corrupted number?)")
 
 
 def hand_from_mano(
@@ -258,11 +305,14 @@ def hand_from_mano(
 
 
 __all__ = [
+    "MAX_ABS_VALUE",
     "HandMotion",
     "HumanMotion",
     "ObjectMotion",
     "check_array",
     "check_finite",
+    "check_number",
+    "check_text",
     "continuous_quats",
     "hand_from_mano",
     "select_frames",

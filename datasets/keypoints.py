@@ -37,7 +37,7 @@ from scipy.spatial.transform import Rotation
 from contrack.core.atomic import atomic_path
 from contrack.core.errors import field_error
 from contrack.core.safe_pickle import load_npz
-from contrack.datasets.human_motion import HandMotion, HumanMotion, ObjectMotion, check_array, check_finite, continuous_quats, select_frames
+from contrack.datasets.human_motion import HandMotion, HumanMotion, ObjectMotion, check_array, check_finite, check_text, continuous_quats, select_frames
 from contrack.datasets.plausibility import check_fps, check_motion
 from contrack.human.mano import MANO_FROM_OPENPOSE, OPENPOSE_FROM_MANO
 
@@ -61,11 +61,11 @@ def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = 
         raise field_error(path, "fps", "missing", "() frame rate in Hz")
     fps = check_fps(data["fps"], path, "fps", force=force)
     present = [s for s in ("right", "left") if f"keypoints_{s}" in data]
-    order_hint = [str(s) for s in np.atleast_1d(data.get("sides", np.array(present)))]
+    order_hint = [check_text(s, path, "sides") for s in np.atleast_1d(data.get("sides", np.array(present)))]
     sides = [s for s in order_hint if s in present] + [s for s in present if s not in order_hint]
     if not sides:
         raise field_error(path, "keypoints_right", "missing (and keypoints_left)", "(T, 21, 3) for at least one hand")
-    order = str(data.get("keypoint_order", "mano"))
+    order = check_text(data.get("keypoint_order", "mano"), path, "keypoint_order")
     if order not in ("mano", "openpose"):
         raise field_error(path, "keypoint_order", f"'{order}'", "'mano' or 'openpose'")
     T_total = int(np.shape(data[f"keypoints_{sides[0]}"])[0]) if np.ndim(data[f"keypoints_{sides[0]}"]) == 3 else -1
@@ -94,7 +94,7 @@ def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = 
         hands.append(HandMotion(side=side, keypoints=kp, wrist_position=pos, wrist_rotation=R))  # type: ignore[arg-type]
 
     objects = []
-    names = [str(n) for n in np.atleast_1d(data.get("object_names", np.array([], dtype=str)))]
+    names = [check_text(n, path, "object_names") for n in np.atleast_1d(data.get("object_names", np.array([], dtype=str)))]
     for i, name in enumerate(names):
         arrs = {}
         for field, shape in (("vertices", (None, 3)), ("faces", (None, 3)), ("translations", (T_total, 3)), ("orientations_xyzw", (T_total, 4))):
@@ -118,8 +118,8 @@ def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = 
             arts[(int(m.group(1)), int(m.group(2)))] = a
     motion = HumanMotion(
         fps=fps,
-        source=str(data.get("source", "keypoints")),
-        sequence_id=str(data.get("sequence_id", path.stem)),
+        source=check_text(data.get("source", "keypoints"), path, "source"),
+        sequence_id=check_text(data.get("sequence_id", path.stem), path, "sequence_id"),
         frame_range=(start, end),
         hands=hands,
         objects=objects,

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from contrack.core.errors import UserError, field_error
+from contrack.datasets.human_motion import check_number
 
 FPS_RANGE = (1.0, 1000.0)
 """Accepted frame rates (Hz): ``low < fps <= high``."""
@@ -55,14 +56,7 @@ def check_fps(value: Any, path: str | Path, field: str = "fps", *, force: bool =
     Raises:
         UserError: not a single number, not finite, or <= 0 (always); outside the range (unless ``force``).
     """
-    try:
-        arr = np.asarray(value)
-    except (TypeError, ValueError):
-        arr = np.asarray(None)
-    if arr.size != 1 or arr.dtype.kind not in "iuf":
-        shown = repr(value) if isinstance(value, (str, bytes, int, float)) else f"a {type(value).__name__}"
-        raise field_error(path, field, f"{shown[:40]}, not a number", "a frame rate in Hz")
-    fps = float(arr.reshape(()))
+    fps = check_number(value, path, field, "a frame rate in Hz")
     if not np.isfinite(fps) or fps <= 0:
         raise field_error(path, field, f"{fps:g} Hz", "a positive frame rate in Hz")
     low, high = FPS_RANGE

@@ -17,7 +17,8 @@ from typing import Any
 import h5py
 import numpy as np
 
-from contrack.core.errors import ValidationError, Violation
+from contrack.core.errors import ValidationError, Violation, exception_line
+from contrack.human.segments import SEGMENT_NAMES
 from contrack.robot.spec import CLIP_URDF_NAMES, N_JOINTS, joint_limits, side_of, urdf_joint_names
 
 QUAT_NORM_TOL = 1e-3
@@ -25,6 +26,10 @@ QUAT_NORM_TOL = 1e-3
 
 JOINT_LIMIT_TOL = 1e-4
 """Tolerance (rad) on joint limits: float32 storage of values at the limit."""
+
+MAX_POSITION_M = 100.0
+"""Largest coordinate (m) of an arm base, object position or mesh vertex: the release clips stay within 1 m;
+anything beyond this is corrupted or in the wrong unit, and cannot be simulated."""
 
 _REQUIRED_TOP = ("qpos", "base_translation", "is_rhand", "fps", "object_tracks")
 _REQUIRED_OBJECT = ("translations", "orientations_xyzw", "vertices", "faces")
@@ -53,7 +58,7 @@ class _Checker:
         try:
             return obj[()]
         except (OSError, RuntimeError, ValueError) as exc:
-            self.add(name, f"cannot be read ({exc.__class__.__name__}: {exc})", "readable data (file truncated?)")
+            self.add(name, f"cannot be read ({exception_line(exc)})", "readable data (file truncated?)")
             return None
 
     def shape(self, name: str, a: np.ndarray, expected: tuple[Any, ...], text: str) -> bool:
@@ -69,11 +74,18 @@ class _Checker:
             return False
         return True
 
-    def finite(self, name: str, a: np.ndarray) -> bool:
+    def finite(self, name: str, a: np.ndarray, limit: float | None = None) -> bool:
+        """Every value finite (and, with ``limit``, of magnitude at most ``limit`` m)."""
         bad = ~np.isfinite(a)
         if bad.any():
             first = np.argwhere(bad)[0]
             self.add(name, f"{int(bad.sum())} non-finite values (NaN/Inf), first at index {tuple(int(i) for i in first)}", "finite values")
+            return False
+        far = np.abs(a) > limit if limit is not None else bad
+        if far.any():
+            first = np.argwhere(far)[0]
+            self.add(name, f"{int(far.sum())} values beyond {limit:g} m, first at index {tuple(int(i) for i in first)} "
+                     f"({float(a[tuple(first)]):.3g})", f"positions within {limit:g} m (metres)")
             return False
         return True
 
@@ -90,6 +102,45 @@ def _check_quaternions(c: _Checker, name: str, q: np.ndarray) -> None:
         )
 
 
+def _text(c: _Checker, name: str, value: Any) -> str | None:
+    """``value`` (bytes / str / 0-d array) as text; a violation and None when it is not UTF-8 text."""
+    if isinstance(value, np.ndarray) and value.shape == ():
+        value = value.item()
+    if isinstance(value, bytes):
+        try:
+            return value.decode("utf-8")
+        except UnicodeDecodeError:
+            c.add(name, f"{value[:40]!r} is not UTF-8 text", "a UTF-8 string")
+            return None
+    if isinstance(value, str):
+        return value
+    c.add(name, f"a {type(value).__name__}", "a string")
+    return None
+
+
+def _check_names(c: _Checker, name: str, names: np.ndarray, known: tuple[str, ...] | None) -> None:
+    """Contact slot names: text, no repeats, and (``known``) the same set as ``known`` in any order."""
+    if names.dtype.kind not in "SUO":
+        c.add(name, f"dtype {names.dtype}", "strings")
+        return
+    texts = [_text(c, f"{name}[{i}]", n) for i, n in enumerate(names.tolist())]
+    if any(t is None for t in texts):
+        return
+    repeated = sorted({t for t in texts if texts.count(t) > 1})
+    if repeated:
+        c.add(name, f"repeated {repeated}", "each name once")
+    if known is not None and set(texts) != set(known):
+        odd = sorted(set(texts) - set(known))
+        c.add(name, f"unknown {odd}" if odd else f"missing {sorted(set(known) - set(texts))}", "the 15 finger segment names")
+
+
+def _check_log_path(c: _Checker, g: h5py.Group) -> None:
+    if "log_path" in g:
+        value = c.read(g, "log_path")
+        if value is not None:
+            _text(c, g["log_path"].name.lstrip("/"), value)
+
+
 def _check_contacts(c: _Checker, f: h5py.File, group: str, names_key: str, T: int | None, H: int | None, O: int | None, slots: int) -> None:
     g = f[group]
     names = c.read(g, names_key)
@@ -101,15 +152,17 @@ def _check_contacts(c: _Checker, f: h5py.File, group: str, names_key: str, T: in
             n_slots = len(names)
             if n_slots != slots:
                 c.add(f"{group}/{names_key}", f"{n_slots} names", f"{slots} names")
+            _check_names(c, f"{group}/{names_key}", names, SEGMENT_NAMES if names_key == "segment_names" else None)
     if "contact_threshold" in g:
         thr = c.read(g, "contact_threshold")
-        if thr is not None and (np.ndim(thr) != 0 or not np.isfinite(thr) or float(thr) <= 0):
-            c.add(f"{group}/contact_threshold", f"value {thr!r}", "a positive scalar (m)")
+        if thr is not None and (np.ndim(thr) != 0 or thr.dtype.kind not in "fiu" or not np.isfinite(thr) or float(thr) <= 0):
+            c.add(f"{group}/contact_threshold", f"value {thr!r}"[:80], "a positive scalar (m)")
     keys = sorted((k for k in g.keys() if k.isdigit()), key=int)
     if O is not None and len(keys) != O:
         c.add(group, f"{len(keys)} object entries", f"one per object track ({O})")
     for k in keys:
         base = f"{group}/{k}"
+        _check_log_path(c, g[k])
         flags = c.read(g[k], "is_contact")
         points = c.read(g[k], "points")
         if flags is None or points is None:
@@ -146,7 +199,7 @@ def _check_free_group(c: _Checker, f: h5py.File, group: str, T: int | None) -> N
         try:
             data = obj[()]
         except (OSError, RuntimeError, ValueError) as exc:
-            c.add(full, f"cannot be read ({exc})", "readable data")
+            c.add(full, f"cannot be read ({exception_line(exc)})", "readable data")
             return
         if isinstance(data, np.ndarray) and data.dtype.kind == "f" and name.endswith(("keypoints", "wrist_pos", "wrist_quat_xyzw")):
             c.finite(full, data)
@@ -164,6 +217,9 @@ def _check_meta(c: _Checker, f: h5py.File) -> None:
     a = f["meta"].attrs
     if "schema_version" not in a:
         c.add("meta", "no schema_version attribute", "e.g. 'contrack-clip/1'")
+    for key in ("schema_version", "source_dataset", "sequence_id", "embodiment"):
+        if key in a:
+            _text(c, f"meta.{key}", a[key])
     if "stages" in a:
         raw = a["stages"]
         try:
@@ -171,7 +227,7 @@ def _check_meta(c: _Checker, f: h5py.File) -> None:
             if not isinstance(stages, list) or not all(isinstance(s, dict) and "name" in s for s in stages):
                 raise ValueError("not a list of {name, params, version, time}")
         except ValueError as exc:
-            c.add("meta.stages", f"invalid ({exc})", "a JSON list of stage records")
+            c.add("meta.stages", f"invalid ({exception_line(exc)})", "a JSON list of stage records")
     if "frame_range" in a:
         fr = np.asarray(a["frame_range"])
         if fr.shape != (2,) or fr[1] <= fr[0]:
@@ -219,7 +275,7 @@ def _check_body(c: _Checker, f: h5py.File) -> None:
             continue
         if c.shape(key, a, (H, *trailing), f"({'H' if H is None else H}{''.join(f', {t}' for t in trailing)})") and c.kind(key, a, kinds, text):
             if key == "base_translation":
-                c.finite(key, a)
+                c.finite(key, a, MAX_POSITION_M)
             elif key == "is_rhand":
                 if not np.isin(a, [0, 1]).all():
                     c.add(key, f"values {a.tolist()}", "0 (left) or 1 (right)")
@@ -257,12 +313,13 @@ def _check_body(c: _Checker, f: h5py.File) -> None:
         for k in keys:
             g = tracks[k]
             base = f"object_tracks/{k}"
+            _check_log_path(c, g)
             for key in _REQUIRED_OBJECT:
                 if key not in g:
                     c.add(f"{base}/{key}", "missing", "required key")
             t = c.read(g, "translations") if "translations" in g else None
             if t is not None and c.shape(f"{base}/translations", t, (T, 3), f"(T={T}, 3)") and c.kind(f"{base}/translations", t, "f", "float"):
-                c.finite(f"{base}/translations", t)
+                c.finite(f"{base}/translations", t, MAX_POSITION_M)
             q = c.read(g, "orientations_xyzw") if "orientations_xyzw" in g else None
             if q is not None and c.shape(f"{base}/orientations_xyzw", q, (T, 4), f"(T={T}, 4)") and c.kind(f"{base}/orientations_xyzw", q, "f", "float"):
                 if c.finite(f"{base}/orientations_xyzw", q):
@@ -270,7 +327,7 @@ def _check_body(c: _Checker, f: h5py.File) -> None:
             v = c.read(g, "vertices") if "vertices" in g else None
             n_vertices = None
             if v is not None and c.shape(f"{base}/vertices", v, (None, 3), "(V, 3)") and c.kind(f"{base}/vertices", v, "f", "float"):
-                if c.finite(f"{base}/vertices", v):
+                if c.finite(f"{base}/vertices", v, MAX_POSITION_M):
                     n_vertices = len(v)
                     if n_vertices < 4:
                         c.add(f"{base}/vertices", f"{n_vertices} vertices", "a mesh with at least 4 vertices")
@@ -321,12 +378,12 @@ def validate_clip_file(path: str | Path) -> list[Violation]:
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
-        c.add("<file>", f"cannot be opened ({exc})", "a complete HDF5 file (truncated?)")
+        c.add("<file>", f"cannot be opened ({exception_line(exc)})", "a complete HDF5 file (truncated?)")
         return c.violations
     try:
         _check_body(c, f)
-    except (OSError, RuntimeError, KeyError) as exc:
-        c.add("<file>", f"cannot be read ({exc.__class__.__name__}: {exc})", "a complete HDF5 file (truncated?)")
+    except (OSError, RuntimeError, KeyError, ValueError, TypeError, IndexError) as exc:  # h5py on corrupted metadata
+        c.add("<file>", f"cannot be read ({exception_line(exc)})", "a complete HDF5 file (truncated?)")
     finally:
         f.close()
     return c.violations

@@ -3,7 +3,8 @@
 :func:`convex_hulls` turns an object mesh into at most ``max_hulls`` convex pieces (each a vertex array
 and a triangle array, in the object frame), the collision model of the object in simulation. A convex
 mesh (watertight, hull volume within ``convex_tolerance`` of the mesh volume) becomes its own hull
-without running coacd. Results are cached under :func:`cache_dir` keyed by a SHA-256 of the vertices,
+without running coacd. coacd runs in a child process (it aborts the process on some degenerate meshes;
+that becomes one error line). Results are cached under :func:`cache_dir` keyed by a SHA-256 of the vertices,
 the faces and the decomposition parameters, so building a clip's scene a second time takes seconds.
 
 The cache folder is ``$CONTRACK_CACHE/hulls`` when ``CONTRACK_CACHE`` is set, else
@@ -15,13 +16,17 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import multiprocessing
 import os
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
 from contrack.core.atomic import atomic_path
+from contrack.core.errors import UserError
 from contrack.sim.config import HullConfig
 
 Hull = tuple[np.ndarray, np.ndarray]
@@ -59,16 +64,13 @@ def _hull_of(points: np.ndarray) -> Hull:
     return np.asarray(hull.vertices, dtype=np.float64), np.asarray(hull.faces, dtype=np.int32)
 
 
-def decompose(vertices: np.ndarray, faces: np.ndarray, config: HullConfig) -> list[Hull]:
-    """Run the decomposition (no cache): one hull for a convex mesh, else coacd with ``config``."""
-    mesh = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), process=False)
-    if is_convex(mesh, config.convex_tolerance):
-        return [_hull_of(mesh.vertices)]
+def _coacd_parts(vertices: np.ndarray, faces: np.ndarray, config: HullConfig) -> list[tuple[np.ndarray, np.ndarray]]:
+    """coacd on one mesh (run in a child process by :func:`_isolated_coacd`)."""
     import coacd  # imported lazily: only needed on a cache miss
 
     coacd.set_log_level("error")
     parts = coacd.run_coacd(
-        coacd.Mesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int32)),
+        coacd.Mesh(vertices, faces),
         threshold=config.threshold,
         max_convex_hull=config.max_hulls,
         preprocess_resolution=config.preprocess_resolution,
@@ -78,6 +80,39 @@ def decompose(vertices: np.ndarray, faces: np.ndarray, config: HullConfig) -> li
         max_ch_vertex=config.max_hull_vertices,
         seed=config.seed,
     )
+    return [(np.asarray(v), np.asarray(f)) for v, f in parts]
+
+
+def _silence_stderr() -> None:
+    """In the coacd child: its stderr (the C++ assertion text) goes nowhere; the parent reports one line."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 2)
+    os.close(devnull)
+
+
+def _isolated_coacd(vertices: np.ndarray, faces: np.ndarray, config: HullConfig) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`_coacd_parts` in a child process: coacd aborts the whole process (a C++ assertion) on some
+    degenerate meshes, which becomes one UserError line here instead. Children fork from a clean,
+    single-threaded server (``forkserver``, this module preloaded): the first call starts it (about 1 s),
+    later ones cost milliseconds."""
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload([__name__])
+    with ProcessPoolExecutor(max_workers=1, mp_context=context, initializer=_silence_stderr) as pool:
+        try:
+            return pool.submit(_coacd_parts, vertices, faces, config).result()
+        except BrokenProcessPool:
+            raise UserError(
+                f"object mesh ({len(vertices)} vertices, {len(faces)} faces): the convex decomposition (coacd) crashed "
+                "on it (expected a mesh coacd can decompose: a corrupted or degenerate mesh?)"
+            ) from None
+
+
+def decompose(vertices: np.ndarray, faces: np.ndarray, config: HullConfig) -> list[Hull]:
+    """Run the decomposition (no cache): one hull for a convex mesh, else coacd with ``config``."""
+    mesh = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), process=False)
+    if is_convex(mesh, config.convex_tolerance):
+        return [_hull_of(mesh.vertices)]
+    parts = _isolated_coacd(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int32), config)
     hulls = [_hull_of(v) for v, _f in parts if len(v) >= 4]
     if not hulls:  # degenerate input: fall back to the hull of the whole mesh
         hulls = [_hull_of(mesh.vertices)]

@@ -27,6 +27,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from contrack.contacts.link_groups import link_contacts, link_names, resample_nearest
+from contrack.core.errors import field_error
 from contrack.core.rotations import nlerp, sign_continuous
 from contrack.datasets.clip import Clip
 
@@ -147,6 +148,10 @@ def reference_from_clip(clip: Clip, fps: float = ACTION_RATE_HZ) -> Reference:
     if links is None and clip.contacts is not None:
         links = link_contacts(clip.contacts)
     if links is not None:
+        missing = [n for n in names if n not in links.names]
+        if missing:
+            where = clip.source_path if clip.source_path is not None else clip.name
+            raise field_error(where, "link_contacts/link_names", f"missing {missing}", f"the {n_links} link groups {names}")
         index = [list(links.names).index(n) for n in names]
         for o, track in enumerate(links.per_object[: clip.num_objects]):
             c = resample_nearest(track.is_contact, src, fps)[..., index] != 0
