@@ -20,6 +20,7 @@ import json
 import sys
 import time
 import typing
+from pathlib import Path
 from typing import Any
 
 from contrack.core.errors import UserError
@@ -131,8 +132,27 @@ def _read_motion(args: argparse.Namespace):
     return read_keypoints(args.sequence, frames=frames, force=args.force)
 
 
-def _retarget(args: argparse.Namespace) -> int:
+def _write_valid(clip: Any, out: Path) -> Path:
+    """Write ``clip`` to ``out`` only if it passes the clip validation (``inspect``); else one error line.
+
+    Input accepted with ``--force`` can still give a clip nothing downstream could use (arm bases hundreds of
+    metres away): that is refused here rather than written.
+    """
+    from contrack.core.atomic import atomic_path
     from contrack.datasets.clip import write_clip
+    from contrack.datasets.validate import validate_clip_file
+
+    with atomic_path(out) as tmp:
+        write_clip(clip, tmp)
+        problems = validate_clip_file(tmp)
+        if problems:
+            first = dataclasses.replace(problems[0], path=str(out))
+            more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+            raise UserError(f"{first}{more}; not written: the retargeted clip would not be a valid clip")
+    return out
+
+
+def _retarget(args: argparse.Namespace) -> int:
     from contrack.retarget.diagnostics import format_summary
     from contrack.retarget.pipeline import retarget_motion
 
@@ -146,7 +166,7 @@ def _retarget(args: argparse.Namespace) -> int:
     params = {"dataset": args.dataset, "input": str(args.sequence), "frames": args.frames,
               "mano_dir": getattr(args, "mano_dir", None), "force": bool(args.force)}
     result = retarget_motion(motion, config, smooth, log=log, stage_params=params)
-    out = write_clip(result.clip, args.out)
+    out = _write_valid(result.clip, Path(args.out))
     summary = result.diagnostics.summary()
     if args.json:
         print(json.dumps({"out": str(out), "frames": motion.n_frames, "hands": motion.sides,
@@ -178,7 +198,8 @@ def _add_common(p: argparse.ArgumentParser, mano: bool) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON summary line instead of the table")
     p.add_argument("--force", action="store_true",
                    help="accept implausible input: frame rate outside (1, 1000] Hz, hands / objects more than a few "
-                   "metres from the origin or each other, a mesh in millimetres (ARCTIC: an object in metres)")
+                   "metres from the origin or each other, a mesh in millimetres (ARCTIC: an object in metres); "
+                   "a result that is not a valid clip is still not written")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

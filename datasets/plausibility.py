@@ -4,7 +4,8 @@ A GRAB / ARCTIC / keypoint file can be well formed and still wrong: positions in
 metres put the hands hundreds of metres from the origin, a frame rate of 0.5 or 12000 Hz is a typo. The
 readers call these checks; each problem is one :class:`PlausibilityError` line naming the file, the field
 and what was expected, and ``contrack retarget ... --force`` (``force=True``) accepts the data anyway.
-Values that cannot work at all (a frame rate that is not a positive number) are refused whatever ``force``.
+Values that cannot work at all (a frame rate that is not a number, or outside the
+:data:`~contrack.datasets.validate.FPS_LIMITS` a clip may hold) are refused whatever ``force``.
 
 Limits (data of the supported datasets lie well inside them: GRAB and ARCTIC hands and objects stay within
 about 2 m of their mocap origin and of each other):
@@ -24,6 +25,7 @@ import numpy as np
 
 from contrack.core.errors import UserError, field_error
 from contrack.datasets.human_motion import check_number
+from contrack.datasets.validate import FPS_LIMITS
 
 FPS_RANGE = (1.0, 1000.0)
 """Accepted frame rates (Hz): ``low < fps <= high``."""
@@ -54,11 +56,14 @@ def check_fps(value: Any, path: str | Path, field: str = "fps", *, force: bool =
     """The frame rate ``value`` as a float: a positive finite number, and in :data:`FPS_RANGE` unless ``force``.
 
     Raises:
-        UserError: not a single number, not finite, or <= 0 (always); outside the range (unless ``force``).
+        UserError: not a single number, not finite, <= 0 or outside the clip limits
+            (:data:`contrack.datasets.validate.FPS_LIMITS`, always); outside :data:`FPS_RANGE` (unless ``force``).
     """
     fps = check_number(value, path, field, "a frame rate in Hz")
     if not np.isfinite(fps) or fps <= 0:
         raise field_error(path, field, f"{fps:g} Hz", "a positive frame rate in Hz")
+    if not FPS_LIMITS[0] <= fps <= FPS_LIMITS[1]:
+        raise field_error(path, field, f"{fps:g} Hz", f"a frame rate in [{FPS_LIMITS[0]:g}, {FPS_LIMITS[1]:g}] Hz (what a clip may hold)")
     low, high = FPS_RANGE
     if not low < fps <= high:
         implausible(path, field, f"{fps:g} Hz", f"a capture frame rate in ({low:g}, {high:g}] Hz", force)

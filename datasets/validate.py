@@ -27,6 +27,13 @@ QUAT_NORM_TOL = 1e-3
 JOINT_LIMIT_TOL = 1e-4
 """Tolerance (rad) on joint limits: float32 storage of values at the limit."""
 
+FPS_LIMITS = (0.1, 10000.0)
+"""Frame rates (Hz) a clip may hold: resampling to the 60 Hz action rate stays a sane size. The readers of
+human motion accept only (1, 1000] Hz unless forced (:mod:`contrack.datasets.plausibility`)."""
+
+MAX_ANGLE_RAD = 100.0
+"""Largest articulation angle magnitude (rad)."""
+
 MAX_POSITION_M = 100.0
 """Largest coordinate (m) of an arm base, object position or mesh vertex: the release clips stay within 1 m;
 anything beyond this is corrupted or in the wrong unit, and cannot be simulated."""
@@ -281,8 +288,8 @@ def _check_body(c: _Checker, f: h5py.File) -> None:
                     c.add(key, f"values {a.tolist()}", "0 (left) or 1 (right)")
                 else:
                     is_rhand = a
-            elif key == "fps" and (not np.isfinite(a).all() or (a <= 0).any()):
-                c.add(key, f"values {a.tolist()}", "positive frame rates")
+            elif key == "fps" and (not np.isfinite(a).all() or (a < FPS_LIMITS[0]).any() or (a > FPS_LIMITS[1]).any()):
+                c.add(key, f"values {a.tolist()}", f"frame rates in [{FPS_LIMITS[0]:g}, {FPS_LIMITS[1]:g}] Hz")
             elif key == "urdf_name":
                 _check_urdf_names(c, a, is_rhand)
 
@@ -349,7 +356,8 @@ def _check_body(c: _Checker, f: h5py.File) -> None:
                 c.add(key, f"joins objects {i} and {j}", f"two different objects among 0..{O - 1}")
             a = c.read(f, key)
             if a is not None and c.shape(key, a, (T,), f"(T={T},)") and c.kind(key, a, "f", "float"):
-                c.finite(key, a)
+                if c.finite(key, a) and (np.abs(a) > MAX_ANGLE_RAD).any():
+                    c.add(key, f"angle {float(np.abs(a).max()):.3g} rad", f"hinge angles within {MAX_ANGLE_RAD:g} rad")
 
     if "contacts" in f:
         _check_contacts(c, f, "contacts", "segment_names", T, H, O, 15)
