@@ -278,7 +278,7 @@ def test_bad_model_files(tmp_path):
     with pytest.raises(UserError, match="posedirs: missing"):
         mano_model_from_dict(bad, "right", path)
     path.write_bytes(b"not a pickle")
-    with pytest.raises(UserError, match="a text file, not a readable pickle"):
+    with pytest.raises(UserError, match="a text file, not a pickle"):
         load_mano(path)
 
 
