@@ -16,10 +16,10 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import multiprocessing
 import os
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -64,53 +64,50 @@ def _hull_of(points: np.ndarray) -> Hull:
     return np.asarray(hull.vertices, dtype=np.float64), np.asarray(hull.faces, dtype=np.int32)
 
 
-def _coacd_parts(vertices: np.ndarray, faces: np.ndarray, config: HullConfig) -> list[tuple[np.ndarray, np.ndarray]]:
-    """coacd on one mesh (run in a child process by :func:`_isolated_coacd`)."""
-    import coacd  # imported lazily: only needed on a cache miss
-
-    coacd.set_log_level("error")
-    parts = coacd.run_coacd(
-        coacd.Mesh(vertices, faces),
-        threshold=config.threshold,
-        max_convex_hull=config.max_hulls,
-        preprocess_resolution=config.preprocess_resolution,
-        resolution=config.resolution,
-        mcts_iterations=config.mcts_iterations,
-        decimate=True,
-        max_ch_vertex=config.max_hull_vertices,
-        seed=config.seed,
-    )
-    return [(np.asarray(v), np.asarray(f)) for v, f in parts]
-
-
-def _silence_stderr() -> None:
-    """In the coacd child: its stderr (the C++ assertion text) goes nowhere; the parent reports one line."""
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 2)
-    os.close(devnull)
+_COACD_CHILD = """
+import json, sys
+import numpy as np
+import coacd
+src, dst, params = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
+with np.load(src) as z:
+    mesh = coacd.Mesh(z["vertices"], z["faces"])
+coacd.set_log_level("error")
+parts = coacd.run_coacd(mesh, **params)
+np.savez(dst, count=len(parts), **{f"{k}{i}": np.asarray(a) for i, p in enumerate(parts) for k, a in zip("vf", p)})
+"""
 
 
 def _isolated_coacd(vertices: np.ndarray, faces: np.ndarray, config: HullConfig) -> list[tuple[np.ndarray, np.ndarray]]:
-    """:func:`_coacd_parts` in a child process: coacd aborts the whole process (a C++ assertion) on some
-    degenerate meshes, which becomes one UserError line here instead. Children fork from a clean,
-    single-threaded server (``forkserver``, this module preloaded): the first call starts it (about 1 s),
-    later ones cost milliseconds."""
-    context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload([__name__])
-    with ProcessPoolExecutor(max_workers=1, mp_context=context, initializer=_silence_stderr) as pool:
-        try:
-            return pool.submit(_coacd_parts, vertices, faces, config).result()
-        except BrokenProcessPool:
+    """coacd on one mesh, in a child Python process: coacd aborts the whole process (a C++ assertion) on some
+    degenerate meshes, which becomes one UserError line here instead of killing the command."""
+    params = {
+        "threshold": config.threshold, "max_convex_hull": config.max_hulls,
+        "preprocess_resolution": config.preprocess_resolution, "resolution": config.resolution,
+        "mcts_iterations": config.mcts_iterations, "decimate": True, "max_ch_vertex": config.max_hull_vertices,
+        "seed": config.seed,
+    }  # fmt: skip
+    with tempfile.TemporaryDirectory(prefix="contrack-coacd-") as folder:
+        src, dst = Path(folder) / "mesh.npz", Path(folder) / "hulls.npz"
+        np.savez(src, vertices=vertices, faces=faces)
+        proc = subprocess.run([sys.executable, "-c", _COACD_CHILD, str(src), str(dst), json.dumps(params)],
+                              capture_output=True, text=True, check=False)  # fmt: skip
+        if proc.returncode != 0 or not dst.is_file():
+            how = f"killed by signal {-proc.returncode}" if proc.returncode < 0 else f"exit {proc.returncode}"
+            last = (proc.stderr.strip().splitlines() or [""])[-1][:200]
             raise UserError(
-                f"object mesh ({len(vertices)} vertices, {len(faces)} faces): the convex decomposition (coacd) crashed "
-                "on it (expected a mesh coacd can decompose: a corrupted or degenerate mesh?)"
-            ) from None
+                f"object mesh ({len(vertices)} vertices, {len(faces)} faces): the convex decomposition (coacd) failed "
+                f"({how}{': ' + last if last else ''}) (expected a mesh coacd can decompose: a corrupted or degenerate mesh?)"
+            )
+        with np.load(dst) as z:
+            return [(z[f"v{i}"], z[f"f{i}"]) for i in range(int(z["count"]))]
 
 
 def decompose(vertices: np.ndarray, faces: np.ndarray, config: HullConfig) -> list[Hull]:
     """Run the decomposition (no cache): one hull for a convex mesh, else coacd with ``config``."""
     mesh = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), process=False)
-    if is_convex(mesh, config.convex_tolerance):
+    with np.errstate(invalid="ignore", divide="ignore"):  # a degenerate (zero-volume) mesh is simply not convex
+        convex = is_convex(mesh, config.convex_tolerance)
+    if convex:
         return [_hull_of(mesh.vertices)]
     parts = _isolated_coacd(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int32), config)
     hulls = [_hull_of(v) for v, _f in parts if len(v) >= 4]

@@ -164,3 +164,15 @@ def test_fuzz_arctic_npy(tmp_path):
                 "--frames", "0:3", "--out", tmp_path / "clip.h5")  # fmt: skip
         target.write_bytes(data)
     run.check()
+
+
+def test_coacd_abort_is_one_error(tmp_path):
+    """A fuzz finding: coacd aborts the process (a C++ assertion) on a collapsed mesh; it now runs in a child."""
+    from contrack.core.errors import UserError
+    from contrack.sim.config import HullConfig
+    from contrack.sim.hulls import decompose
+
+    faces = np.array([[0, 6, 4], [0, 2, 6], [1, 7, 3], [1, 5, 7], [0, 5, 1], [0, 4, 5],
+                      [2, 7, 6], [2, 3, 7], [0, 3, 2], [0, 1, 3], [4, 7, 5], [4, 6, 7]])  # fmt: skip
+    with pytest.raises(UserError, match=r"object mesh \(8 vertices, 12 faces\): the convex decomposition \(coacd\) failed \(killed by signal"):
+        decompose(np.zeros((8, 3)), faces, HullConfig())
