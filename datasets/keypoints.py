@@ -38,6 +38,7 @@ from contrack.core.atomic import atomic_path
 from contrack.core.errors import field_error
 from contrack.core.safe_pickle import load_npz
 from contrack.datasets.human_motion import HandMotion, HumanMotion, ObjectMotion, check_array, check_finite, check_text, continuous_quats, select_frames
+from contrack.datasets.meshio import check_mesh
 from contrack.datasets.plausibility import check_fps, check_motion
 from contrack.human.mano import MANO_FROM_OPENPOSE, OPENPOSE_FROM_MANO
 
@@ -102,6 +103,7 @@ def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = 
             if k not in data:
                 raise field_error(path, k, "missing", "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")")
             arrs[field] = check_array(data[k], shape, path, k)
+        check_mesh(arrs["vertices"], arrs["faces"], path, f"object_{i}_vertices / _faces")
         tr, q = arrs["translations"][sl], arrs["orientations_xyzw"][sl]
         check_finite(tr, path, f"object_{i}_translations", start)
         check_finite(q, path, f"object_{i}_orientations_xyzw", start)

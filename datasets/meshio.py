@@ -28,7 +28,19 @@ def load_mesh(path: str | Path, *, field: str, scale: float = 1.0, expected: str
     faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64)
     if verts.ndim != 2 or verts.shape[1] != 3 or len(verts) == 0:
         raise field_error(path, field, "no vertices", expected)
-    return verts * scale, faces.reshape(-1, 3)
+    faces = faces.reshape(-1, 3)
+    check_mesh(verts, faces, path, field)
+    return verts * scale, faces
+
+
+def check_mesh(vertices: np.ndarray, faces: np.ndarray, path: str | Path, field: str) -> None:
+    """A triangle mesh read from a file: at least 4 finite vertices, a face, whole face indices in range."""
+    if len(vertices) < 4 or len(faces) == 0:
+        raise field_error(path, field, f"{len(vertices)} vertices, {len(faces)} faces", "a mesh with at least 4 vertices and 1 face")
+    if not np.isfinite(vertices).all() or (np.abs(vertices) > 1e6).any():
+        raise field_error(path, field, "non-finite or huge vertex coordinates", "finite vertices")
+    if not np.isfinite(faces).all() or (faces % 1 != 0).any() or faces.min() < 0 or faces.max() >= len(vertices):
+        raise field_error(path, field, "face indices not whole numbers in range", f"vertex indices 0..{len(vertices) - 1}")
 
 
 def save_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> Path:

@@ -1,6 +1,6 @@
 """Fuzzing: seeded random byte flips and truncations of a release clip copy, of a synthetic GRAB ``.npz`` (the
-file as written, and its ``.npy`` members re-zipped so the flips get past the zip checksums) and of an ARCTIC
-``.npy`` never give a traceback through ``inspect``, ``contacts``, ``retarget`` and ``replay``: every case ends
+file as written, and its ``.npy`` members re-zipped so the flips get past the zip checksums), of an ARCTIC
+``.npy`` and of a keypoint ``.npz`` (about 350 cases) never give a traceback through ``inspect``, ``contacts``, ``retarget`` and ``replay``: every case ends
 with exit 0, or exit 1 and one ``error:`` line (``inspect``: its list of violations)."""
 
 from __future__ import annotations
@@ -163,6 +163,22 @@ def test_fuzz_arctic_npy(tmp_path):
             run(f"{target.name} case {i} ({what})", target, "retarget", "arctic", raw / "box_use_01.mano.npy",
                 "--frames", "0:3", "--out", tmp_path / "clip.h5")  # fmt: skip
         target.write_bytes(data)
+    run.check()
+
+
+def test_fuzz_keypoint_npz(tmp_path):
+    from contrack.datasets.grab import read_grab
+    from contrack.datasets.keypoints import write_keypoints
+
+    motion = read_grab(SEQ, root=grab_dir(), with_vertices=False, frames=(0, 4))
+    data = write_keypoints(tmp_path / "kp.npz", motion).read_bytes()
+    rng = np.random.default_rng(13)
+    run = Runner()
+    for i in range(60):
+        mutated, what = (mutate if i % 4 == 0 else mutate_member)(data, rng)
+        path = tmp_path / f"case{i}.npz"
+        path.write_bytes(mutated)
+        run(f"keypoints case {i} ({what})", path, "retarget", "keypoints", path, "--out", tmp_path / "clip.h5")
     run.check()
 
 
