@@ -21,8 +21,9 @@ written by Python 2 / numpy 1 with chumpy and scipy, and files written by numpy 
   code;
 * every chumpy class (``chumpy.ch.Ch``, ``chumpy.reordering.*``, ...): resolved to :class:`ChumpyStandIn`,
   which keeps the pickled attributes (chumpy need not be installed);
-* a few builtins the pickle protocols use for plain data: ``set``, ``frozenset``, ``bytes``, ``bytearray``,
-  ``complex``, ``slice``, ``object`` (``__builtin__`` in Python 2 files), ``collections.OrderedDict``,
+* a few builtins the pickle protocols use for plain data: ``set``, ``frozenset``, ``bytes`` and ``bytearray``
+  (from bytes or text only), ``complex``, ``slice``, ``object`` (``__builtin__`` in Python 2 files),
+  ``collections.OrderedDict``,
   ``copyreg._reconstructor`` restricted to ``object`` bases, ``_codecs.encode`` restricted to latin-1 (how
   protocol 2 stores ``bytes``).
 
@@ -129,6 +130,19 @@ def _latin1_encode(text: Any, encoding: str = "latin1") -> bytes:
     return text.encode("latin-1")
 
 
+def _bytes_of(kind: type) -> Any:
+    """``bytes`` / ``bytearray`` as the pickle protocols call them (empty, or from bytes / latin-1 text);
+    an integer size (a memory bomb) is refused."""
+
+    def make(source: Any = b"", encoding: str | None = None) -> Any:
+        if not isinstance(source, (bytes, bytearray, str)) or (isinstance(source, str) and encoding is None):
+            raise pickle.UnpicklingError(f"{kind.__name__}({type(source).__name__}) (only bytes or text are data)")
+        return kind(source, encoding) if isinstance(source, str) else kind(source)
+
+    make.__name__ = kind.__name__
+    return make
+
+
 def _reconstructor(cls: type, base: type, state: Any) -> Any:
     """``copyreg._reconstructor`` (protocol 0/1 objects) for ``object`` bases only."""
     if base is not object:
@@ -156,7 +170,9 @@ def _numpy_globals() -> dict[tuple[str, str], Any]:
 
 ALLOWED_GLOBALS: dict[tuple[str, str], Any] = {
     **_numpy_globals(),
-    **{("builtins", b.__name__): b for b in (set, frozenset, bytes, bytearray, complex, slice, object)},
+    **{("builtins", b.__name__): b for b in (set, frozenset, complex, slice, object)},
+    ("builtins", "bytes"): _bytes_of(bytes),
+    ("builtins", "bytearray"): _bytes_of(bytearray),
     ("collections", "OrderedDict"): collections.OrderedDict,
     ("copyreg", "_reconstructor"): _reconstructor,
     ("_codecs", "encode"): _latin1_encode,
