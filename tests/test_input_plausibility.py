@@ -30,13 +30,22 @@ def _cli(capsys, *argv) -> tuple[int, str]:
     return rc, err
 
 
-def _grab_variant(name: str, edit) -> str:
-    """A modified copy of the synthetic hand-over sequence beside it (so its meshes resolve); returns its path."""
-    data = load_grab_npz(grab_dir() / "grab" / f"{SEQ}.npz")
-    edit(data)
-    out = grab_dir() / "grab" / "s1" / f"{name}.npz"
-    np.savez(out, **{k: np.array(v, dtype=object) if isinstance(v, dict) else v for k, v in data.items()})
-    return str(out)
+@pytest.fixture()
+def grab_variant():
+    """Write modified copies of the synthetic hand-over sequence beside it (so its meshes resolve); removed after."""
+    made = []
+
+    def make(name: str, edit) -> str:
+        data = load_grab_npz(grab_dir() / "grab" / f"{SEQ}.npz")
+        edit(data)
+        out = grab_dir() / "grab" / "s1" / f"{name}.npz"
+        np.savez(out, **{k: np.array(v, dtype=object) if isinstance(v, dict) else v for k, v in data.items()})
+        made.append(out)
+        return str(out)
+
+    yield make
+    for path in made:
+        path.unlink(missing_ok=True)
 
 
 def _millimetres(data: dict) -> None:
@@ -66,8 +75,8 @@ def test_release_clip_human_data_passes(release_clips):
         assert validate_clip_file(path) == []
 
 
-def test_millimetre_grab_sequence_is_refused(capsys, tmp_path):
-    path = _grab_variant("mm_pass_1", _millimetres)
+def test_millimetre_grab_sequence_is_refused(capsys, tmp_path, grab_variant):
+    path = grab_variant("mm_pass_1", _millimetres)
     out = tmp_path / "clip.h5"
     rc, err = _cli(capsys, "retarget", "grab", path, "--frames", "0:3", "--out", out)
     assert rc == 1 and len(err.splitlines()) == 1
@@ -79,11 +88,11 @@ def test_millimetre_grab_sequence_is_refused(capsys, tmp_path):
     assert "base_translation" in err and not out.exists()
 
 
-def test_hands_far_apart_are_refused_unless_forced(capsys, tmp_path):
+def test_hands_far_apart_are_refused_unless_forced(capsys, tmp_path, grab_variant):
     def apart(data):
         data["lhand"]["params"]["transl"] = data["lhand"]["params"]["transl"] + [0.0, 3.5, 0.0]
 
-    path = _grab_variant("apart_pass_1", apart)
+    path = grab_variant("apart_pass_1", apart)
     out = tmp_path / "clip.h5"
     rc, err = _cli(capsys, "retarget", "grab", path, "--frames", "0:3", "--out", out)
     assert rc == 1 and re.search(r"apart_pass_1.npz: left hand / right hand: \d\.\d+ m apart at frame 0 \(expected within 3 m", err)
@@ -103,8 +112,8 @@ def test_hands_far_apart_are_refused_unless_forced(capsys, tmp_path):
         (5000, r"framerate: 5000 Hz \(expected a capture frame rate in \(1, 1000\] Hz; --force accepts it\)", True),
     ],
 )
-def test_grab_framerates(capsys, tmp_path, framerate, message, forceable):
-    path = _grab_variant("rate_" + re.sub(r"\W", "_", str(framerate)) + "_1", lambda d: d.__setitem__("framerate", framerate))
+def test_grab_framerates(capsys, tmp_path, grab_variant, framerate, message, forceable):
+    path = grab_variant("rate_" + re.sub(r"\W", "_", str(framerate)) + "_1", lambda d: d.__setitem__("framerate", framerate))
     out = tmp_path / "clip.h5"
     for force in ((), ("--force",)):
         rc, err = _cli(capsys, "retarget", "grab", path, "--frames", "0:3", "--out", out, *force)
