@@ -45,6 +45,8 @@ class DemoStep:
 def _run(*argv: str) -> None:
     print(f"$ contrack {' '.join(argv)}", flush=True)
     code = contrack_main(list(argv))
+    if code in (130, 143):  # stopped by SIGINT / SIGTERM (the command said what it saved)
+        raise SystemExit(code)
     if code != 0:
         raise SystemExit(f"demo: 'contrack {' '.join(argv)}' failed with exit code {code}")
 
@@ -84,10 +86,9 @@ def _replay(ctx: DemoContext) -> None:
 def _train(ctx: DemoContext) -> None:
     # A CPU-sized run: 64 envs, a smaller initial action std than the release's 1.0 (faster progress
     # with 64 instead of 8000 envs), evaluation every 50 updates (run/eval_curve.csv, run/plots/).
-    import shutil
-
-    shutil.rmtree(ctx.run, ignore_errors=True)  # the demo's own run folder from an earlier demo
-    _run("train", str(ctx.clip), "--out", str(ctx.run), "--updates", str(ctx.updates), "--init-std", "0.5", "--eval-every", "50")
+    # --overwrite: an earlier demo's run is replaced (only the files a run writes are deleted)
+    _run("train", str(ctx.clip), "--out", str(ctx.run), "--updates", str(ctx.updates), "--init-std", "0.5", "--eval-every", "50",
+         "--overwrite")
 
 
 def _spider(ctx: DemoContext) -> None:

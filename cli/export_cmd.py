@@ -6,6 +6,7 @@ import argparse
 
 from contrack.export.real import ExportConfig, export_joint_commands
 from contrack.export.sources import load_joint_source
+from contrack.train.run_folder import CLIP_HELP
 
 
 def _config(args: argparse.Namespace) -> ExportConfig:
@@ -13,7 +14,7 @@ def _config(args: argparse.Namespace) -> ExportConfig:
 
 
 def _export(args: argparse.Namespace) -> int:
-    src = load_joint_source(args.source, args.checkpoint)
+    src = load_joint_source(args.source, args.checkpoint, args.clip)
     res = export_joint_commands(src.q, src.rate_hz, src.sides, args.out, src.provenance, _config(args))
     print(
         f"wrote {', '.join(str(f) for f in res.files)}: {len(res.times)} rows every {args.period:g} s, "
@@ -30,7 +31,7 @@ def _stream(args: argparse.Namespace) -> int:
 
     from contrack.export.stream import send_rows
 
-    src = load_joint_source(args.source, args.checkpoint)
+    src = load_joint_source(args.source, args.checkpoint, args.clip)
     with tempfile.TemporaryDirectory() as tmp:  # the same checks as export-real; the CSVs are discarded
         res = export_joint_commands(src.q, src.rate_hz, src.sides, tmp, src.provenance, _config(args))
     print(f"streaming {len(res.times)} rows to {args.host}:{args.port} every {args.period:g} s ...", flush=True)
@@ -45,6 +46,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--slowdown", type=float, default=ExportConfig.slowdown, help="play the motion this many times slower (default 1)")
     p.add_argument("--force", action="store_true", help="write even when a velocity or effort check fails")
     p.add_argument("--checkpoint", choices=("last", "best"), default="last", help="which checkpoint of a run folder (default last)")
+    p.add_argument("--clip", default=None, metavar="CLIP", help=CLIP_HELP)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -3,7 +3,9 @@
 Each stage module in :data:`COMMAND_MODULES` exposes ``register(subparsers)``, which adds its parser(s)
 and sets ``func`` to a callable taking the parsed arguments and returning an exit code. A module may also
 expose ``register_bench(bench_subparsers)`` to add a ``contrack bench <name>`` benchmark. User errors
-(:class:`contrack.core.errors.UserError`) are printed as one line on stderr with exit code 1.
+(:class:`contrack.core.errors.UserError`) are printed as one line on stderr with exit code 1; a command
+stopped by SIGINT / SIGTERM after saving (:class:`contrack.core.errors.Interrupted`) prints how to continue
+and exits with 130 / 143.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import sys
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from contrack import __version__
-from contrack.core.errors import UserError
+from contrack.core.errors import Interrupted, UserError
 
 #: Subcommand modules, in the order ``contrack --help`` lists them.
 COMMAND_MODULES = [
@@ -66,6 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except Interrupted as exc:
+        print(str(exc), file=sys.stderr)
+        return exc.exit_code
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -9,11 +9,12 @@ import numpy as np
 
 from contrack.evaluation.recording import Recording, record_rollout
 from contrack.export.render import RenderConfig, render_rollout
+from contrack.train.run_folder import CLIP_HELP
 
 
-def rollout_for(source: Path, checkpoint: str = "last") -> tuple[object, Recording, str]:
-    """(env, recording, label) over the whole clip: a run's policy, a trajectory replayed open loop, or a
-    clip's reference replay (zero residual)."""
+def rollout_for(source: Path, checkpoint: str = "last", clip: str | None = None) -> tuple[object, Recording, str]:
+    """(env, recording, label) over the whole clip: a run's policy (on ``clip`` when given), a trajectory
+    replayed open loop, or a clip's reference replay (zero residual)."""
     from contrack.core.errors import field_error
     from contrack.datasets.trajectory import is_trajectory_file
     from contrack.evaluation.trajectory_eval import load_trajectory, make_replay_env
@@ -21,11 +22,13 @@ def rollout_for(source: Path, checkpoint: str = "last") -> tuple[object, Recordi
     if source.is_dir():
         from contrack.train.rollout import policy_rollout
 
-        r = policy_rollout(source, checkpoint)
+        r = policy_rollout(source, checkpoint, clip)
         return r.env, r.recording, f"policy of {source} ({r.method}, {checkpoint} checkpoint, update {r.update})"
+    if clip is not None:
+        raise field_error(clip, "--clip", "given for a source that is not a run folder", "--clip only with a run folder")
     if is_trajectory_file(source):
-        traj, clip = load_trajectory(source)
-        env = make_replay_env(clip)
+        traj, traj_clip = load_trajectory(source)
+        env = make_replay_env(traj_clip)
         return env, record_rollout(env, q_target=traj.q_target), f"trajectory {source.name} ({traj.method})"
     if not source.is_file():
         raise field_error(source, "<file>", "does not exist", "a run folder, a trajectory file or a clip file (.h5)")
@@ -37,7 +40,7 @@ def rollout_for(source: Path, checkpoint: str = "last") -> tuple[object, Recordi
 def _render(args: argparse.Namespace) -> int:
     from contrack.core.rotations import xyzw_to_wxyz
 
-    env, rec, label = rollout_for(Path(args.source), args.checkpoint)
+    env, rec, label = rollout_for(Path(args.source), args.checkpoint, args.clip)
     ref = env.reference
     cfg = RenderConfig(width=args.width, height=args.height, fps=args.fps)
     info = render_rollout(
@@ -58,5 +61,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--width", type=int, default=RenderConfig.width)
     p.add_argument("--height", type=int, default=RenderConfig.height)
     p.add_argument("--checkpoint", choices=("last", "best"), default="last", help="which checkpoint of a run folder (default last)")
+    p.add_argument("--clip", default=None, metavar="CLIP", help=CLIP_HELP)
     p.add_argument("--fps", type=float, default=RenderConfig.fps, help="video frame rate (simulation frames are subsampled)")
     p.set_defaults(func=_render)

@@ -21,8 +21,14 @@ def _report(args: argparse.Namespace) -> int:
                     spider_iterations=args.spider_iterations,
                     train_overrides={("ppo", "init_std"): args.init_std} if args.init_std is not None else {})  # fmt: skip
     results = Path(args.results)
-    report = build_report([Path(c) for c in args.clips], methods, results, budget, args.run_missing,
-                          log=lambda s: print(s, file=sys.stderr))  # fmt: skip
+    from contrack.train.runner import TrainingInterrupted
+
+    try:
+        report = build_report([Path(c) for c in args.clips], methods, results, budget, args.run_missing,
+                              log=lambda s: print(s, file=sys.stderr), overwrite=args.overwrite)  # fmt: skip
+    except TrainingInterrupted as exc:
+        again = "run the same contrack bench report command again (the interrupted run continues)"
+        raise exc.with_hint(again, again) from None
     payload = report.as_json()
     write_text_atomic(results / "report.json", json.dumps(payload, indent=2) + "\n")
     write_text_atomic(results / "report.md", report.markdown() + "\n")
@@ -57,6 +63,8 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     p.add_argument("--init-std", type=float, default=None, help="initial action std of missing runs (default: the trainer's)")
     p.add_argument("--spider-samples", type=int, default=128, help="samples per iteration of missing spider runs (default 128)")
     p.add_argument("--spider-iterations", type=int, default=16, help="iterations per window of missing spider runs (default 16)")
+    p.add_argument("--overwrite", action="store_true", help="with --run-missing: train unfinished runs again from scratch "
+                   "instead of continuing them (needed when their settings differ from the budget)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(func=_report)

@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from pathlib import Path
 
 from contrack.core.errors import UserError
+from contrack.train.run_folder import CLIP_HELP
 from contrack.train.config import SCALING_NOTE, TrainConfig, add_config_arguments, config_from_args, given_overrides, preset_config
 
 
@@ -40,21 +42,17 @@ def _progress_bar(total: int, initial: int, enabled: bool):
 
 
 def _train(args: argparse.Namespace) -> int:
-    from contrack.train.runner import Trainer, checkpoint_path
+    from contrack.train.run_folder import clip_identity, prepare_run_dir
+    from contrack.train.runner import Trainer, TrainingInterrupted, checkpoint_path, load_checkpoint
 
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"{out}: --out exists and is not a folder")
+    prepare_run_dir(out, args.resume, args.overwrite, checkpoint_path(out))
     if args.resume:
-        if not checkpoint_path(out).is_file():
-            raise UserError(f"{out}: nothing to resume (no checkpoints/last.pt); start without --resume")
-        stored = json.loads((out / "config.json").read_text()).get("clip") if (out / "config.json").is_file() else None
-        if stored is not None and Path(stored).resolve() != Path(args.clip).resolve() and stored != args.clip:
+        stored = load_checkpoint(checkpoint_path(out))["clip"]
+        if stored != clip_identity(args.clip)[0]:
             raise UserError(f"{out}: was trained on {stored}, not {args.clip}")
         trainer = Trainer.resume(out, given_overrides(args))
     else:
-        if checkpoint_path(out).is_file():
-            raise UserError(f"{out}: already holds a run (use --resume to continue it, or another --out)")
         cfg = preset_config(given_overrides(args)).validate()
         trainer = Trainer(args.clip, cfg, out)
     cfg = trainer.cfg
@@ -63,6 +61,9 @@ def _train(args: argparse.Namespace) -> int:
     bar, on_row = _progress_bar(cfg.run.updates, trainer.update, cfg.run.progress_bar and sys.stderr.isatty() or args.bar)
     try:
         rows = trainer.train(progress=on_row)
+    except TrainingInterrupted as exc:
+        again = ["contrack", "train", args.clip, "--out", args.out]
+        raise exc.with_hint(shlex.join([*again, "--resume"]), shlex.join([*again, "--overwrite"])) from None
     finally:
         if bar is not None:
             bar.close()
@@ -78,6 +79,8 @@ def _eval(args: argparse.Namespace) -> int:
     from contrack.datasets.trajectory import is_trajectory_file
 
     if is_trajectory_file(args.run):  # a sampling-baseline (or exported) trajectory: replayed open loop
+        if args.clip is not None:
+            raise UserError(f"{args.clip}: --clip: given for a trajectory file (expected --clip only with a run folder)")
         from contrack.evaluation.trajectory_eval import evaluate_trajectory, format_trajectory_metrics
 
         metrics = evaluate_trajectory(args.run)
@@ -85,7 +88,7 @@ def _eval(args: argparse.Namespace) -> int:
         return 0
     from contrack.train.evaluate_run import evaluate_run, format_metrics
 
-    metrics = evaluate_run(args.run, args.episodes, checkpoint=args.checkpoint)
+    metrics = evaluate_run(args.run, args.episodes, checkpoint=args.checkpoint, clip=args.clip)
     print(json.dumps(metrics) if args.json else format_metrics(metrics))
     return 0
 
@@ -100,8 +103,14 @@ def _ablate(args: argparse.Namespace) -> int:
     base = config_from_args(TrainConfig(), args).validate()
     for clip in args.clips:
         check_clip(clip, base.env)
-    payload = run_ablation(args.clips, variants, parse_seeds(args.seeds), base, args.out, episodes=args.episodes,
-                           log=lambda s: print(s, file=sys.stderr))  # fmt: skip
+    from contrack.train.runner import TrainingInterrupted
+
+    try:
+        payload = run_ablation(args.clips, variants, parse_seeds(args.seeds), base, args.out, episodes=args.episodes,
+                               log=lambda s: print(s, file=sys.stderr), overwrite=args.overwrite)  # fmt: skip
+    except TrainingInterrupted as exc:
+        again = f"run the contrack ablate command again{' without --overwrite' if args.overwrite else ''} (finished runs are reused)"
+        raise exc.with_hint(again, again) from None
     print(json.dumps(payload["table"]) if args.json else format_tables(payload["table"]))
     print(f"wrote {Path(args.out) / 'ablation.md'} and ablation.json", file=sys.stderr)
     return 0
@@ -116,7 +125,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("clip", help="clip file (.h5)")
     p.add_argument("--out", required=True, metavar="RUN", help="run folder")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint (its stored "
+                   "config; only run options such as --updates may change)")
+    p.add_argument("--overwrite", action="store_true", help="start again in an --out that holds a run: deletes that run's "
+                   "files (checkpoints, log.csv, tb/, plots, ...) and nothing else")
     p.add_argument("--bar", action="store_true", help=argparse.SUPPRESS)  # force the progress bar off a tty
     add_config_arguments(p, TrainConfig)
     p.set_defaults(func=_train)
@@ -126,6 +138,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=1, metavar="M", help="evaluation episodes (default: 1)")
     p.add_argument("--checkpoint", choices=("last", "best"), default="last",
                    help="a run's last checkpoint, or the best periodic evaluation's (training with --eval-every)")
+    p.add_argument("--clip", default=None, metavar="CLIP", help=CLIP_HELP + "; eval.json is then not written")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_eval)
 
@@ -142,5 +155,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=1, metavar="M", help="evaluation episodes per run (default: 1)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (runs/, ablation.md, ablation.json)")
     p.add_argument("--json", action="store_true", help="print the table as JSON")
+    p.add_argument("--overwrite", action="store_true", help="train every run again from scratch (deletes the run files "
+                   "under OUT/runs; without it finished runs are reused and interrupted ones continue)")
     add_config_arguments(p, TrainConfig)
     p.set_defaults(func=_ablate)

@@ -40,3 +40,15 @@ class ValidationError(UserError):
 def field_error(path: str | Path, field: str, problem: str, expected: str = "") -> UserError:
     """Build a :class:`UserError` whose message has the ``path: field: problem (expected ...)`` form."""
     return UserError(str(Violation(str(path), field, problem, expected)))
+
+
+class Interrupted(Exception):
+    """A command stopped by a signal after saving what it needs to continue.
+
+    The CLI prints the message (one line: what was saved and how to continue) and exits with
+    ``exit_code`` (128 + the signal number: 130 for SIGINT, 143 for SIGTERM).
+    """
+
+    def __init__(self, message: str, exit_code: int):
+        super().__init__(message)
+        self.exit_code = int(exit_code)

@@ -6,7 +6,9 @@ calls. Layout of the results folder::
 
     RESULTS/replay/<clip>.json                  reference replay metrics (cheap: always computed)
     RESULTS/<method>/<clip>/                    a training run folder (contrack, maniptrans, dexmachina,
-                                                or an ablation variant): its eval.json (evaluated if absent)
+                                                or an ablation variant): its eval.json (evaluated if absent);
+                                                an unfinished run (interrupted) counts as missing, and
+                                                ``run_missing`` continues it (``overwrite``: starts it again)
     RESULTS/spider/<clip>.traj.h5               a sampling-baseline trajectory (+ <clip>.json metrics)
 
 A result that is neither on disk nor computed is reported as missing, plainly, and left out of the means.
@@ -85,14 +87,19 @@ def _replay(clip: Path, out: Path) -> dict[str, Any]:
     return metrics
 
 
-def _trained(method: str, clip: Path, run: Path, budget: Budget, run_missing: bool, log: Callable[[str], None]) -> tuple[dict | None, str]:
+def _trained(method: str, clip: Path, run: Path, budget: Budget, run_missing: bool, log: Callable[[str], None],
+             overwrite: bool = False) -> tuple[dict | None, str]:  # fmt: skip
     from contrack.train.evaluate_run import evaluate_run
-    from contrack.train.runner import checkpoint_path
+    from contrack.train.runner import checkpoint_path, load_checkpoint
 
-    if (run / "eval.json").is_file() and checkpoint_path(run).is_file():
-        return _read_json(run / "eval.json"), "disk"
     if checkpoint_path(run).is_file():
-        return evaluate_run(run), "disk (evaluated now)"
+        state = load_checkpoint(checkpoint_path(run))
+        if state["finished"]:
+            if (run / "eval.json").is_file():
+                return _read_json(run / "eval.json"), "disk"
+            return evaluate_run(run), "disk (evaluated now)"
+        log(f"report: {run} is unfinished (update {state['update']} of {state['config']['run']['updates']})"
+            + ("" if run_missing else ": left out (--run-missing continues it)"))  # fmt: skip
     if not run_missing:
         return None, "missing"
     from contrack.train.ablate import variant_overrides
@@ -106,7 +113,7 @@ def _trained(method: str, clip: Path, run: Path, budget: Budget, run_missing: bo
     cfg = with_overrides(cfg, {("run", "updates"): budget.updates, ("env", "num_envs"): budget.envs,
                                ("run", "seed"): budget.seed, ("run", "progress_bar"): False, **budget.train_overrides})  # fmt: skip
     log(f"report: training {method} on {clip.stem} ({budget.updates} updates, {budget.envs} envs)")
-    train_run(str(clip), cfg.validate(), run)
+    train_run(str(clip), cfg.validate(), run, overwrite=overwrite)
     return evaluate_run(run), "computed now"
 
 
@@ -142,8 +149,12 @@ def build_report(
     budget: Budget | None = None,
     run_missing: bool = False,
     log: Callable[[str], None] = lambda s: None,
+    overwrite: bool = False,
 ) -> Report:
-    """Collect (or compute) every (method, clip) result and aggregate mean +- std over clips per method."""
+    """Collect (or compute) every (method, clip) result and aggregate mean +- std over clips per method.
+
+    ``overwrite``: unfinished runs are trained again from scratch instead of continued.
+    """
     budget = budget or Budget()
     for clip in clips:
         if not clip.is_file():
@@ -157,7 +168,7 @@ def build_report(
             elif method.startswith("spider"):
                 metrics, source = _spider(clip, results_dir / "spider" / f"{name}.traj.h5", budget, run_missing, log)
             else:
-                metrics, source = _trained(method, clip, results_dir / method / name, budget, run_missing, log)
+                metrics, source = _trained(method, clip, results_dir / method / name, budget, run_missing, log, overwrite)
             if metrics is None:
                 missing.append((method, name))
                 continue

@@ -18,8 +18,9 @@ library trick", "... contact prior reward"):
 The trade-off plot ``OUT/tradeoff.png`` places every variant in the plane of progress and contact F1
 (circles: adaptive, ``alpha=X``; squares: fixed weights), the paper's alpha-sweep figure.
 
-Runs go to ``OUT/runs/<variant>/<clip>/seed<S>/`` (a finished run with its ``eval.json`` is reused, so
-an interrupted study continues); the table (mean +- std over seeds and clips of each run's metrics) goes
+Runs go to ``OUT/runs/<variant>/<clip>/seed<S>/`` (a finished run with its ``eval.json`` and the same
+settings is reused and an interrupted run continues from its checkpoint, so an interrupted study continues;
+a run there with other settings is refused unless ``overwrite`` trains every run again); the table (mean +- std over seeds and clips of each run's metrics) goes
 to ``OUT/ablation.md`` and ``OUT/ablation.json``.
 """
 
@@ -145,15 +146,17 @@ def run_ablation(
     train_fn: Callable[[str, TrainConfig, Path], None] | None = None,
     eval_fn: Callable[[Path, int], dict[str, Any]] | None = None,
     log: Callable[[str], None] = print,
+    overwrite: bool = False,
 ) -> dict[str, Any]:
     """Train and evaluate every (variant, clip, seed); write and return the aggregated table.
 
     ``train_fn(clip, cfg, run_dir)`` and ``eval_fn(run_dir, episodes) -> metrics`` default to the
-    trainer and :func:`contrack.train.evaluate_run.evaluate_run`.
+    trainer (:func:`contrack.train.evaluate_run.train_run`, with ``overwrite``) and
+    :func:`contrack.train.evaluate_run.evaluate_run`.
     """
     from contrack.train.evaluate_run import evaluate_run, train_run
 
-    train_fn = train_fn or train_run
+    train_fn = train_fn or (lambda clip, cfg, run_dir: train_run(clip, cfg, run_dir, overwrite=overwrite))
     eval_fn = eval_fn or evaluate_run
     out_dir = Path(out_dir)
     for v in variants:
@@ -168,7 +171,7 @@ def run_ablation(
                 cfg = with_overrides(variant_config(base, variant), {("run", "seed"): seed})
                 run_dir = out_dir / "runs" / variant / Path(clip).stem / f"seed{seed}"
                 eval_path = run_dir / "eval.json"
-                if eval_path.is_file() and _finished(eval_path, cfg.run.updates, episodes):
+                if not overwrite and _finished(run_dir, cfg, episodes):
                     log(f"[{i}/{total}] {variant} {Path(clip).stem} seed {seed}: done before, reusing")
                     metrics = json.loads(eval_path.read_text())
                 else:
@@ -215,12 +218,17 @@ def plot_tradeoff(table: dict[str, dict[str, float]], path: Path) -> Path | None
     return path
 
 
-def _finished(eval_path: Path, updates: int, episodes: int) -> bool:
+def _finished(run_dir: Path, cfg: TrainConfig, episodes: int) -> bool:
+    """Whether ``run_dir`` holds this run evaluated: its ``eval.json`` at ``cfg``'s updates and its settings."""
+    from contrack.train.run_folder import config_differences
+
     try:
-        data = json.loads(eval_path.read_text())
-    except (OSError, json.JSONDecodeError):
+        data = json.loads((run_dir / "eval.json").read_text())
+        stored = json.loads((run_dir / "config.json").read_text())["config"]
+        same = not config_differences(stored, cfg)
+    except (OSError, ValueError, KeyError, TypeError, UserError):
         return False
-    return data.get("updates") == updates and data.get("episodes") == episodes
+    return same and data.get("updates") == cfg.run.updates and data.get("episodes") == episodes
 
 
 def _jsonable(obj: Any) -> Any:

@@ -172,7 +172,8 @@ class RunConfig:
     updates: int = _f(200, "total PPO updates (release/paper: 5000)")
     max_minutes: float = _f(0.0, "stop after this much wall-clock time (evaluating and checkpointing), 0 = no limit")
     seed: int = _f(0, "seed of networks, action noise, reset sampling and the env")
-    checkpoint_every: int = _f(50, "write the checkpoint every K updates (and at the end)")
+    checkpoint_every: int = _f(10, "write the checkpoint every K updates (also at the end and on SIGINT / SIGTERM)")
+    checkpoint_minutes: float = _f(3.0, "also write the checkpoint when this many minutes passed since the last one (0 = off)")
     keep_checkpoints: bool = _f(False, "also keep a numbered copy of every checkpoint")
     eval_every: int = _f(0, "evaluate from frame 0 every K updates (0 = off); logs the progress curve")
     eval_episodes: int = _f(1, "episodes per periodic evaluation")
@@ -213,6 +214,7 @@ class TrainConfig:
             (0.0 <= self.reset.boundary_prob <= 1.0, "--boundary-prob must be in [0, 1]"),
             (self.reset.boundary_topk >= 1 and self.reset.boundary_shift >= 0, "bad boundary settings"),
             (self.run.checkpoint_every >= 1, "--checkpoint-every must be >= 1"),
+            (self.run.checkpoint_minutes >= 0.0, "--checkpoint-minutes must be >= 0"),
             (self.run.eval_episodes >= 1, "--eval-episodes must be >= 1"),
             (0.0 <= self.ppo.gamma <= 1.0 and 0.0 <= self.ppo.lam <= 1.0, "--gamma/--lam must be in [0, 1]"),
             (self.ppo.init_std > 0.0, "--init-std must be > 0"),

@@ -5,6 +5,10 @@ The evaluation output (also written to ``RUN/eval.json``) has SPEC section 9's k
 ``contact_precision``, ``contact_recall``, ``contact_f1``, ``contact_pt_err_m`` (means over episodes,
 ``<key>_std`` their standard deviations), plus ``clip``, ``method`` (``contrack`` or the ablation
 variant), ``episodes``, and ``run``, ``updates``, ``env_steps`` of the checkpoint evaluated.
+
+Everything that runs a run folder's policy (``eval``, ``export-real``, ``stream``, ``render``, the demo)
+loads it with :func:`load_policy`: the run's clip must still have the content it was trained on (sha256)
+unless another clip is named explicitly (``--clip``), and that clip must fit the policy.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from contrack.core.errors import UserError
 from contrack.train.config import TrainConfig, config_from_dict
 from contrack.evaluation.metrics import METRIC_KEYS
 from contrack.train.networks import ActorCritic
+from contrack.train.run_folder import check_env_fits, clear_run, clip_identity, config_differences, read_run_meta, run_clip
 from contrack.train.runner import Trainer, build_policy, checkpoint_path, load_checkpoint
 
 
@@ -36,42 +41,77 @@ def check_run_dir(run_dir: str | Path) -> Path:
     return run_dir
 
 
-def load_policy(run_dir: str | Path, checkpoint: str = "last") -> tuple[ActorCritic, TrainConfig, dict[str, Any]]:
-    """The trained policy of a run folder (``checkpoint`` last or best), its config and the checkpoint's bookkeeping."""
+def load_policy(run_dir: str | Path, checkpoint: str = "last", clip: str | Path | None = None) -> tuple[ActorCritic, TrainConfig, dict[str, Any]]:
+    """The trained policy of a run folder (``checkpoint`` last or best), its config and the checkpoint's bookkeeping.
+
+    ``info["clip"]`` is the clip to run the policy on: ``clip`` when given (``--clip``), else the run's own
+    clip, refused when its content changed since training. Check the env built from it with :func:`check_fits`.
+    """
     run_dir = check_run_dir(run_dir)
+    meta = read_run_meta(run_dir)
     path = checkpoint_path(run_dir, checkpoint)
     if not path.is_file():
         raise UserError(f"{run_dir}: no checkpoints/{path.name} (best checkpoints are written at periodic evaluations: train with --eval-every K)")
     state = load_checkpoint(path)
-    cfg = config_from_dict(TrainConfig, state["config"])
-    meta = json.loads((run_dir / "config.json").read_text())["env"]
-    policy = build_policy(cfg, meta["obs_dim"], meta["critic_obs_dim"], meta["action_dim"])
-    policy.load_state_dict(state["policy"])
+    try:
+        cfg = config_from_dict(TrainConfig, state["config"])
+        policy = build_policy(cfg, meta["env"]["obs_dim"], meta["env"]["critic_obs_dim"], meta["env"]["action_dim"])
+        policy.load_state_dict(state["policy"])
+    except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as exc:
+        raise UserError(f"{path}: the checkpoint does not fit {run_dir / 'config.json'} ({type(exc).__name__}: {str(exc)[:160]})") from None
     policy.eval()
-    info = {"clip": state["clip"], "update": state["update"], "env_steps": state["env_steps"], "wall_s": state["wall_s"]}
+    info = {"clip": run_clip(run_dir, state["clip"], state["clip_sha256"], clip), "update": state["update"],
+            "env_steps": state["env_steps"], "wall_s": state["wall_s"], "env": meta["env"]}  # fmt: skip
     return policy, cfg, info
 
 
-def train_run(clip: str, cfg: TrainConfig, run_dir: Path, progress: Callable[[dict], None] | None = None) -> Trainer:
-    """Train ``cfg`` on ``clip`` into ``run_dir`` (continuing its checkpoint when it has one)."""
-    if checkpoint_path(run_dir).is_file():
+def check_fits(run_dir: str | Path, info: dict[str, Any], env: Any) -> None:
+    """Refuse an env (built from ``info["clip"]``) the run's policy cannot run on: other hands or sizes."""
+    check_env_fits(run_dir, info["env"], env, info["clip"])
+
+
+def train_run(clip: str, cfg: TrainConfig, run_dir: Path, progress: Callable[[dict], None] | None = None,
+              overwrite: bool = False) -> Trainer:  # fmt: skip
+    """Train ``cfg`` on ``clip`` into ``run_dir``, a folder the calling command manages (ablate, bench report).
+
+    A checkpoint there with the same clip and settings is continued (to ``cfg``'s ``--updates``); one with
+    other settings is refused unless ``overwrite``, which (like a run that never reached its first
+    checkpoint) has its files cleared before training starts again.
+    """
+    path = checkpoint_path(run_dir)
+    if path.is_file() and not overwrite:
+        state = load_checkpoint(path)
+        diffs = config_differences(state["config"], cfg)
+        if state["clip"] != clip_identity(clip)[0]:
+            diffs.insert(0, f"clip {state['clip']} in the run, {clip} now")
+        if int(state["update"]) > cfg.run.updates:
+            diffs.append(f"--updates: the run has {state['update']}, more than {cfg.run.updates}")
+        if diffs:
+            raise UserError(f"{run_dir}: holds a run with other settings ({'; '.join(diffs)}); "
+                            "use --overwrite to train it again from scratch, or another output folder")  # fmt: skip
         trainer = Trainer.resume(run_dir, {("run", "updates"): cfg.run.updates})
     else:
+        clear_run(run_dir)
         trainer = Trainer(clip, cfg, run_dir)
     trainer.train(progress=progress)
     return trainer
 
 
-def evaluate_run(run_dir: str | Path, episodes: int = 1, write: bool = True, checkpoint: str = "last") -> dict[str, Any]:
-    """SPEC-9 metrics of a run's policy from frame 0; written to ``RUN/eval.json`` (``eval_best.json``) when ``write``."""
+def evaluate_run(run_dir: str | Path, episodes: int = 1, write: bool = True, checkpoint: str = "last",
+                 clip: str | Path | None = None) -> dict[str, Any]:  # fmt: skip
+    """SPEC-9 metrics of a run's policy from frame 0; written to ``RUN/eval.json`` (``eval_best.json``) when ``write``.
+
+    ``clip`` (``--clip``) evaluates on another clip than the run's; the result is then not written.
+    """
     from contrack.train.ablate import method_name
-    from contrack.train.envs import evaluate_clip
+    from contrack.train.envs import evaluate_clip, make_env
 
     if episodes < 1:
         raise UserError("--episodes must be >= 1")
-    policy, cfg, info = load_policy(run_dir, checkpoint)
-    metrics, _ = evaluate_clip(info["clip"], cfg.env, policy.policy_fn(), episodes, seed=cfg.run.seed + 7919,
-                               method=method_name(cfg))  # fmt: skip
+    policy, cfg, info = load_policy(run_dir, checkpoint, clip)
+    env = make_env(info["clip"], cfg.env, episodes, cfg.run.seed + 7919, evaluation=True)
+    check_fits(run_dir, info, env)
+    metrics, _ = evaluate_clip(info["clip"], cfg.env, policy.policy_fn(), episodes, env=env, method=method_name(cfg))
     out: dict[str, Any] = {"clip": Path(info["clip"]).stem, "method": method_name(cfg), "episodes": episodes}
     for key in METRIC_KEYS:
         out[key] = metrics.get(key)
@@ -79,7 +119,7 @@ def evaluate_run(run_dir: str | Path, episodes: int = 1, write: bool = True, che
         out[f"{key}_std"] = metrics.get(f"{key}_std")
     out.update({"run": str(run_dir), "checkpoint": checkpoint, "updates": info["update"], "env_steps": info["env_steps"]})
     out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
-    if write:
+    if write and clip is None:
         name = "eval.json" if checkpoint == "last" else f"eval_{checkpoint}.json"
         write_text_atomic(Path(run_dir) / name, json.dumps(out, indent=2) + "\n")
     return out

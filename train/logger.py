@@ -2,7 +2,8 @@
 
 The CSV header is fixed by the first row written (plus the evaluation columns); later rows with missing
 keys leave blanks. On resume, rows after the checkpoint's update are dropped (they were logged after the
-last checkpoint and will be produced again), and TensorBoard purges the same steps.
+last checkpoint and will be produced again), as is a row cut short by a killed process, and TensorBoard
+purges the same steps.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ class RunLogger:
         self.path = Path(run_dir) / "log.csv"
         self.header: list[str] | None = None
         if start_update > 0 and self.path.is_file():
-            rows = [r for r in read_csv(self.path) if r.get("update") and int(r["update"]) <= start_update]
+            rows = [r for r in read_csv(self.path) if _complete(r) and int(r["update"]) <= start_update]
             with self.path.open(newline="") as fh:
                 header = next(csv.reader(fh), None)
             with atomic_path(self.path) as tmp, tmp.open("w", newline="") as fh:
@@ -82,6 +83,13 @@ class RunLogger:
             self.writer.flush()
             self.writer.close()
             self.writer = None
+
+
+def _complete(row: dict[str, str | None]) -> bool:
+    """A whole row (every column present) with an integer update."""
+    if None in row or any(v is None for v in row.values()):
+        return False
+    return (row.get("update") or "").isdigit()
 
 
 def _fmt(value: object) -> object:

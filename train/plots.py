@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from contrack.core.atomic import atomic_path
 from contrack.train.logger import read_csv
 
 
@@ -45,7 +46,8 @@ def make_plots(run_dir: str | Path, alpha: float | None = None, replay_progress:
     def save(fig, name: str) -> None:
         path = out_dir / name
         fig.tight_layout()
-        fig.savefig(path, dpi=110)
+        with atomic_path(path) as tmp:  # a killed run leaves no half-written image
+            fig.savefig(tmp, dpi=110, format="png")
         plt.close(fig)
         written.append(path)
 

@@ -27,24 +27,23 @@ class PolicyRollout:
     update: int
 
 
-def policy_rollout(run_dir: str | Path, checkpoint: str = "last") -> PolicyRollout:
-    """Run the policy of ``run_dir`` (its ``last`` or ``best`` checkpoint) once from the reference frame-0 state over the whole clip."""
+def policy_rollout(run_dir: str | Path, checkpoint: str = "last", clip: str | Path | None = None) -> PolicyRollout:
+    """Run the policy of ``run_dir`` (its ``last`` or ``best`` checkpoint) once from the reference frame-0 state over
+    the whole clip (the run's, or ``clip`` when given: ``--clip``)."""
     from contrack.evaluation.trajectory_eval import make_replay_env
     from contrack.train.ablate import method_name
-    from contrack.train.evaluate_run import load_policy
+    from contrack.train.evaluate_run import check_fits, load_policy
 
-    policy, cfg, info = load_policy(run_dir, checkpoint)
+    policy, cfg, info = load_policy(run_dir, checkpoint, clip)
     env = make_replay_env(info["clip"])
-    expected = policy.actor[0].in_features
-    if env.obs_dim != expected:
-        raise RuntimeError(f"{run_dir}: the policy expects {expected} observations, the replay env gives {env.obs_dim}")
+    check_fits(run_dir, info, env)
     recording = record_rollout(env, policy.policy_fn())
     return PolicyRollout(env, recording, str(info["clip"]), method_name(cfg), int(info["update"]))
 
 
-def run_trajectory(run_dir: str | Path, checkpoint: str = "last") -> Trajectory:
+def run_trajectory(run_dir: str | Path, checkpoint: str = "last", clip: str | Path | None = None) -> Trajectory:
     """The policy rollout of a run as a :class:`Trajectory` (joint targets at the 60 Hz action rate)."""
-    r = policy_rollout(run_dir, checkpoint)
+    r = policy_rollout(run_dir, checkpoint, clip)
     env, rec = r.env, r.recording
     qpos, _ = env.layout.joints(rec.states[1:])
     obj_pos, obj_quat = env.layout.object_poses(rec.states[1:])

@@ -7,19 +7,28 @@ One update (paper Algorithms 1 and 2, release semantics):
    ended: one reset call (library update, dual-controller episode returns, curriculum), then reset them to
    frames and states the library samples; normalise the next observations (statistics updated every step).
 2. Per-channel GAE, standardisation, mixing with ``w = sigmoid(lambda)``; PPO epochs.
-3. Dual step (J, J*, lambda); log; checkpoint every K updates.
+3. Dual step (J, J*, lambda); log; checkpoint every K updates and every few minutes of wall time.
+
+Checkpoints are also written at the end and when SIGINT or SIGTERM arrives: the update under way is
+finished (a second signal abandons it; the last checkpoint on disk stays, writes being atomic), saved,
+and :class:`TrainingInterrupted` says how far it got (the CLI exits 130 / 143 with the resume command).
 
 A checkpoint holds everything needed to continue exactly: networks and normalisers, optimiser and learning
 rate, lambda and its buffers, the reset library (states, statistics, per-env episode buffers, RNG), the
 in-flight episodes (env physics states, frames, returns so far, current observations), the env's own
-state (curriculum, RNG), the reset histogram, the evaluation curve and the torch / numpy / python RNGs.
+state (curriculum, RNG), the reset histogram, the evaluation curve and the torch / numpy / python RNGs;
+and the clip (absolute path, sha256 of its bytes). The file holds tensors and plain values only and is
+read with torch's weights-only loader (:mod:`contrack.train.checkpoint`).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import random
+import signal
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -29,8 +38,10 @@ import numpy as np
 import torch
 
 from contrack.core.atomic import atomic_path, write_text_atomic
-from contrack.core.errors import UserError
+from contrack.core.errors import Interrupted, UserError
 from contrack.sim.api import TrackingEnvAPI
+from contrack.train.checkpoint import CHECKPOINT_FORMAT, save_checkpoint
+from contrack.train.checkpoint import load_checkpoint as _read_checkpoint
 from contrack.train.config import GuidanceConfig, TrainConfig, config_from_dict, config_to_dict, flag_of, with_overrides
 from contrack.evaluation.metrics import METRIC_KEYS
 from contrack.train.dual import DualController
@@ -39,12 +50,69 @@ from contrack.train.networks import ActorCritic
 from contrack.train.ppo import PPO
 from contrack.train.reset_library import ResetLibrary
 from contrack.train.rollout_storage import CHANNELS, RolloutStorage, bootstrap_timeouts, channel_rewards
+from contrack.train.run_folder import RESUME_OVERRIDABLE, clip_changed, clip_identity, env_meta, remove_temporaries
 
-CHECKPOINT_FORMAT = "contrack-train-checkpoint/1"
+__all__ = ["CHECKPOINT_FORMAT", "RESUME_OVERRIDABLE", "Trainer", "TrainingInterrupted", "checkpoint_path", "load_checkpoint"]
+
 CHECKPOINT_NAME = "last.pt"
-#: Run options a resumed run may change (they do not enter the training computation).
-RESUME_OVERRIDABLE = ("updates", "checkpoint_every", "keep_checkpoints", "eval_every", "eval_episodes", "torch_threads",
-                      "progress_bar", "plots")
+PLOT_EVERY_S = 60.0
+"""Plots are redrawn at a checkpoint when this long has passed since the last drawing (always at the end)."""
+_CHECKPOINT_KEYS = ("clip", "clip_sha256", "config", "update", "env_steps", "wall_s", "policy", "ppo", "dual", "library",
+                    "episodes", "rng")  # fmt: skip
+
+
+class TrainingInterrupted(Interrupted):
+    """Training stopped by SIGINT / SIGTERM; ``saved_update`` is the update of the checkpoint on disk (None: none)."""
+
+    def __init__(self, signum: int, update: int, target: int, saved_update: int | None, checkpoint: Path):
+        self.signum, self.update, self.target, self.saved_update = signum, update, target, saved_update
+        saved = "no checkpoint was written" if saved_update is None else f"checkpoint {checkpoint} at update {saved_update}"
+        super().__init__(f"interrupted by {signal.Signals(signum).name} at update {update} of {target}; {saved}", 128 + signum)
+
+    def with_hint(self, resume: str, restart: str) -> Interrupted:
+        """The same stop with the command that continues it (``restart`` when nothing was saved)."""
+        how = f"resume with: {resume}" if self.saved_update is not None else f"start it again with: {restart}"
+        return Interrupted(f"{self}; {how}", self.exit_code)
+
+
+class _Abandon(BaseException):
+    """Raised by the second stop signal wherever training is."""
+
+    def __init__(self, signum: int):
+        self.signum = signum
+
+
+class _StopSignals:
+    """SIGINT / SIGTERM while training (main thread only): the first sets :attr:`signum`, the loop then
+    finishes the update, saves and stops; a second raises :class:`_Abandon`. Old handlers come back on exit."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled and threading.current_thread() is threading.main_thread()
+        self.signum: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> _StopSignals:
+        if self.enabled:
+            for s in self.SIGNALS:
+                self._old[s] = signal.signal(s, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, handler in self._old.items():
+            signal.signal(s, handler)
+        self._old.clear()
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.signum is not None:
+            raise _Abandon(signum)
+        self.signum = signum
+        try:  # an unbuffered write: a print could re-enter a stream the main thread is writing
+            os.write(2, f"{signal.Signals(signum).name}: finishing this update, then saving the checkpoint "
+                        "(send it again to stop at once; the last checkpoint stays)\n".encode())  # fmt: skip
+        except OSError:
+            pass
 
 
 class GuidanceSchedule:
@@ -89,13 +157,11 @@ def checkpoint_path(run_dir: str | Path, which: str = "last") -> Path:
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Read a checkpoint written by :class:`Trainer` (our own file: full unpickling)."""
-    path = Path(path)
-    if not path.is_file():
-        raise UserError(f"{path}: no checkpoint (train first, or check the run folder)")
-    state = torch.load(path, map_location="cpu", weights_only=False)
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise UserError(f"{path}: not a contrack training checkpoint (expected format {CHECKPOINT_FORMAT})")
+    """Read a checkpoint written by :class:`Trainer` (weights-only: no code in the file runs); one-line errors."""
+    state = _read_checkpoint(path)
+    missing = [k for k in _CHECKPOINT_KEYS if k not in state]
+    if missing:
+        raise UserError(f"{path}: not a complete training checkpoint (no {', '.join(missing)})")
     return state
 
 
@@ -112,7 +178,7 @@ class Trainer:
     """ConTrack PPO on one clip.
 
     Args:
-        clip: clip path (a label for the toy env).
+        clip: clip path (a label for the toy env); recorded as an absolute path with the sha256 of its bytes.
         cfg: the configuration.
         run_dir: run folder (created); ``None`` runs without files (tests).
         env: an already built training env (default: :func:`contrack.train.envs.make_env`).
@@ -128,7 +194,7 @@ class Trainer:
         env: TrackingEnvAPI | None = None,
         eval_fn: Callable[[Callable], dict[str, float]] | None = None,
     ):
-        self.clip = str(clip)
+        self.clip, self.clip_sha256 = clip_identity(clip)
         self.cfg = cfg.validate()
         self.run_dir = Path(run_dir) if run_dir is not None else None
         seed = cfg.run.seed
@@ -166,6 +232,9 @@ class Trainer:
         self.eval_curve: list[dict[str, float]] = []
         self.replay: dict | None = None  # reference-replay metrics of the periodic evaluation
         self.best: dict[str, float] | None = None  # the best periodic evaluation: update, progress, contact_f1
+        self.finished = False  # the loop reached its --updates (or --max-minutes): the run is complete
+        self.saved_update: int | None = None  # the update of the last checkpoint this trainer wrote
+        self._plotted_at = -math.inf
         self._hist_now = np.zeros(self.num_frames, dtype=np.int64)
         self._stats = self._new_stats()
         self.guidance = GuidanceSchedule(cfg.guidance, cfg.run.updates)
@@ -355,36 +424,61 @@ class Trainer:
 
     # ------------------------------------------------------------------ loop
     def train(self, updates: int | None = None, progress: Callable[[dict], None] | None = None) -> list[dict[str, float]]:
-        """Train until ``updates`` total updates (default: the config's); return the rows logged."""
+        """Train until ``updates`` total updates (default: the config's); return the rows logged.
+
+        With a run folder, checkpoints are written every ``checkpoint_every`` updates, after
+        ``checkpoint_minutes`` of wall time since the last one, at the end, and on SIGINT / SIGTERM, which
+        then raise :class:`TrainingInterrupted` once the checkpoint is on disk.
+        """
         target = self.cfg.run.updates if updates is None else updates
-        rcfg = self.cfg.run
-        logger = RunLogger(self.run_dir, start_update=self.update) if self.run_dir is not None else None
+        logger = None
         if self.run_dir is not None:
+            remove_temporaries(self.run_dir)
             self.write_config()
-        rows = []
-        deadline = time.monotonic() + 60.0 * rcfg.max_minutes if rcfg.max_minutes > 0 else None
-        try:
-            if rcfg.eval_every > 0 and self.update == 0 and not self.eval_curve:
-                self._eval_point()
-            while self.update < target:
-                row = self.train_update()
-                out_of_time = deadline is not None and time.monotonic() >= deadline
-                if out_of_time:
-                    target = self.update  # the wall-clock budget is spent: this update is the last
-                if rcfg.eval_every > 0 and (self.update % rcfg.eval_every == 0 or self.update == rcfg.updates or out_of_time):
-                    ev = self._eval_point()
-                    row.update({f"eval_{k}": (float("nan") if ev[k] is None else ev[k]) for k in METRIC_KEYS})
-                rows.append(row)
+            logger = RunLogger(self.run_dir, start_update=self.update)
+        rows: list[dict[str, float]] = []
+        with _StopSignals(enabled=self.run_dir is not None) as stop:
+            try:
+                target = self._loop(target, rows, logger, stop, progress)
+            except _Abandon as exc:
+                raise TrainingInterrupted(exc.signum, self.update, target, self.saved_update, checkpoint_path(self.run_dir)) from None
+            finally:
                 if logger is not None:
-                    logger.log(row)
-                if self.run_dir is not None and (self.update % rcfg.checkpoint_every == 0 or self.update == target):
-                    self.save()
-                if progress is not None:
-                    progress(row)
-        finally:
-            if logger is not None:
-                logger.close()
+                    logger.close()
         return rows
+
+    def _loop(self, target: int, rows: list, logger: RunLogger | None, stop: _StopSignals, progress: Callable | None) -> int:
+        rcfg = self.cfg.run
+        now = time.monotonic()
+        deadline = now + 60.0 * rcfg.max_minutes if rcfg.max_minutes > 0 else None
+        next_save = now + 60.0 * rcfg.checkpoint_minutes if rcfg.checkpoint_minutes > 0 else math.inf
+        if rcfg.eval_every > 0 and self.update == 0 and not self.eval_curve:
+            self._eval_point()
+        self.finished = self.update >= target and target >= rcfg.updates
+        while self.update < target and stop.signum is None:
+            row = self.train_update()
+            out_of_time = deadline is not None and time.monotonic() >= deadline
+            if out_of_time:
+                target = self.update  # the wall-clock budget is spent: this update is the last
+            if rcfg.eval_every > 0 and (self.update % rcfg.eval_every == 0 or self.update == rcfg.updates or out_of_time):
+                ev = self._eval_point()
+                row.update({f"eval_{k}": (float("nan") if ev[k] is None else ev[k]) for k in METRIC_KEYS})
+            rows.append(row)
+            if logger is not None:
+                logger.log(row)
+            end = self.update == target
+            self.finished = end and (self.update >= rcfg.updates or out_of_time)
+            if self.run_dir is not None and (end or stop.signum is not None or self.update % rcfg.checkpoint_every == 0
+                                             or time.monotonic() >= next_save):  # fmt: skip
+                self.save(final=end or stop.signum is not None)
+                next_save = time.monotonic() + 60.0 * rcfg.checkpoint_minutes if rcfg.checkpoint_minutes > 0 else math.inf
+            if progress is not None:
+                progress(row)
+        if stop.signum is not None and self.update < target:
+            if self.saved_update != self.update:  # the signal came before the first update (or its evaluation)
+                self.save(final=True)
+            raise TrainingInterrupted(stop.signum, self.update, target, self.saved_update, checkpoint_path(self.run_dir))
+        return target
 
     def _eval_point(self) -> dict[str, float]:
         if self.replay is None and self._eval_fn is None:
@@ -398,17 +492,14 @@ class Trainer:
         if self.best is None or score > (self.best["progress"], self.best["contact_f1"]):
             self.best = {"update": self.update, "progress": score[0], "contact_f1": score[1]}
             if self.run_dir is not None:
-                with atomic_path(checkpoint_path(self.run_dir, "best")) as tmp:
-                    torch.save(self.state_dict(), tmp)
+                save_checkpoint(self.state_dict(), checkpoint_path(self.run_dir, "best"))
         return ev
 
     # ------------------------------------------------------------------ persistence
     def write_config(self) -> None:
         assert self.run_dir is not None
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        meta = {"clip": self.clip, "config": config_to_dict(self.cfg),
-                "env": {"num_frames": self.num_frames, "obs_dim": self.env.obs_dim,
-                        "critic_obs_dim": self.env.critic_obs_dim, "action_dim": self.env.action_dim}}  # fmt: skip
+        meta = {"clip": self.clip, "clip_sha256": self.clip_sha256, "config": config_to_dict(self.cfg), "env": env_meta(self.env)}
         write_text_atomic(self.run_dir / "config.json", json.dumps(meta, indent=2) + "\n")
 
     def state_dict(self) -> dict[str, Any]:
@@ -416,7 +507,9 @@ class Trainer:
         return {
             "format": CHECKPOINT_FORMAT,
             "clip": self.clip,
+            "clip_sha256": self.clip_sha256,
             "config": config_to_dict(self.cfg),
+            "finished": self.finished,
             "update": self.update,
             "env_steps": self.env_steps,
             "wall_s": self.wall_s,
@@ -474,6 +567,8 @@ class Trainer:
         self.eval_curve = list(state["eval_curve"])
         self.replay = state.get("replay")
         self.best = state.get("best")
+        self.finished = bool(state.get("finished", False))
+        self.saved_update = self.update
         if state.get("guidance") is not None:
             self.guidance.load_state_dict(state["guidance"])
             self._apply_guidance()
@@ -484,16 +579,18 @@ class Trainer:
         random.setstate(rng["python"])
         self._stats = self._new_stats()
 
-    def save(self) -> Path:
-        """Write the checkpoint (atomically), the reset histogram, library state, eval curve and plots."""
+    def save(self, final: bool = True) -> Path:
+        """Write the checkpoint (atomically), the reset histogram, library state, eval curve and plots.
+
+        The plots are redrawn when ``final`` or :data:`PLOT_EVERY_S` after the last drawing.
+        """
         assert self.run_dir is not None
         path = checkpoint_path(self.run_dir)
         state = self.state_dict()
-        with atomic_path(path) as tmp:
-            torch.save(state, tmp)
+        save_checkpoint(state, path)
+        self.saved_update = self.update
         if self.cfg.run.keep_checkpoints:
-            with atomic_path(path.with_name(f"ckpt_{self.update:06d}.pt")) as tmp:
-                torch.save(state, tmp)
+            save_checkpoint(state, path.with_name(f"ckpt_{self.update:06d}.pt"))
         with atomic_path(self.run_dir / "reset_hist.npy") as tmp:
             np.save(tmp, state["reset_hist"])
         lib = self.library
@@ -507,8 +604,9 @@ class Trainer:
             write_text_atomic(self.run_dir / "eval_curve.csv", "\n".join(lines) + "\n")
         if self.replay is not None:
             write_text_atomic(self.run_dir / "replay.json", json.dumps(self.replay, indent=2) + "\n")
-        if not self.cfg.run.plots:
+        if not self.cfg.run.plots or not (final or time.monotonic() - self._plotted_at >= PLOT_EVERY_S):
             return path
+        self._plotted_at = time.monotonic()
         from contrack.train.plots import make_plots
 
         replay = None if self.replay is None else self.replay.get("progress")
@@ -529,8 +627,16 @@ class Trainer:
         ``overrides`` (field path -> value) may change the run options only (``RESUME_OVERRIDABLE``,
         e.g. ``("run", "updates")`` to extend training); anything else would break the exact continuation.
         """
-        state = load_checkpoint(checkpoint_path(run_dir))
-        cfg = config_from_dict(TrainConfig, state["config"])
+        path = checkpoint_path(run_dir)
+        state = load_checkpoint(path)
+        problem = clip_changed(state["clip"], state["clip_sha256"])
+        if problem is not None:
+            raise UserError(f"{run_dir}: {problem}; a run continues only on the clip it started on "
+                            "(start a new run: --overwrite or another --out)")  # fmt: skip
+        try:
+            cfg = config_from_dict(TrainConfig, state["config"])
+        except (TypeError, ValueError, AttributeError) as exc:
+            raise UserError(f"{path}: config: {exc}") from None
         if overrides:
             overrides = {p: v for p, v in overrides.items() if _get(cfg, p) != v}
             bad = [p for p in overrides if p[0] != "run" or p[1] not in RESUME_OVERRIDABLE]
@@ -539,7 +645,10 @@ class Trainer:
                 raise UserError(f"{run_dir}: {names} cannot change on --resume (the run continues with its stored config)")
             cfg = with_overrides(cfg, overrides)
         trainer = cls(state["clip"], cfg, run_dir, env=env, eval_fn=eval_fn)
-        trainer.load_state_dict(state)
+        try:
+            trainer.load_state_dict(state)
+        except (KeyError, IndexError, TypeError, ValueError, RuntimeError, AttributeError) as exc:
+            raise UserError(f"{path}: the checkpoint does not fit its run ({type(exc).__name__}: {str(exc)[:160]})") from None
         return trainer
 
 

@@ -1,0 +1,100 @@
+"""Checkpoint files: tensors and plain Python values only, read with torch's weights-only loader.
+
+A checkpoint is a tree of dicts, lists and tuples whose leaves are tensors, numbers, strings, booleans
+and None. Numpy arrays in the trainer's state are written as tensors of the same dtype wrapped in a
+one-key dict ``{NDARRAY_KEY: tensor}`` and come back as numpy arrays; numpy scalars become Python
+numbers. Nothing else is allowed in (a programming error raises ``TypeError`` on save).
+
+Reading uses ``torch.load(weights_only=True)``: the unpickler resolves only torch's default allowlist
+(tensor rebuild functions, ``OrderedDict``, ``torch.Size`` and the like), which is all our checkpoints
+need, so no extra safe globals are registered. A file that refers to anything else (``os.system``, a
+numpy function, a class) is refused before any of it runs; a truncated or foreign file is reported in one
+line as well (:class:`~contrack.core.errors.UserError`).
+"""
+
+from __future__ import annotations
+
+import pickle
+import re
+import warnings
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from contrack.core.atomic import atomic_path
+from contrack.core.errors import UserError
+
+CHECKPOINT_FORMAT = "contrack-train-checkpoint/2"
+"""Version 2: weights-only loadable (numpy arrays stored as tensors, clip path absolute with its sha256)."""
+NDARRAY_KEY = "__ndarray__"
+
+_BOILERPLATE = ("Weights only load failed", "Re-running", "Please file", "Check the documentation", "WeightsUnpickler error")
+
+
+def encode(obj: Any) -> Any:
+    """``obj`` with numpy arrays replaced by tagged tensors and numpy scalars by Python numbers."""
+    if isinstance(obj, np.ndarray):
+        if obj.dtype.kind not in "biufc":
+            raise TypeError(f"checkpoint: numpy array of dtype {obj.dtype} cannot be stored")
+        return {NDARRAY_KEY: torch.from_numpy(np.ascontiguousarray(obj).copy())}
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, dict):
+        return {k: encode(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(encode(v) for v in obj)
+    if obj is None or isinstance(obj, (bool, int, float, str, torch.Tensor)):
+        return obj
+    raise TypeError(f"checkpoint: a {type(obj).__name__} cannot be stored (tensors, numpy arrays and plain values only)")
+
+
+def decode(obj: Any) -> Any:
+    """The inverse of :func:`encode`."""
+    if isinstance(obj, dict):
+        if len(obj) == 1 and NDARRAY_KEY in obj and isinstance(obj[NDARRAY_KEY], torch.Tensor):
+            return obj[NDARRAY_KEY].numpy()
+        return {k: decode(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(decode(v) for v in obj)
+    return obj
+
+
+def save_checkpoint(state: dict[str, Any], path: str | Path) -> Path:
+    """Write ``state`` (with numpy arrays) to ``path`` atomically."""
+    encoded = encode(state)
+    with atomic_path(path) as tmp:
+        torch.save(encoded, tmp)
+    return Path(path)
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Read a checkpoint written by :func:`save_checkpoint`; refuse anything else in one line."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: no checkpoint (train first, or check the run folder)")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # torch warns about pickle protocols of foreign files
+            state = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        found = re.search(r"GLOBAL ([\w.]+)", str(exc))
+        if found:
+            raise UserError(f"{path}: checkpoint refers to {found.group(1)}, which a checkpoint must not contain "
+                            "(refused before any of it ran)") from None  # fmt: skip
+        raise UserError(f"{path}: unreadable checkpoint: truncated, or not a file contrack wrote ({_reason(exc)})") from None
+    except (RuntimeError, EOFError, OSError, ValueError, KeyError, TypeError, IndexError, zipfile.BadZipFile) as exc:
+        raise UserError(f"{path}: unreadable checkpoint: truncated, or not a file contrack wrote ({_reason(exc)})") from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        found = state.get("format") if isinstance(state, dict) else None
+        what = f"format {found!r}" if isinstance(found, str) else "no format"
+        raise UserError(f"{path}: not a contrack training checkpoint of this version ({what}, expected {CHECKPOINT_FORMAT})")
+    return decode(state)
+
+
+def _reason(exc: BaseException) -> str:
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip() and not ln.strip().startswith(_BOILERPLATE)]
+    text = lines[0] if lines else type(exc).__name__
+    return text if len(text) <= 160 else text[:157] + "..."
