@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+from _cli_checks import one_line_error
 from contrack.cli.main import main
 from contrack.datasets.clip import write_clip
 from contrack.datasets.toy import make_toy_clip
@@ -34,13 +35,6 @@ class _Payload:
         return (os.system, (f"touch {self.marker}",))
 
 
-def _one_line_error(capfd, *parts: str) -> str:
-    err = capfd.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and err.startswith("error: "), err
-    for part in parts:
-        assert part in err, err
-    return err
-
 
 @pytest.fixture()
 def toy_run(tmp_path):
@@ -62,7 +56,7 @@ def test_malicious_checkpoint_is_refused_unrun(toy_run, tmp_path, capfd, form):
     capfd.readouterr()
     for argv in (["eval", str(toy_run)], ["train", "toy", "--out", str(toy_run), "--resume", "--env", "toy"]):
         assert main(argv) == 1
-        _one_line_error(capfd, str(path), "posix.system", "must not contain")
+        one_line_error(capfd, str(path), "posix.system", "must not contain")
     assert not marker.exists()
 
 
@@ -74,14 +68,14 @@ def test_truncated_and_foreign_checkpoints_give_one_line(toy_run, capfd):
                            (b"not a checkpoint", "unreadable checkpoint")]:  # fmt: skip
         path.write_bytes(data)
         assert main(["eval", str(toy_run)]) == 1
-        _one_line_error(capfd, str(path), expected)
+        one_line_error(capfd, str(path), expected)
     torch.save({"weights": torch.zeros(3)}, path)  # a torch file, but not ours
     assert main(["eval", str(toy_run)]) == 1
-    _one_line_error(capfd, str(path), "not a contrack training checkpoint")
+    one_line_error(capfd, str(path), "not a contrack training checkpoint")
     # a checkpoint that pickles numpy arrays (contrack before format 2): refused, not unpickled
     torch.save({"format": "contrack-train-checkpoint/1", "x": np.zeros(3)}, path)
     assert main(["eval", str(toy_run)]) == 1
-    _one_line_error(capfd, str(path), "must not contain")
+    one_line_error(capfd, str(path), "must not contain")
 
 
 def test_run_folder_without_or_with_a_broken_config_json(toy_run, capfd):
@@ -97,7 +91,7 @@ def test_run_folder_without_or_with_a_broken_config_json(toy_run, capfd):
             config.write_text(content)
         for argv in (["eval", str(toy_run)], ["export-real", str(toy_run), "--out", str(toy_run.parent / "csv")]):
             assert main(argv) == 1
-            _one_line_error(capfd, expected)
+            one_line_error(capfd, expected)
     config.write_text(text)
     assert main(["eval", str(toy_run)]) == 0
 
@@ -131,7 +125,7 @@ def test_changed_clip_is_refused_unless_given_with_clip(tmp_path, capfd, monkeyp
                 ["train", str(clip), "--out", str(run), "--resume"]]  # fmt: skip
     for argv in commands:
         assert main(argv) == 1
-        _one_line_error(capfd, str(run), f"its clip {clip.resolve()} changed since training", "sha256")
+        one_line_error(capfd, str(run), f"its clip {clip.resolve()} changed since training", "sha256")
     assert not (tmp_path / "csv").exists() and not (tmp_path / "v.mp4").exists()
 
     # --clip: the user names the clip explicitly (the changed file, or another one that fits the policy)
@@ -144,16 +138,16 @@ def test_changed_clip_is_refused_unless_given_with_clip(tmp_path, capfd, monkeyp
     shutil.copy(two, clip)
     capfd.readouterr()
     assert main(["eval", str(run)]) == 1
-    _one_line_error(capfd, "changed since training")
+    one_line_error(capfd, "changed since training")
     for argv in (["eval", str(run), "--clip", str(two)], ["export-real", str(run), "--clip", str(two), "--out", str(tmp_path / "c2")],
                  ["render", str(run), "--clip", str(two), "--out", str(tmp_path / "v.mp4")]):  # fmt: skip
         assert main(argv) == 1
-        _one_line_error(capfd, str(two), "hands right+left", "trained on right")
+        one_line_error(capfd, str(two), "hands right+left", "trained on right")
     assert main(["eval", str(run), "--clip", str(tmp_path / "none.h5")]) == 1
-    _one_line_error(capfd, "none.h5: --clip: file not found")
+    one_line_error(capfd, "none.h5: --clip: file not found")
 
     clip.unlink()  # the run's clip is gone
     assert main(["eval", str(run)]) == 1
-    _one_line_error(capfd, f"its clip {clip.resolve()} is missing", "--clip")
+    one_line_error(capfd, f"its clip {clip.resolve()} is missing", "--clip")
     clip.write_bytes(original)  # back as it was: accepted again
     assert main(["eval", str(run)]) == 0

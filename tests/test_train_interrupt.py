@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from _cli_checks import one_line_error
 from contrack.cli.main import main
 from contrack.train.runner import checkpoint_path, load_checkpoint
 
@@ -111,13 +112,6 @@ def _train(run: Path, *extra: str, updates: int = 2) -> int:
     return main(["train", "toy", "--out", str(run), "--updates", str(updates), *FLAGS, *extra])
 
 
-def _one_line_error(capfd, *parts: str) -> str:
-    err = capfd.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and err.startswith("error: "), err
-    for part in parts:
-        assert part in err, err
-    return err
-
 
 def test_a_folder_holding_a_run_needs_resume_or_overwrite(tmp_path, capfd):
     run = tmp_path / "run"
@@ -128,9 +122,9 @@ def test_a_folder_holding_a_run_needs_resume_or_overwrite(tmp_path, capfd):
     capfd.readouterr()
 
     assert _train(run) == 1
-    _one_line_error(capfd, str(run), "already holds a run", "--resume", "--overwrite")
+    one_line_error(capfd, str(run), "already holds a run", "--resume", "--overwrite")
     assert _train(run, "--resume", "--overwrite") == 1
-    _one_line_error(capfd, "exclude each other")
+    one_line_error(capfd, "exclude each other")
 
     assert _train(run, "--overwrite", updates=3) == 0
     assert (run / "notes.txt").read_text() == "mine" and (run / "tb" / "my_notes.txt").read_text() == "mine too"
@@ -143,12 +137,12 @@ def test_a_folder_holding_a_run_needs_resume_or_overwrite(tmp_path, capfd):
 def test_resume_needs_a_checkpoint(tmp_path, capfd):
     run = tmp_path / "run"
     assert _train(run, "--resume") == 1
-    _one_line_error(capfd, "nothing to resume", "start without --resume")
+    one_line_error(capfd, "nothing to resume", "start without --resume")
     assert _train(run) == 0
     checkpoint_path(run).unlink()  # as if killed before its first checkpoint
     capfd.readouterr()
     assert _train(run, "--resume") == 1
-    _one_line_error(capfd, "nothing to resume", "before its first checkpoint", "--overwrite")
+    one_line_error(capfd, "nothing to resume", "before its first checkpoint", "--overwrite")
     assert _train(run, "--overwrite") == 0
 
 

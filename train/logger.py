@@ -13,6 +13,7 @@ import math
 from pathlib import Path
 
 from contrack.core.atomic import atomic_path
+from contrack.core.errors import field_error
 
 EVAL_COLUMNS = ("eval_progress", "eval_success_rate", "eval_obj_pos_err_m", "eval_contact_f1")
 
@@ -47,9 +48,12 @@ class RunLogger:
         self.path = Path(run_dir) / "log.csv"
         self.header: list[str] | None = None
         if start_update > 0 and self.path.is_file():
-            rows = [r for r in read_csv(self.path) if _complete(r) and int(r["update"]) <= start_update]
-            with self.path.open(newline="") as fh:
-                header = next(csv.reader(fh), None)
+            try:
+                rows = [r for r in read_csv(self.path) if _complete(r) and int(r["update"]) <= start_update]
+                with self.path.open(newline="") as fh:
+                    header = next(csv.reader(fh), None)
+            except (UnicodeDecodeError, csv.Error) as exc:
+                raise field_error(self.path, "<file>", f"unreadable ({exc})", "the CSV log contrack train writes") from None
             with atomic_path(self.path) as tmp, tmp.open("w", newline="") as fh:
                 writer = csv.DictWriter(fh, fieldnames=header or [], restval="", extrasaction="ignore")
                 writer.writeheader()

@@ -44,8 +44,8 @@ def _run_paths(run_dir: Path, temporaries: bool) -> list[Path]:
     found: list[Path] = []
     groups = [(run_dir, RUN_FILES), *((run_dir / sub, pats) for sub, pats in RUN_SUBDIR_FILES.items())]
     for folder, patterns in groups:
-        if not folder.is_dir():
-            continue
+        if not folder.is_dir() or (folder != run_dir and folder.is_symlink()):
+            continue  # a linked subfolder is not ours to empty
         for pattern in patterns:
             glob = f".{pattern}.*.tmp*" if temporaries else pattern
             found += [p for p in folder.glob(glob) if p.is_file() and not p.is_symlink()]
