@@ -183,3 +183,20 @@ def test_report_leaves_out_an_unfinished_run(tmp_path):
     assert report.missing == [("contrack", "toy")] and "unfinished (update 1 of 3)" in log[0]
     trainer.train()
     assert build_report([clip], ["contrack"], tmp_path / "results").missing == []
+
+
+def test_checkpoint_after_minutes_of_wall_time(tmp_path):
+    """The wall-clock checkpoint: with K far away, a checkpoint is still written once the minutes have passed."""
+    from contrack.train.config import TrainConfig, with_overrides
+    from contrack.train.runner import Trainer
+
+    cfg = with_overrides(TrainConfig(), {("env", "kind"): "toy", ("env", "num_envs"): 4, ("ppo", "num_minibatches"): 1,
+                                         ("ppo", "num_epochs"): 1, ("run", "updates"): 3, ("run", "checkpoint_every"): 1000,
+                                         ("run", "checkpoint_minutes"): 1e-9, ("run", "plots"): False})  # fmt: skip
+    saved = []
+    trainer = Trainer("toy", cfg, tmp_path / "run")
+    trainer.train(progress=lambda row: saved.append(load_checkpoint(checkpoint_path(tmp_path / "run"))["update"]))
+    assert saved == [1, 2, 3]
+    trainer = Trainer("toy", with_overrides(cfg, {("run", "checkpoint_minutes"): 0.0}), tmp_path / "off")
+    trainer.train(updates=2, progress=lambda row: saved.append(checkpoint_path(tmp_path / "off").is_file()))
+    assert saved[3:] == [False, True]  # only the end of train()
