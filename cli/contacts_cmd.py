@@ -23,7 +23,9 @@ import numpy as np
 from contrack.contacts.mesh_query import DEFAULT_MAX_EDGE, MeshQuery, brute_force_distance, sample_surface_points
 from contrack.contacts.segments import vertex_contacts, world_to_object
 from contrack.contacts.stage import annotate_clip
+from contrack.core.argtypes import POSITIVE_FLOAT
 from contrack.core.errors import UserError
+from contrack.core.outputs import check_output
 from contrack.core.rotations import normalize, quat_to_matrix
 from contrack.datasets.clip import DEFAULT_CONTACT_THRESHOLD, read_clip, write_clip
 
@@ -39,9 +41,10 @@ BRUTE_SECONDS = 7.0
 
 def _contacts(args: argparse.Namespace) -> int:
     path = Path(args.clip)
+    # updating CLIP in place (atomically) is the stage's design, so --out CLIP is allowed and means the same
+    out = check_output(args.out if args.out else path)
     clip = read_clip(path)
     out_clip, report = annotate_clip(clip, threshold=args.threshold, embodiment=args.embodiment, max_edge=args.max_edge)
-    out = Path(args.out) if args.out else path
     write_clip(out_clip, out)
     if args.json:
         print(json.dumps({
@@ -69,10 +72,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("clip", help="clip file (.h5)")
     p.add_argument("--out", help="write here instead of updating CLIP in place")
     p.add_argument(
-        "--threshold", type=float, default=None, help=f"contact distance in m (default {DEFAULT_CONTACT_THRESHOLD})"
+        "--threshold", type=POSITIVE_FLOAT, default=None, help=f"contact distance in m (default {DEFAULT_CONTACT_THRESHOLD})"
     )
     p.add_argument("--embodiment", default=None, help="link-group table (default: the clip's, else xarm7_xhand)")
-    p.add_argument("--max-edge", type=float, default=DEFAULT_MAX_EDGE, help=argparse.SUPPRESS)
+    p.add_argument("--max-edge", type=POSITIVE_FLOAT, default=DEFAULT_MAX_EDGE, help=argparse.SUPPRESS)
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     p.set_defaults(func=_contacts)
 
@@ -266,5 +269,5 @@ def register_bench(bench_subparsers: argparse._SubParsersAction) -> None:
         "--bruteforce-frames", type=int, default=0,
         help=f"frames checked by brute force (default: as many as fit in {BRUTE_SECONDS:g} s per mesh, at least 2)",
     )  # fmt: skip
-    p.add_argument("--threshold", type=float, default=DEFAULT_CONTACT_THRESHOLD, help="contact distance in m")
+    p.add_argument("--threshold", type=POSITIVE_FLOAT, default=DEFAULT_CONTACT_THRESHOLD, help="contact distance in m")
     p.set_defaults(func=_bench)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from contrack.cli.main import main as contrack_main
+from contrack.core.outputs import check_output
 
 
 @dataclass
@@ -132,7 +133,7 @@ STEPS: list[DemoStep] = [
 
 
 def _demo(args: argparse.Namespace) -> int:
-    out = Path(args.out)
+    out = check_output(args.out, kind="folder")
     out.mkdir(parents=True, exist_ok=True)
     ctx = DemoContext(out=out, clip=out / "demo_clip.h5", updates=args.updates)
     timings = {}

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
+from contrack.core.argtypes import POSITIVE_FLOAT, port
+from contrack.core.outputs import check_output
 from contrack.export.real import ExportConfig, export_joint_commands
 from contrack.export.sources import load_joint_source
 
@@ -13,6 +16,7 @@ def _config(args: argparse.Namespace) -> ExportConfig:
 
 
 def _export(args: argparse.Namespace) -> int:
+    check_output(args.out, [args.source], kind="folder")
     src = load_joint_source(args.source, args.checkpoint)
     res = export_joint_commands(src.q, src.rate_hz, src.sides, args.out, src.provenance, _config(args))
     print(
@@ -34,15 +38,17 @@ def _stream(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory() as tmp:  # the same checks as export-real; the CSVs are discarded
         res = export_joint_commands(src.q, src.rate_hz, src.sides, tmp, src.provenance, _config(args))
     print(f"streaming {len(res.times)} rows to {args.host}:{args.port} every {args.period:g} s ...", flush=True)
-    sent = send_rows(res.times, res.rows, src.sides, args.period, args.host, args.port)
+    sent = send_rows(res.times, res.rows, src.sides, args.period, args.host, args.port,
+                     reconnect_s=args.reconnect_wait if args.reconnect else None,
+                     log=lambda line: print(line, file=sys.stderr, flush=True))
     print(f"sent {sent} rows")
     return 0
 
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("source", help="run folder, trajectory file (.h5) or clip file (its reference qpos)")
-    p.add_argument("--period", type=float, default=ExportConfig.period_s, help="controller update period in s (default 0.15)")
-    p.add_argument("--slowdown", type=float, default=ExportConfig.slowdown, help="play the motion this many times slower (default 1)")
+    p.add_argument("--period", type=POSITIVE_FLOAT, default=ExportConfig.period_s, help="controller update period in s (default 0.15)")
+    p.add_argument("--slowdown", type=POSITIVE_FLOAT, default=ExportConfig.slowdown, help="play the motion this many times slower (default 1)")
     p.add_argument("--force", action="store_true", help="write even when a velocity or effort check fails")
     p.add_argument("--checkpoint", choices=("last", "best"), default="last", help="which checkpoint of a run folder (default last)")
 
@@ -56,5 +62,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("stream", help="send the export rows to a controller over TCP (newline-delimited JSON)")
     _common(p)
     p.add_argument("--host", default="127.0.0.1", help="controller host (default 127.0.0.1)")
-    p.add_argument("--port", type=int, required=True, help="controller TCP port")
+    p.add_argument("--port", type=port, required=True, help="controller TCP port (1-65535)")
+    p.add_argument("--reconnect", action="store_true",
+                   help="when the controller drops the connection, wait for a new one and resume with the last "
+                   "row sent (default: stop with one line and exit code 1)")
+    p.add_argument("--reconnect-wait", type=POSITIVE_FLOAT, default=60.0, metavar="S",
+                   help="with --reconnect: how long to wait for the controller, in s (default 60)")
     p.set_defaults(func=_stream)

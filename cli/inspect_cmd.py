@@ -1,4 +1,8 @@
-"""``contrack inspect CLIP`` and ``contrack stats CLIP...``."""
+"""``contrack inspect CLIP...`` and ``contrack stats CLIP...``.
+
+Both check every file given and report every problem of every invalid one (not only the first file's),
+then exit with code 1 when any file was invalid.
+"""
 
 from __future__ import annotations
 
@@ -6,49 +10,67 @@ import argparse
 import json
 import sys
 
-from contrack.core.errors import ValidationError
+from contrack.core.errors import UserError, ValidationError
 from contrack.datasets.clip import read_clip
 from contrack.datasets.stats import clip_stats, format_stats_table
 from contrack.datasets.summary import clip_summary, format_summary
 from contrack.datasets.validate import validate_clip_file
 
 
+def _report_invalid(path: str, violations: list) -> None:
+    for v in violations:
+        print(v, file=sys.stderr)
+    print(f"{path}: INVALID ({len(violations)} problem{'s' if len(violations) > 1 else ''})", file=sys.stderr)
+
+
 def _inspect(args: argparse.Namespace) -> int:
-    violations = validate_clip_file(args.clip)
-    if violations:
-        for v in violations:
-            print(v, file=sys.stderr)
-        print(f"{args.clip}: INVALID ({len(violations)} problem{'s' if len(violations) > 1 else ''})", file=sys.stderr)
-        return 1
-    summary = clip_summary(read_clip(args.clip, validate=False))
-    if args.json:
-        print(json.dumps({**summary, "valid": True}))
-    else:
-        print(format_summary(summary))
-        print("valid     yes")
-    return 0
+    """Validate every clip given; summarise the valid ones, report every problem of every invalid one."""
+    payload, bad = [], 0
+    for i, path in enumerate(args.clips):
+        violations = validate_clip_file(path)
+        if violations:
+            _report_invalid(path, violations)
+            bad += 1
+            payload.append({"clip": path, "valid": False, "problems": [str(v) for v in violations]})
+            continue
+        summary = clip_summary(read_clip(path, validate=False))
+        payload.append({**summary, "valid": True})
+        if not args.json:
+            print(("\n" if i else "") + format_summary(summary))
+            print("valid     yes")
+    if args.json and (len(args.clips) > 1 or not bad):
+        print(json.dumps(payload if len(args.clips) > 1 else payload[0]))
+    if bad and len(args.clips) > 1:
+        print(f"{bad} of {len(args.clips)} clips are invalid", file=sys.stderr)
+    return 1 if bad else 0
 
 
 def _stats(args: argparse.Namespace) -> int:
-    rows = []
+    """One row per valid clip; every problem of every invalid clip on stderr (then exit code 1)."""
+    rows, bad = [], 0
     for path in args.clips:
         try:
             rows.append(clip_stats(read_clip(path)))
         except ValidationError as exc:
-            for v in exc.violations:
-                print(v, file=sys.stderr)
-            return 1
+            _report_invalid(path, exc.violations)
+            bad += 1
+        except UserError as exc:
+            print(f"{path}: {exc}", file=sys.stderr)
+            bad += 1
     if args.json:
         print(json.dumps([r.as_dict() for r in rows]))
-    else:
+    elif rows:
         print(format_stats_table(rows))
-    return 0
+    if bad:
+        print(f"{bad} of {len(args.clips)} clips are invalid{'; the table has the others' if rows else ''}", file=sys.stderr)
+    return 1 if bad else 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("inspect", help="summarise and fully validate a clip file")
-    p.add_argument("clip", help="clip file (.h5)")
-    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p = sub.add_parser("inspect", help="summarise and fully validate clip files (every problem of every file)")
+    p.add_argument("clips", nargs="+", metavar="CLIP", help="clip files (.h5)")
+    p.add_argument("--json", action="store_true",
+                   help="print the summary as JSON (a list with 'valid' and 'problems' when several clips are given)")
     p.set_defaults(func=_inspect)
 
     p = sub.add_parser(

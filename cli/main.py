@@ -3,7 +3,10 @@
 Each stage module in :data:`COMMAND_MODULES` exposes ``register(subparsers)``, which adds its parser(s)
 and sets ``func`` to a callable taking the parsed arguments and returning an exit code. A module may also
 expose ``register_bench(bench_subparsers)`` to add a ``contrack bench <name>`` benchmark. User errors
-(:class:`contrack.core.errors.UserError`) are printed as one line on stderr with exit code 1.
+(:class:`contrack.core.errors.UserError`), I/O errors (``OSError``: a full disk, a permission denied) and
+command-line errors are printed as one line on stderr with exit code 1; a command-line error names the
+(sub)command whose flags were wrong, e.g. ``contrack train: error: argument --learning-rate: 'nan' is not
+a finite number (see 'contrack train --help')``.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ import argparse
 import importlib
 import os
 import sys
+import typing
 
 # Headless rendering: MuJoCo picks its GL backend when it is first imported. EGL (Mesa) works without a
 # display; set MUJOCO_GL=osmesa (or glfw on a desktop) to choose another.
@@ -37,8 +41,36 @@ COMMAND_MODULES = [
 ]
 
 
+class CommandParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line naming its (sub)command, exit code 1.
+
+    Subparsers inherit the class, so ``contrack train --bogus`` reports ``contrack train: error: ...``.
+    """
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(1, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+def chosen_parser(parser: argparse.ArgumentParser, args: argparse.Namespace) -> argparse.ArgumentParser:
+    """The innermost (sub)parser that ``args`` went through, e.g. the one of ``contrack bench sim``."""
+    while True:
+        action = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+        name = getattr(args, action.dest, None) if action is not None else None
+        if name not in getattr(action, "choices", {}):
+            return parser
+        parser = action.choices[name]
+
+
+def parse_args(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
+    """Parse ``argv``; unknown flags are reported by the subcommand that was chosen, not the top level."""
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        chosen_parser(parser, args).error(f"unrecognized arguments: {' '.join(extra)}")
+    return args
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = CommandParser(
         prog="contrack",
         description="Human hand-object motion capture -> bimanual xArm7 + XHAND1 robot motion.",
     )
@@ -57,13 +89,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parse_args(parser, argv)
+    except SystemExit as exc:  # --help, --version, or a command-line error already printed
+        return exc.code if isinstance(exc.code, int) else int(exc.code is not None)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
     try:
         return int(args.func(args) or 0)
     except UserError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:  # the system refused a read or write (permissions, disk full, ...)
         print(f"error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from contrack.core.argtypes import POSITIVE_FLOAT
+from contrack.core.outputs import check_output
 from contrack.evaluation.recording import Recording, record_rollout
 from contrack.export.render import RenderConfig, render_rollout
 
@@ -37,7 +39,9 @@ def rollout_for(source: Path, checkpoint: str = "last") -> tuple[object, Recordi
 def _render(args: argparse.Namespace) -> int:
     from contrack.core.rotations import xyzw_to_wxyz
 
+    check_output(args.out, [args.source])
     env, rec, label = rollout_for(Path(args.source), args.checkpoint)
+    check_output(args.out, [args.source, env.clip.source_path])  # a run's or a trajectory's clip, too
     ref = env.reference
     cfg = RenderConfig(width=args.width, height=args.height, fps=args.fps)
     info = render_rollout(
@@ -58,5 +62,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--width", type=int, default=RenderConfig.width)
     p.add_argument("--height", type=int, default=RenderConfig.height)
     p.add_argument("--checkpoint", choices=("last", "best"), default="last", help="which checkpoint of a run folder (default last)")
-    p.add_argument("--fps", type=float, default=RenderConfig.fps, help="video frame rate (simulation frames are subsampled)")
+    p.add_argument("--fps", type=POSITIVE_FLOAT, default=RenderConfig.fps, help="video frame rate (simulation frames are subsampled)")
     p.set_defaults(func=_render)

@@ -8,7 +8,9 @@ import sys
 from pathlib import Path
 
 from contrack.core.atomic import write_text_atomic
+from contrack.core.argtypes import POSITIVE_FLOAT
 from contrack.core.errors import UserError
+from contrack.core.outputs import check_output
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -20,7 +22,9 @@ def _report(args: argparse.Namespace) -> int:
     budget = Budget(updates=args.updates, envs=args.envs, seed=args.seed, spider_samples=args.spider_samples,
                     spider_iterations=args.spider_iterations,
                     train_overrides={("ppo", "init_std"): args.init_std} if args.init_std is not None else {})  # fmt: skip
-    results = Path(args.results)
+    results = check_output(args.results, args.clips, flag="--results", kind="folder")
+    for name in ("report.json", "report.md"):
+        check_output(results / name, args.clips, flag="--results")
     report = build_report([Path(c) for c in args.clips], methods, results, budget, args.run_missing,
                           log=lambda s: print(s, file=sys.stderr))  # fmt: skip
     payload = report.as_json()
@@ -54,7 +58,7 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     p.add_argument("--run-missing", action="store_true", help="compute results that are not on disk (budget below)")
     p.add_argument("--updates", type=int, default=200, help="training updates per missing run (default 200)")
     p.add_argument("--envs", type=int, default=64, help="training envs per missing run (default 64)")
-    p.add_argument("--init-std", type=float, default=None, help="initial action std of missing runs (default: the trainer's)")
+    p.add_argument("--init-std", type=POSITIVE_FLOAT, default=None, help="initial action std of missing runs (default: the trainer's)")
     p.add_argument("--spider-samples", type=int, default=128, help="samples per iteration of missing spider runs (default 128)")
     p.add_argument("--spider-iterations", type=int, default=16, help="iterations per window of missing spider runs (default 16)")
     p.add_argument("--seed", type=int, default=0)

@@ -20,9 +20,12 @@ import json
 import sys
 import time
 import typing
+from pathlib import Path
 from typing import Any
 
+from contrack.core.argtypes import NON_NEGATIVE_FLOAT, POSITIVE_FLOAT, finite_float, parse_finite
 from contrack.core.errors import UserError
+from contrack.core.outputs import check_output
 
 # ---- argument helpers --------------------------------------------------------------------------------
 
@@ -57,11 +60,13 @@ def _coerce(cls: type, name: str, raw: str) -> Any:
                 raise ValueError
             return text
         if origin is tuple and args and args[0] in (float, int):
-            return tuple(args[0](v) for v in text.split(","))
-        if kind in (float, int, str):
+            return tuple((parse_finite if args[0] is float else int)(v) for v in text.split(","))
+        if kind is float:
+            return parse_finite(text)
+        if kind in (int, str):
             return kind(text)
-    except ValueError:
-        raise UserError(f"--set {name}={raw}: not a valid {kind}") from None
+    except ValueError as exc:
+        raise UserError(f"--set {name}={raw}: not a valid {getattr(kind, '__name__', kind)} ({exc})") from None
     raise UserError(f"--set {name}: cannot be set from the command line")
 
 
@@ -99,10 +104,6 @@ def _config_from_args(args: argparse.Namespace) -> tuple[Any, Any]:
     from contrack.retarget.config import RetargetConfig
     from contrack.retarget.smooth import SmoothConfig
 
-    if args.hand_scale is not None and not args.hand_scale > 0:
-        raise UserError(f"--hand-scale: {args.hand_scale} (expected a positive robot/human size ratio)")
-    if args.velocity_limit_scale is not None and args.velocity_limit_scale < 0:
-        raise UserError(f"--velocity-limit-scale: {args.velocity_limit_scale} (expected >= 0)")
     config = RetargetConfig().replace(
         solver=args.solver, hand_scale=args.hand_scale, velocity_limit_scale=args.velocity_limit_scale,
         base_y=args.base_y,
@@ -130,11 +131,30 @@ def _read_motion(args: argparse.Namespace):
     return read_keypoints(args.sequence, frames=frames)
 
 
+def _input_paths(args: argparse.Namespace) -> list[Path]:
+    """The files ``retarget`` reads: the sequence (resolved as its reader does) and the given MANO files."""
+    if args.dataset == "grab":
+        from contrack.datasets.grab import resolve_sequence
+
+        paths = [resolve_sequence(args.sequence, args.root)[0]]
+    elif args.dataset == "arctic":
+        from contrack.datasets.arctic import resolve_sequence
+
+        paths = list(resolve_sequence(args.sequence, args.root))
+    else:
+        paths = [Path(args.sequence)]
+    mano = getattr(args, "mano_dir", None)
+    if mano is not None:
+        paths += sorted(Path(mano).glob("*.pkl")) if Path(mano).is_dir() else [Path(mano)]
+    return paths
+
+
 def _retarget(args: argparse.Namespace) -> int:
     from contrack.datasets.clip import write_clip
     from contrack.retarget.diagnostics import format_summary
     from contrack.retarget.pipeline import retarget_motion
 
+    check_output(args.out, [args.sequence, *_input_paths(args)])
     config, smooth = _config_from_args(args)
     t0 = time.perf_counter()
     motion = _read_motion(args)
@@ -164,14 +184,14 @@ def _add_common(p: argparse.ArgumentParser, mano: bool) -> None:
     if mano:
         p.add_argument("--mano-dir", metavar="DIR", help="folder (or file) with MANO_RIGHT.pkl / MANO_LEFT.pkl")
         p.add_argument("--root", metavar="DIR", help="dataset root, when SEQ is an id like s1/cubesmall_pass_1")
-    p.add_argument("--hand-scale", type=float, metavar="S",
+    p.add_argument("--hand-scale", type=POSITIVE_FLOAT, metavar="S",
                    help="robot/human hand size (default: estimated per subject from the finger chains)")
     p.add_argument("--solver", choices=("mink", "placo"), help="per-frame IK backend (default mink)")
     p.add_argument("--smooth", action="store_true",
                    help="refine the per-frame result with one whole-clip program (casadi + IPOPT)")
-    p.add_argument("--velocity-limit-scale", type=float, metavar="K",
+    p.add_argument("--velocity-limit-scale", type=NON_NEGATIVE_FLOAT, metavar="K",
                    help="joint speeds within K x the URDF velocity limits (0: off; default 1)")
-    p.add_argument("--base-y", type=float, metavar="M", help="bimanual arm bases at y = -M (right) / +M (left); default 0.4")
+    p.add_argument("--base-y", type=finite_float, metavar="M", help="bimanual arm bases at y = -M (right) / +M (left); default 0.4")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override any RetargetConfig / SmoothConfig field, e.g. --set tip_cost=2 (repeatable)")
     p.add_argument("--json", action="store_true", help="print one JSON summary line instead of the table")

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -44,11 +43,10 @@ def replay_metrics(clip_path: str | Path, nthread: int = 0) -> dict:
 
 
 def format_value(value: object) -> str:
-    if value is None:
-        return "n/a"
-    if isinstance(value, float):
-        return "nan" if math.isnan(value) else f"{value:.4f}"
-    return str(value)
+    """A metric's text: 4 decimals, ``n/a`` when undefined (None or NaN)."""
+    from contrack.evaluation.metrics import format_metric
+
+    return format_metric(value) if value is None or isinstance(value, float) else str(value)
 
 
 def _replay(args: argparse.Namespace) -> int:

@@ -15,7 +15,9 @@ import sys
 from pathlib import Path
 
 from contrack.cli.sim_cmd import format_value
+from contrack.core.argtypes import NON_NEGATIVE_FLOAT
 from contrack.core.errors import UserError
+from contrack.core.outputs import check_output
 from contrack.evaluation.metrics import METRIC_KEYS
 
 def config_from_args(args: argparse.Namespace):
@@ -27,8 +29,6 @@ def config_from_args(args: argparse.Namespace):
         raise UserError(f"--samples must be >= 2 and --iterations >= 1 (got {args.samples}, {args.iterations})")
     if args.threads < 0:
         raise UserError(f"--threads must be >= 0 (got {args.threads})")
-    if args.guidance_gain < 0:
-        raise UserError(f"--guidance-gain must be >= 0 (got {args.guidance_gain})")
     sampling = dataclasses.replace(base.sampling, num_samples=args.samples, max_iterations=args.iterations)
     gain = 0.0 if args.no_guidance else args.guidance_gain
     return dataclasses.replace(
@@ -44,9 +44,7 @@ def _spider(args: argparse.Namespace) -> int:
     clip = Path(args.clip)
     if not clip.is_file():
         raise UserError(f"{args.clip}: clip file not found (expected an .h5 clip file)")
-    out = Path(args.out)
-    if out.exists() and out.is_dir():
-        raise UserError(f"--out {args.out} is a folder (expected a trajectory file path, e.g. traj.h5)")
+    out = check_output(args.out, [clip])
     out.parent.mkdir(parents=True, exist_ok=True)
     cfg = config_from_args(args)
     print(
@@ -91,7 +89,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"max optimiser iterations per replanning window (default {d.sampling.max_iterations})")
     p.add_argument("--threads", type=int, default=d.threads, help="rollout threads (default 0: all cores)")
     p.add_argument("--no-guidance", action="store_true", help="no virtual object guidance (plain annealed sampling)")
-    p.add_argument("--guidance-gain", type=float, default=d.guidance.gain,
+    p.add_argument("--guidance-gain", type=NON_NEGATIVE_FLOAT, default=d.guidance.gain,
                    help=f"guidance gain g0 of iteration 0, 1/s^2 per unit mass (default {d.guidance.gain:g})")
     p.add_argument("--seed", type=int, default=d.seed, help="random seed (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object (the trajectory's metrics + replay)")

@@ -16,13 +16,14 @@ import time
 from pathlib import Path
 
 from contrack.core.errors import UserError
+from contrack.core.outputs import check_output
 
 
 def _mano_model(args: argparse.Namespace) -> int:
     from contrack.human.synthetic_mano import write_mano_model
 
     t0 = time.perf_counter()
-    paths = write_mano_model(Path(args.out), seed=args.seed, overwrite=args.force)
+    paths = write_mano_model(check_output(args.out, kind="folder"), seed=args.seed, overwrite=args.force)
     for side, path in paths.items():
         print(f"wrote {path} ({side} hand, 778 vertices, 1538 faces, 16 joints)")
     print(f"done in {time.perf_counter() - t0:.1f} s")
@@ -47,7 +48,7 @@ def _grab(args: argparse.Namespace) -> int:
     unknown = sorted(set(scenes) - set(SCENES))
     if unknown or not scenes:
         raise UserError(f"--scenes: {','.join(unknown) or 'empty'} (expected a comma list of {', '.join(SCENES)})")
-    out = Path(args.out)
+    out = check_output(args.out, kind="folder")
     print(f"generating synthetic GRAB data ({', '.join(scenes)}, seed {args.seed}) ...")
     t0 = time.perf_counter()
     truth = write_grab(out, seed=args.seed, scenes=scenes, replace=args.force)
@@ -58,7 +59,7 @@ def _grab(args: argparse.Namespace) -> int:
 def _arctic(args: argparse.Namespace) -> int:
     from contrack.datasets.synth_arctic import write_arctic
 
-    out = Path(args.out)
+    out = check_output(args.out, kind="folder")
     print(f"generating synthetic ARCTIC data (seed {args.seed}) ...")
     t0 = time.perf_counter()
     truth = write_arctic(out, seed=args.seed, replace=args.force)

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from contrack.core.errors import UserError
+from contrack.core.outputs import check_output
 from contrack.train.config import SCALING_NOTE, TrainConfig, add_config_arguments, config_from_args, given_overrides, preset_config
 
 
@@ -42,9 +43,7 @@ def _progress_bar(total: int, initial: int, enabled: bool):
 def _train(args: argparse.Namespace) -> int:
     from contrack.train.runner import Trainer, checkpoint_path
 
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"{out}: --out exists and is not a folder")
+    out = check_output(args.out, [args.clip], kind="folder", may_hold_inputs=False)
     if args.resume:
         if not checkpoint_path(out).is_file():
             raise UserError(f"{out}: nothing to resume (no checkpoints/last.pt); start without --resume")
@@ -97,6 +96,7 @@ def _ablate(args: argparse.Namespace) -> int:
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
     if not variants:
         raise UserError("--variants: give at least one variant")
+    check_output(args.out, args.clips, kind="folder", may_hold_inputs=False)
     base = config_from_args(TrainConfig(), args).validate()
     for clip in args.clips:
         check_clip(clip, base.env)

@@ -20,7 +20,8 @@ from contrack.core.errors import field_error
 def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path in the target's folder; rename it onto ``target`` on success.
 
-    The temporary file is removed when the body raises. Parent folders are created.
+    The temporary file is removed when the body raises. Parent folders are created. The result gets the
+    usual mode of a new file (0666 less the umask, e.g. 0644), not the private 0600 of ``mkstemp``.
 
     Example:
         >>> with atomic_path("out/clip.h5") as tmp:      # doctest: +SKIP
@@ -34,6 +35,7 @@ def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]
     tmp = Path(name)
     try:
         yield tmp
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, target)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

@@ -8,15 +8,17 @@ Per episode (:func:`episode_metrics`, from an :class:`EpisodeRecord` of the fram
 * ``arm_err_rad`` / ``finger_err_rad``: mean absolute joint error over frames ``0..tau`` (7 arm, 12 finger
   joints per hand, all hands);
 * contact precision / recall / F1 from one confusion matrix of simulated vs reference link contacts over
-  (t <= tau, object, hand, link); an undefined precision or recall (no predicted / no reference
-  contact) is 0 unless both are empty, then 1;
+  (t <= tau, object, hand, link); with no predicted contact precision is 0, with no reference contact
+  recall is 0, and with neither all three are undefined (NaN; ``null`` in JSON, ``n/a`` in tables);
 * ``contact_pt_err_m``: mean ``|y_sim - y_ref|`` (object frame) over matched events (both flags 1);
   NaN when there is none.
 
-:func:`aggregate` reports mean and std over episodes (and clips), with the JSON keys of SPEC section 9:
-``progress``, ``success_rate``, ``obj_pos_err_m``, ``obj_rot_err_rad``, ``arm_err_rad``,
-``finger_err_rad``, ``contact_precision``, ``contact_recall``, ``contact_f1``, ``contact_pt_err_m``,
-plus ``clip``, ``method``, ``episodes`` (stds as ``<key>_std``; NaN is written as ``null``).
+:func:`aggregate` reports mean and std over episodes (and :func:`aggregate_results` over clips), with the
+JSON keys of SPEC section 9: ``progress``, ``success_rate``, ``obj_pos_err_m``, ``obj_rot_err_rad``,
+``arm_err_rad``, ``finger_err_rad``, ``contact_precision``, ``contact_recall``, ``contact_f1``,
+``contact_pt_err_m``, plus ``clip``, ``method``, ``episodes`` (stds as ``<key>_std``). Undefined values
+are left out of the mean and std, ``<key>_n`` says over how many episodes (clips) each was defined, and
+a metric defined nowhere is ``null``.
 
 :func:`rollout_episode` runs any policy ``obs -> actions`` from frame 0 (reference state) in an
 environment implementing :class:`contrack.sim.api.TrackingEnvAPI` and records what the metrics need.
@@ -101,14 +103,15 @@ def _ratio(num: float, den: float, empty: float) -> float:
 
 
 def contact_scores(sim: np.ndarray, ref: np.ndarray) -> tuple[int, int, int, float, float, float]:
-    """(tp, fp, fn, precision, recall, f1) of one confusion matrix over all entries."""
+    """(tp, fp, fn, precision, recall, f1) of one confusion matrix over all entries (NaN scores when both are empty)."""
     sim, ref = np.asarray(sim, bool), np.asarray(ref, bool)
     tp = int(np.sum(sim & ref))
     fp = int(np.sum(sim & ~ref))
     fn = int(np.sum(~sim & ref))
-    both_empty = (tp + fp + fn) == 0
-    precision = _ratio(tp, tp + fp, 1.0 if both_empty else 0.0)
-    recall = _ratio(tp, tp + fn, 1.0 if both_empty else 0.0)
+    if tp + fp + fn == 0:  # no reference and no simulated contact: nothing to score
+        return tp, fp, fn, float("nan"), float("nan"), float("nan")
+    precision = _ratio(tp, tp + fp, 0.0)
+    recall = _ratio(tp, tp + fn, 0.0)
     f1 = _ratio(2 * precision * recall, precision + recall, 0.0)
     return tp, fp, fn, precision, recall, f1
 
@@ -174,27 +177,37 @@ def aggregate(episodes: list[EpisodeMetrics], clip: str = "", method: str = "") 
         "contact_pt_err_m": [e.contact_pt_err_m for e in episodes],
     }
     out: dict = {"clip": clip, "method": method, "episodes": len(episodes)}
-    for key in METRIC_KEYS:
-        values = np.asarray(table[key], dtype=np.float64)
+    return {**out, **_summaries({key: table[key] for key in METRIC_KEYS})}
+
+
+def _summaries(table: dict[str, list[float | None]]) -> dict:
+    """``key``, ``key_std`` (None where no value is defined) and ``key_n`` (defined values) per key.
+
+    Keys come in blocks (all means, then all stds, then all counts), as the JSON files list them.
+    """
+    means, stds, counts = {}, {}, {}
+    for key, column in table.items():
+        values = np.array([np.nan if v is None else v for v in column], dtype=np.float64)
         finite = values[np.isfinite(values)]
-        out[key] = _clean(float(finite.mean())) if finite.size else None
-    for key in METRIC_KEYS:
-        values = np.asarray(table[key], dtype=np.float64)
-        finite = values[np.isfinite(values)]
-        out[f"{key}_std"] = _clean(float(finite.std())) if finite.size else None
-    return out
+        means[key] = _clean(float(finite.mean())) if finite.size else None
+        stds[f"{key}_std"] = _clean(float(finite.std())) if finite.size else None
+        counts[f"{key}_n"] = int(finite.size)
+    return {**means, **stds, **counts}
 
 
 def aggregate_results(results: list[dict], method: str = "") -> dict:
     """Mean and std over clips of per-clip results of :func:`aggregate` (``clip`` = "all")."""
     out: dict = {"clip": "all", "method": method or (results[0]["method"] if results else ""),
                  "episodes": int(sum(r["episodes"] for r in results))}  # fmt: skip
-    for key in METRIC_KEYS:
-        values = np.array([np.nan if r.get(key) is None else r[key] for r in results], dtype=np.float64)
-        finite = values[np.isfinite(values)]
-        out[key] = _clean(float(finite.mean())) if finite.size else None
-        out[f"{key}_std"] = _clean(float(finite.std())) if finite.size else None
-    return out
+    return {**out, **_summaries({key: [r.get(key) for r in results] for key in METRIC_KEYS})}
+
+
+def format_metric(value: float | None, std: float | None = None, defined: int | None = None, total: int | None = None) -> str:
+    """``0.8123 ± 0.0100``; ``n/a`` when undefined; ``(k of n)`` when only ``defined`` of ``total`` values were."""
+    if value is None or not np.isfinite(value):
+        return "n/a"
+    text = f"{value:.4f}" + ("" if std is None or not np.isfinite(std) else f" ± {std:.4f}")
+    return text + (f" ({defined} of {total})" if defined is not None and total is not None and defined < total else "")
 
 
 # ---- evaluator -------------------------------------------------------------------------------------

@@ -1,7 +1,9 @@
 """Result tables in the shape of the paper's (main and ablation tables): mean +- std per method.
 
 Rows are methods or variants; the columns are the paper's (:data:`COLUMNS`); each cell is the mean and
-standard deviation over that row's runs (clips x seeds), the best value of a column in bold.
+standard deviation over that row's runs (clips x seeds), the best value of a column in bold. A run whose
+metric is undefined (``null``, e.g. contact F1 of an episode without any contact) is left out of that
+cell, which then says over how many runs it was defined (``0.812 ± 0.010 (2 of 3)``); ``n/a`` when none.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ def aggregate(results: list[dict[str, Any]], key: str = "variant") -> dict[str, 
             vals = vals[np.isfinite(vals)]
             agg[metric] = float(vals.mean()) if vals.size else float("nan")
             agg[f"{metric}_std"] = float(vals.std()) if vals.size else float("nan")
+            agg[f"{metric}_n"] = int(vals.size)
         out[variant] = agg
     return out
 
@@ -39,11 +42,11 @@ def _num(v: Any) -> float:
     return float("nan") if v is None else float(v)
 
 
-def _cell(mean: float, std: float, bold: bool) -> str:
+def _cell(mean: float, std: float, bold: bool, defined: int | None = None, runs: int | None = None) -> str:
     if not math.isfinite(mean):
         return "n/a"
-    text = f"{mean:.3f} ± {std:.3f}"
-    return f"**{mean:.3f}** ± {std:.3f}" if bold else text
+    text = f"**{mean:.3f}** ± {std:.3f}" if bold else f"{mean:.3f} ± {std:.3f}"
+    return text + (f" ({defined} of {runs})" if defined is not None and runs is not None and defined < runs else "")
 
 
 def markdown_table(
@@ -58,7 +61,8 @@ def markdown_table(
         vals = [table[v][key] for v in rows if math.isfinite(table[v][key])]
         best[key] = (max(vals) if higher else min(vals)) if len(vals) > 1 else None
     for v in rows:
-        cells = [_cell(table[v][k], table[v][f"{k}_std"], best[k] is not None and table[v][k] == best[k]) for k, _, _ in COLUMNS]
+        cells = [_cell(table[v][k], table[v][f"{k}_std"], best[k] is not None and table[v][k] == best[k],
+                       table[v].get(f"{k}_n"), int(table[v]["runs"])) for k, _, _ in COLUMNS]  # fmt: skip
         lines.append(f"| {labels.get(v, v)} | " + " | ".join(cells) + " |")
     runs = {table[v]["runs"] for v in rows}
     lines += ["", f"mean ± std over {'/'.join(str(int(r)) for r in sorted(runs))} runs ({what}) per row.", ""]

@@ -196,12 +196,11 @@ def evaluate_trajectory(
 
 def format_trajectory_metrics(m: dict) -> str:
     """A short aligned text table of one trajectory evaluation (the ``contrack eval`` text form)."""
-    from contrack.evaluation.metrics import METRIC_KEYS
+    from contrack.evaluation.metrics import METRIC_KEYS, format_metric
 
     lines = [f"clip      {m['clip']}", f"method    {m['method']}  (open-loop trajectory)", f"episodes  {m['episodes']}"]
     for key in METRIC_KEYS:
-        v = m.get(key)
-        lines.append(f"{key:<18}{'n/a' if v is None else f'{v:.4f}'}")
+        lines.append(f"{key:<18}{format_metric(m.get(key))}")
     return "\n".join(lines)
 
 

@@ -113,7 +113,7 @@ def test_arctic_and_keypoints_with_placo_and_smooth(tmp_path, capsys):
     [
         (["--frames", "100:900"], "frames: range [100, 900) out of bounds"),
         (["--frames", "abc"], "--frames: 'abc'"),
-        (["--hand-scale", "-1"], "--hand-scale"),
+        (["--set", "tip_cost=nan"], "--set tip_cost=nan: not a valid float ('nan' is not a finite number)"),
         (["--set", "no_such_field=1"], "--set no_such_field: unknown setting"),
         (["--set", "tip_cost=x"], "--set tip_cost=x: not a valid"),
     ],

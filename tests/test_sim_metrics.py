@@ -71,7 +71,13 @@ def test_frames_after_tau_do_not_count_and_success():
     rec2.sim_contact[5:, 0, 0, 0] = True  # after the break: ignored
     m2 = episode_metrics(rec2)
     assert m2.tau == 3 and (m2.tp, m2.fp, m2.fn) == (0, 0, 0)
-    assert m2.contact_precision == m2.contact_recall == m2.contact_f1 == 1.0  # nothing claimed, nothing missed
+    # no reference and no simulated contact: precision, recall and F1 are undefined, not 1.0
+    assert math.isnan(m2.contact_precision) and math.isnan(m2.contact_recall) and math.isnan(m2.contact_f1)
+    # ... and left out of the mean over episodes, which says how many were defined
+    out = aggregate([m, m2])
+    assert out["contact_f1"] == m.contact_f1 == 0.0 and out["contact_f1_n"] == 1 and out["progress_n"] == 2
+    assert aggregate([m2])["contact_f1"] is None and aggregate([m2])["contact_f1_n"] == 0
+    json.dumps(aggregate([m2]))
 
 
 def test_rotation_break_and_aggregate_keys():

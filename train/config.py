@@ -25,6 +25,7 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any
 
+from contrack.core.argtypes import finite_float
 from contrack.core.errors import UserError
 
 SCALING_NOTE = (
@@ -283,9 +284,9 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple
         if tp is bool:
             kwargs["action"] = argparse.BooleanOptionalAction
         elif typing.get_origin(tp) is tuple:
-            kwargs.update(nargs="+", type=typing.get_args(tp)[0], metavar="N")
+            kwargs.update(nargs="+", type=_flag_type(typing.get_args(tp)[0]), metavar="N")
         elif tp in (int, float, str):
-            kwargs["type"] = tp
+            kwargs["type"] = _flag_type(tp)
             if "choices" in f.metadata:
                 kwargs["choices"] = f.metadata["choices"]
             else:
@@ -293,6 +294,11 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple
         else:  # pragma: no cover - guarded by the config definitions
             raise TypeError(f"unsupported config field type {tp!r} for {'.'.join(path)}")
         group.add_argument(f"--{flag}", **kwargs)
+
+
+def _flag_type(tp: type) -> Any:
+    """The argparse type of a field: floats must be finite (``--learning-rate nan`` is a flag error)."""
+    return finite_float if tp is float else tp
 
 
 def given_overrides(args: argparse.Namespace) -> dict[tuple[str, ...], Any]:

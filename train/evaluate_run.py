@@ -21,7 +21,7 @@ import numpy as np
 from contrack.core.atomic import write_text_atomic
 from contrack.core.errors import UserError
 from contrack.train.config import TrainConfig, config_from_dict
-from contrack.evaluation.metrics import METRIC_KEYS
+from contrack.evaluation.metrics import METRIC_KEYS, format_metric
 from contrack.train.networks import ActorCritic
 from contrack.train.runner import Trainer, build_policy, checkpoint_path, load_checkpoint
 
@@ -77,6 +77,8 @@ def evaluate_run(run_dir: str | Path, episodes: int = 1, write: bool = True, che
         out[key] = metrics.get(key)
     for key in METRIC_KEYS:
         out[f"{key}_std"] = metrics.get(f"{key}_std")
+    for key in METRIC_KEYS:
+        out[f"{key}_n"] = metrics.get(f"{key}_n")
     out.update({"run": str(run_dir), "checkpoint": checkpoint, "updates": info["update"], "env_steps": info["env_steps"]})
     out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
     if write:
@@ -90,8 +92,7 @@ def format_metrics(m: dict[str, Any]) -> str:
     lines = [f"clip      {m['clip']}", f"method    {m['method']}  ({m['updates']} updates, {m['env_steps']} env steps)",
              f"episodes  {m['episodes']}"]  # fmt: skip
     for key in METRIC_KEYS:
-        v, s = m.get(key), m.get(f"{key}_std")
-        text = "n/a" if v is None else f"{v:.4f}" + ("" if s is None else f" ± {s:.4f}")
+        text = format_metric(m.get(key), m.get(f"{key}_std"), m.get(f"{key}_n"), m["episodes"])
         lines.append(f"{key:<18}{text}")
     return "\n".join(lines)
 
@@ -119,6 +120,6 @@ def format_comparison(rows: list[dict[str, Any]]) -> str:
     width = max(12, *(len(str(r["method"])) + 2 for r in rows))
     lines = [f"{'':<18}" + "".join(f"{str(r['method']):>{width}}" for r in rows)]
     for key in METRIC_KEYS:
-        cells = "".join(f"{'n/a' if r.get(key) is None else f'{r[key]:.4f}':>{width}}" for r in rows)
+        cells = "".join(f"{format_metric(r.get(key)):>{width}}" for r in rows)
         lines.append(f"{key:<18}{cells}")
     return "\n".join(lines)
