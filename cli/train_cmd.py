@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from contrack.core.errors import UserError
+from contrack.core.outputs import check_output
 from contrack.train.run_folder import CLIP_HELP
 from contrack.train.config import SCALING_NOTE, TrainConfig, add_config_arguments, config_from_args, given_overrides, preset_config
 
@@ -45,7 +46,7 @@ def _train(args: argparse.Namespace) -> int:
     from contrack.train.run_folder import clip_identity, prepare_run_dir
     from contrack.train.runner import Trainer, TrainingInterrupted, checkpoint_path, load_checkpoint
 
-    out = Path(args.out)
+    out = check_output(args.out, [args.clip], kind="folder", may_hold_inputs=False)
     prepare_run_dir(out, args.resume, args.overwrite, checkpoint_path(out))
     if args.resume:
         stored = load_checkpoint(checkpoint_path(out))["clip"]
@@ -100,6 +101,7 @@ def _ablate(args: argparse.Namespace) -> int:
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
     if not variants:
         raise UserError("--variants: give at least one variant")
+    check_output(args.out, args.clips, kind="folder", may_hold_inputs=False)
     base = config_from_args(TrainConfig(), args).validate()
     for clip in args.clips:
         check_clip(clip, base.env)
