@@ -9,6 +9,7 @@ from contrack.core.argtypes import POSITIVE_FLOAT, port
 from contrack.core.outputs import check_output
 from contrack.export.real import ExportConfig, export_joint_commands
 from contrack.export.sources import load_joint_source
+from contrack.train.run_folder import CLIP_HELP
 
 
 def _config(args: argparse.Namespace) -> ExportConfig:
@@ -17,7 +18,7 @@ def _config(args: argparse.Namespace) -> ExportConfig:
 
 def _export(args: argparse.Namespace) -> int:
     check_output(args.out, [args.source], kind="folder")
-    src = load_joint_source(args.source, args.checkpoint)
+    src = load_joint_source(args.source, args.checkpoint, args.clip)
     res = export_joint_commands(src.q, src.rate_hz, src.sides, args.out, src.provenance, _config(args))
     print(
         f"wrote {', '.join(str(f) for f in res.files)}: {len(res.times)} rows every {args.period:g} s, "
@@ -34,7 +35,7 @@ def _stream(args: argparse.Namespace) -> int:
 
     from contrack.export.stream import send_rows
 
-    src = load_joint_source(args.source, args.checkpoint)
+    src = load_joint_source(args.source, args.checkpoint, args.clip)
     with tempfile.TemporaryDirectory() as tmp:  # the same checks as export-real; the CSVs are discarded
         res = export_joint_commands(src.q, src.rate_hz, src.sides, tmp, src.provenance, _config(args))
     print(f"streaming {len(res.times)} rows to {args.host}:{args.port} every {args.period:g} s ...", flush=True)
@@ -51,6 +52,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--slowdown", type=POSITIVE_FLOAT, default=ExportConfig.slowdown, help="play the motion this many times slower (default 1)")
     p.add_argument("--force", action="store_true", help="write even when a velocity or effort check fails")
     p.add_argument("--checkpoint", choices=("last", "best"), default="last", help="which checkpoint of a run folder (default last)")
+    p.add_argument("--clip", default=None, metavar="CLIP", help=CLIP_HELP)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -6,7 +6,8 @@ expose ``register_bench(bench_subparsers)`` to add a ``contrack bench <name>`` b
 (:class:`contrack.core.errors.UserError`), I/O errors (``OSError``: a full disk, a permission denied) and
 command-line errors are printed as one line on stderr with exit code 1; a command-line error names the
 (sub)command whose flags were wrong, e.g. ``contrack train: error: argument --learning-rate: 'nan' is not
-a finite number (see 'contrack train --help')``.
+a finite number (see 'contrack train --help')``. A command stopped by SIGINT / SIGTERM after saving
+(:class:`contrack.core.errors.Interrupted`) prints how to continue and exits with 130 / 143.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import typing
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from contrack import __version__
-from contrack.core.errors import UserError
+from contrack.core.errors import Interrupted, UserError
 
 #: Subcommand modules, in the order ``contrack --help`` lists them.
 COMMAND_MODULES = [
@@ -101,6 +102,9 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except Interrupted as exc:
+        print(str(exc), file=sys.stderr)
+        return exc.exit_code
     except OSError as exc:  # the system refused a read or write (permissions, disk full, ...)
         print(f"error: {exc}", file=sys.stderr)
         return 1

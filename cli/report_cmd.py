@@ -25,8 +25,14 @@ def _report(args: argparse.Namespace) -> int:
     results = check_output(args.results, args.clips, flag="--results", kind="folder")
     for name in ("report.json", "report.md"):
         check_output(results / name, args.clips, flag="--results")
-    report = build_report([Path(c) for c in args.clips], methods, results, budget, args.run_missing,
-                          log=lambda s: print(s, file=sys.stderr))  # fmt: skip
+    from contrack.train.runner import TrainingInterrupted
+
+    try:
+        report = build_report([Path(c) for c in args.clips], methods, results, budget, args.run_missing,
+                              log=lambda s: print(s, file=sys.stderr), overwrite=args.overwrite)  # fmt: skip
+    except TrainingInterrupted as exc:
+        again = "run the same contrack bench report command again (the interrupted run continues)"
+        raise exc.with_hint(again, again) from None
     payload = report.as_json()
     write_text_atomic(results / "report.json", json.dumps(payload, indent=2) + "\n")
     write_text_atomic(results / "report.md", report.markdown() + "\n")
@@ -61,6 +67,8 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     p.add_argument("--init-std", type=POSITIVE_FLOAT, default=None, help="initial action std of missing runs (default: the trainer's)")
     p.add_argument("--spider-samples", type=int, default=128, help="samples per iteration of missing spider runs (default 128)")
     p.add_argument("--spider-iterations", type=int, default=16, help="iterations per window of missing spider runs (default 16)")
+    p.add_argument("--overwrite", action="store_true", help="with --run-missing: train unfinished runs again from scratch "
+                   "instead of continuing them (needed when their settings differ from the budget)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(func=_report)
