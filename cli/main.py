@@ -105,6 +105,11 @@ def main(argv: list[str] | None = None) -> int:
     except Interrupted as exc:
         print(str(exc), file=sys.stderr)
         return exc.exit_code
+    except BrokenPipeError:  # the reader of our output went away (`contrack eval RUN | head`)
+        # Python would complain again when it flushes stdout at exit: point it at /dev/null first.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
     except OSError as exc:  # the system refused a read or write (permissions, disk full, ...)
         print(f"error: {exc}", file=sys.stderr)
         return 1

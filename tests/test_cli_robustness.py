@@ -303,3 +303,18 @@ def test_unwritable_folder_is_one_line_even_as_root(toy_clip, tmp_path, capsys, 
     assert main(["export-real", str(toy_clip), "--out", str(tmp_path / "csv")]) == 1
     _one_line_error(capsys, f"--out: folder {tmp_path} is not writable")
     assert not (tmp_path / "csv").exists()
+
+
+def test_a_closed_pipe_ends_quietly(toy_clip):
+    """``contrack stats CLIP | head``: the reader has gone away; no traceback, exit 141 (SIGPIPE's code)."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "contrack.cli.main", "stats", str(toy_clip)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    proc.stdout.close()  # no reader: the first write fails with EPIPE
+    err = proc.stderr.read()
+    assert proc.wait(timeout=120) == 141
+    assert "Traceback" not in err and "Exception ignored" not in err, err
