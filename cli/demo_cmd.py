@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from contrack.cli.main import main as contrack_main
+from contrack.core.outputs import check_output
 
 
 @dataclass
@@ -45,6 +46,8 @@ class DemoStep:
 def _run(*argv: str) -> None:
     print(f"$ contrack {' '.join(argv)}", flush=True)
     code = contrack_main(list(argv))
+    if code in (130, 143):  # stopped by SIGINT / SIGTERM (the command said what it saved)
+        raise SystemExit(code)
     if code != 0:
         raise SystemExit(f"demo: 'contrack {' '.join(argv)}' failed with exit code {code}")
 
@@ -84,10 +87,9 @@ def _replay(ctx: DemoContext) -> None:
 def _train(ctx: DemoContext) -> None:
     # A CPU-sized run: 64 envs, a smaller initial action std than the release's 1.0 (faster progress
     # with 64 instead of 8000 envs), evaluation every 50 updates (run/eval_curve.csv, run/plots/).
-    import shutil
-
-    shutil.rmtree(ctx.run, ignore_errors=True)  # the demo's own run folder from an earlier demo
-    _run("train", str(ctx.clip), "--out", str(ctx.run), "--updates", str(ctx.updates), "--init-std", "0.5", "--eval-every", "50")
+    # --overwrite: an earlier demo's run is replaced (only the files a run writes are deleted)
+    _run("train", str(ctx.clip), "--out", str(ctx.run), "--updates", str(ctx.updates), "--init-std", "0.5", "--eval-every", "50",
+         "--overwrite")
 
 
 def _spider(ctx: DemoContext) -> None:
@@ -132,7 +134,7 @@ STEPS: list[DemoStep] = [
 
 
 def _demo(args: argparse.Namespace) -> int:
-    out = Path(args.out)
+    out = check_output(args.out, kind="folder")
     out.mkdir(parents=True, exist_ok=True)
     ctx = DemoContext(out=out, clip=out / "demo_clip.h5", updates=args.updates)
     timings = {}

@@ -8,7 +8,9 @@ import sys
 from pathlib import Path
 
 from contrack.core.atomic import write_text_atomic
+from contrack.core.argtypes import POSITIVE_FLOAT
 from contrack.core.errors import UserError
+from contrack.core.outputs import check_output
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -20,9 +22,17 @@ def _report(args: argparse.Namespace) -> int:
     budget = Budget(updates=args.updates, envs=args.envs, seed=args.seed, spider_samples=args.spider_samples,
                     spider_iterations=args.spider_iterations,
                     train_overrides={("ppo", "init_std"): args.init_std} if args.init_std is not None else {})  # fmt: skip
-    results = Path(args.results)
-    report = build_report([Path(c) for c in args.clips], methods, results, budget, args.run_missing,
-                          log=lambda s: print(s, file=sys.stderr))  # fmt: skip
+    results = check_output(args.results, args.clips, flag="--results", kind="folder")
+    for name in ("report.json", "report.md"):
+        check_output(results / name, args.clips, flag="--results")
+    from contrack.train.runner import TrainingInterrupted
+
+    try:
+        report = build_report([Path(c) for c in args.clips], methods, results, budget, args.run_missing,
+                              log=lambda s: print(s, file=sys.stderr), overwrite=args.overwrite)  # fmt: skip
+    except TrainingInterrupted as exc:
+        again = "run the same contrack bench report command again (the interrupted run continues)"
+        raise exc.with_hint(again, again) from None
     payload = report.as_json()
     write_text_atomic(results / "report.json", json.dumps(payload, indent=2) + "\n")
     write_text_atomic(results / "report.md", report.markdown() + "\n")
@@ -54,9 +64,11 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     p.add_argument("--run-missing", action="store_true", help="compute results that are not on disk (budget below)")
     p.add_argument("--updates", type=int, default=200, help="training updates per missing run (default 200)")
     p.add_argument("--envs", type=int, default=64, help="training envs per missing run (default 64)")
-    p.add_argument("--init-std", type=float, default=None, help="initial action std of missing runs (default: the trainer's)")
+    p.add_argument("--init-std", type=POSITIVE_FLOAT, default=None, help="initial action std of missing runs (default: the trainer's)")
     p.add_argument("--spider-samples", type=int, default=128, help="samples per iteration of missing spider runs (default 128)")
     p.add_argument("--spider-iterations", type=int, default=16, help="iterations per window of missing spider runs (default 16)")
+    p.add_argument("--overwrite", action="store_true", help="with --run-missing: train unfinished runs again from scratch "
+                   "instead of continuing them (needed when their settings differ from the budget)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(func=_report)

@@ -42,6 +42,18 @@ def field_error(path: str | Path, field: str, problem: str, expected: str = "") 
     return UserError(str(Violation(str(path), field, problem, expected)))
 
 
+class Interrupted(Exception):
+    """A command stopped by a signal after saving what it needs to continue.
+
+    The CLI prints the message (one line: what was saved and how to continue) and exits with
+    ``exit_code`` (128 + the signal number: 130 for SIGINT, 143 for SIGTERM).
+    """
+
+    def __init__(self, message: str, exit_code: int):
+        super().__init__(message)
+        self.exit_code = int(exit_code)
+
+
 def exception_line(exc: BaseException, limit: int = 300) -> str:
     """``ExcType: message`` of a library exception on one line (whitespace collapsed, at most ``limit`` chars)."""
     text = " ".join(f"{exc.__class__.__name__}: {exc}".split())

@@ -25,6 +25,7 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any
 
+from contrack.core.argtypes import finite_float
 from contrack.core.errors import UserError
 
 SCALING_NOTE = (
@@ -172,7 +173,8 @@ class RunConfig:
     updates: int = _f(200, "total PPO updates (release/paper: 5000)")
     max_minutes: float = _f(0.0, "stop after this much wall-clock time (evaluating and checkpointing), 0 = no limit")
     seed: int = _f(0, "seed of networks, action noise, reset sampling and the env")
-    checkpoint_every: int = _f(50, "write the checkpoint every K updates (and at the end)")
+    checkpoint_every: int = _f(10, "write the checkpoint every K updates (also at the end and on SIGINT / SIGTERM)")
+    checkpoint_minutes: float = _f(3.0, "also write the checkpoint when this many minutes passed since the last one (0 = off)")
     keep_checkpoints: bool = _f(False, "also keep a numbered copy of every checkpoint")
     eval_every: int = _f(0, "evaluate from frame 0 every K updates (0 = off); logs the progress curve")
     eval_episodes: int = _f(1, "episodes per periodic evaluation")
@@ -213,6 +215,7 @@ class TrainConfig:
             (0.0 <= self.reset.boundary_prob <= 1.0, "--boundary-prob must be in [0, 1]"),
             (self.reset.boundary_topk >= 1 and self.reset.boundary_shift >= 0, "bad boundary settings"),
             (self.run.checkpoint_every >= 1, "--checkpoint-every must be >= 1"),
+            (self.run.checkpoint_minutes >= 0.0, "--checkpoint-minutes must be >= 0"),
             (self.run.eval_episodes >= 1, "--eval-episodes must be >= 1"),
             (0.0 <= self.ppo.gamma <= 1.0 and 0.0 <= self.ppo.lam <= 1.0, "--gamma/--lam must be in [0, 1]"),
             (self.ppo.init_std > 0.0, "--init-std must be > 0"),
@@ -283,9 +286,9 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple
         if tp is bool:
             kwargs["action"] = argparse.BooleanOptionalAction
         elif typing.get_origin(tp) is tuple:
-            kwargs.update(nargs="+", type=typing.get_args(tp)[0], metavar="N")
+            kwargs.update(nargs="+", type=_flag_type(typing.get_args(tp)[0]), metavar="N")
         elif tp in (int, float, str):
-            kwargs["type"] = tp
+            kwargs["type"] = _flag_type(tp)
             if "choices" in f.metadata:
                 kwargs["choices"] = f.metadata["choices"]
             else:
@@ -293,6 +296,11 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple
         else:  # pragma: no cover - guarded by the config definitions
             raise TypeError(f"unsupported config field type {tp!r} for {'.'.join(path)}")
         group.add_argument(f"--{flag}", **kwargs)
+
+
+def _flag_type(tp: type) -> Any:
+    """The argparse type of a field: floats must be finite (``--learning-rate nan`` is a flag error)."""
+    return finite_float if tp is float else tp
 
 
 def given_overrides(args: argparse.Namespace) -> dict[tuple[str, ...], Any]:
