@@ -52,3 +52,9 @@ class Interrupted(Exception):
     def __init__(self, message: str, exit_code: int):
         super().__init__(message)
         self.exit_code = int(exit_code)
+
+
+def exception_line(exc: BaseException, limit: int = 300) -> str:
+    """``ExcType: message`` of a library exception on one line (whitespace collapsed, at most ``limit`` chars)."""
+    text = " ".join(f"{exc.__class__.__name__}: {exc}".split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."

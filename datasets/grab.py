@@ -6,7 +6,7 @@ Layout (after GRAB's ``unzip_grab.py``)::
     ROOT/tools/object_meshes/contact_meshes/<object>.ply, table.ply
     ROOT/tools/subject_meshes/{male,female}/s1_{l,r}hand.ply     # personal MANO templates (vtemp)
 
-Each ``.npz`` entry is a 0-d object array (``allow_pickle``): ``framerate`` (120), ``n_frames``,
+Each ``.npz`` entry is a 0-d object array (a pickle, read by :mod:`contrack.core.safe_pickle`): ``framerate`` (120), ``n_frames``,
 ``n_comps``, ``sbj_id``, ``obj_name``, ``motion_intent``, ``lhand`` / ``rhand``
 ``{'params': {global_orient, hand_pose (T, n_comps), transl, fullpose}, 'vtemp': <relative .ply>}``,
 ``object`` / ``table`` ``{'params': {global_orient, transl}, 'object_mesh' | 'table_mesh': <relative .ply>}``
@@ -29,7 +29,6 @@ Conventions applied:
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 from typing import Any, Literal
 
@@ -37,17 +36,21 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from contrack.core.errors import UserError, field_error
+from contrack.core.safe_pickle import load_npz, unwrap
 from contrack.datasets.human_motion import (
     HandMotion,
     HumanMotion,
     ObjectMotion,
     check_array,
     check_finite,
+    check_number,
+    check_text,
     continuous_quats,
     hand_from_mano,
     select_frames,
 )
 from contrack.datasets.meshio import load_mesh
+from contrack.datasets.plausibility import check_fps, check_motion
 from contrack.human.mano import N_VERTICES, ManoModel, find_mano_file, fix_left_shapedirs, hand_pose_to_full, load_mano
 
 GRAB_FPS = 120.0
@@ -55,19 +58,13 @@ Ground = Literal["object", "table", "none"]
 _HAND_KEYS = {"left": "lhand", "right": "rhand"}
 
 
-def _item(npz: Any, key: str) -> Any:
-    v = npz[key]
-    return v.item() if isinstance(v, np.ndarray) and v.dtype == object and v.ndim == 0 else v
-
-
 def load_grab_npz(path: str | Path) -> dict[str, Any]:
-    """All entries of a GRAB sequence file, 0-d object arrays unwrapped."""
-    path = Path(path)
-    try:
-        with np.load(path, allow_pickle=True) as npz:
-            return {k: _item(npz, k) for k in npz.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
-        raise field_error(path, "file", f"cannot read ({exc})", "a GRAB sequence .npz") from None
+    """All entries of a GRAB sequence file, 0-d object arrays unwrapped.
+
+    The object arrays are unpickled by :mod:`contrack.core.safe_pickle` (numpy data only; a file naming any
+    other global is refused before any of it runs).
+    """
+    return {k: unwrap(v) for k, v in load_npz(path, expected="a GRAB sequence .npz").items()}
 
 
 def _available(grab_dir: Path, limit: int = 6) -> str:
@@ -121,6 +118,19 @@ def _param(params: dict[str, Any], name: str, width: int | None, T: int, path: P
     return check_array(params[name], (T, width), path, f"{key}.params.{name}", shape_text=text)
 
 
+def _ndim(value: Any) -> int:
+    """``np.ndim`` of a value from the file, -1 when it is not array-like (ragged lists, odd objects)."""
+    try:
+        return int(np.ndim(value))
+    except (TypeError, ValueError):
+        return -1
+
+
+def _count(value: Any, path: Path, field: str) -> int:
+    """An integer count stored in the file (a Python or numpy integer, or an integral float)."""
+    return int(check_number(value, path, field, "an integer count", integer=True))
+
+
 def _relative_file(rel: Any, data_root: Path, seq_path: Path, path: Path, field: str) -> Path:
     if not isinstance(rel, (str, Path)):
         raise field_error(path, field, f"not a path ({type(rel).__name__})", "a path relative to the GRAB root")
@@ -141,6 +151,7 @@ def read_grab(
     with_vertices: bool = True,
     fix_left: bool = False,
     models: dict[str, ManoModel] | None = None,
+    force: bool = False,
 ) -> HumanMotion:
     """Read one GRAB sequence.
 
@@ -153,9 +164,12 @@ def read_grab(
         with_vertices: also compute MANO vertices (T, 778, 3).
         fix_left: apply the left-hand shapedirs fix (irrelevant for GRAB, which uses templates).
         models: already loaded models by side (skips loading).
+        force: accept implausible data (:mod:`contrack.datasets.plausibility`: frame rate outside
+            (1, 1000] Hz, hands / objects metres away, a mesh in millimetres).
 
     Raises:
-        UserError: unknown sequence, missing MANO / mesh file, wrong shapes, bad frame range, NaN poses.
+        UserError: unknown sequence, missing MANO / mesh file, wrong shapes, bad frame range, NaN poses,
+            a frame rate that is not a positive number, implausible data (unless ``force``).
     """
     seq_path, data_root = resolve_sequence(sequence, root)
     data = load_grab_npz(seq_path)
@@ -165,20 +179,22 @@ def read_grab(
     obj_params = _params(data["object"], path, "object")
     if "transl" not in obj_params:
         raise field_error(path, "object.params.transl", "missing", "(T, 3) array")
-    T_file = int(np.asarray(obj_params["transl"]).shape[0]) if np.ndim(obj_params["transl"]) == 2 else -1
-    T_total = int(data.get("n_frames", T_file))
+    T_file = int(np.shape(obj_params["transl"])[0]) if _ndim(obj_params["transl"]) == 2 else -1
+    T_total = _count(data["n_frames"], path, "n_frames") if "n_frames" in data else T_file
     if T_total <= 0:
         raise field_error(path, "n_frames", f"{T_total}", "a positive frame count")
+    if T_file > 0 and T_total != T_file:
+        raise field_error(path, "n_frames", f"{T_total}", f"the {T_file} frames of object.params.transl")
     start, end = select_frames(T_total, frames, path)
     sl = slice(start, end)
-    fps = float(data.get("framerate", GRAB_FPS))
+    fps = check_fps(data.get("framerate", GRAB_FPS), path, "framerate", force=force)
 
     # Object pose: world = R^T v + t.
     o_go = _param(obj_params, "global_orient", 3, T_total, path, "object")
     o_tr = _param(obj_params, "transl", 3, T_total, path, "object")
     check_finite(o_go[sl], path, "object.params.global_orient", start)
     check_finite(o_tr[sl], path, "object.params.transl", start)
-    obj_name = str(data.get("obj_name", "object"))
+    obj_name = check_text(data.get("obj_name", "object"), path, "obj_name")
     obj_v, obj_f = load_mesh(
         _relative_file(data["object"].get("object_mesh"), data_root, seq_path, path, "object.object_mesh"),
         field="object.object_mesh",
@@ -211,9 +227,9 @@ def read_grab(
             continue
         block = data[key]
         p = _params(block, path, key)
-        n_comps = int(np.shape(p.get("hand_pose", np.zeros((0, 0))))[1]) if np.ndim(p.get("hand_pose")) == 2 else 0
-        if "n_comps" in data and n_comps != int(data["n_comps"]):
-            raise field_error(path, f"{key}.params.hand_pose", f"{n_comps} components", f"(T, n_comps={int(data['n_comps'])})")
+        n_comps = int(np.shape(p["hand_pose"])[1]) if _ndim(p.get("hand_pose")) == 2 else 0
+        if "n_comps" in data and n_comps != (file_comps := _count(data["n_comps"], path, "n_comps")):
+            raise field_error(path, f"{key}.params.hand_pose", f"{n_comps} components", f"(T, n_comps={file_comps})")
         if not 0 < n_comps <= 45:
             raise field_error(path, f"{key}.params.hand_pose", f"shape {np.shape(p.get('hand_pose'))}", "(T, n_comps) with 1 <= n_comps <= 45")
         go = _param(p, "global_orient", 3, T_total, path, key)[sl]
@@ -251,17 +267,17 @@ def read_grab(
     obj = ObjectMotion(obj_name, obj_v, obj_f, o_tr[sl] + offset, obj_q)
     meta: dict[str, Any] = {
         "file": str(seq_path),
-        "subject": str(data.get("sbj_id", "")),
+        "subject": check_text(data.get("sbj_id", ""), path, "sbj_id"),
         "object": obj_name,
-        "intent": str(data.get("motion_intent", "")),
+        "intent": check_text(data.get("motion_intent", ""), path, "motion_intent"),
         "ground": ground,
         "hand_pose": f"PCA {n_comps} components, flat_hand_mean=True, subject vtemp",
         "object_rotation": "world = R^T v + t (GRAB row-vector convention), converted",
     }
     contact = data.get("contact")
-    if isinstance(contact, dict) and np.ndim(contact.get("object")) == 2 and np.shape(contact["object"])[0] == T_total:
+    if isinstance(contact, dict) and _ndim(contact.get("object")) == 2 and np.shape(contact["object"])[0] == T_total:
         meta["contact_object_labels"] = np.asarray(contact["object"])[sl]
-    return HumanMotion(
+    motion = HumanMotion(
         fps=fps,
         source="grab",
         sequence_id=f"{seq_path.parent.name}/{seq_path.stem}",
@@ -271,6 +287,8 @@ def read_grab(
         world_offset=offset,
         meta=meta,
     )
+    check_motion(motion, path, force=force)
+    return motion
 
 
 __all__ = ["GRAB_FPS", "load_grab_npz", "read_grab", "resolve_sequence"]

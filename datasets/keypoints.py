@@ -29,7 +29,6 @@ this format from any :class:`HumanMotion` (e.g. one read from GRAB).
 from __future__ import annotations
 
 import re
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -37,37 +36,37 @@ from scipy.spatial.transform import Rotation
 
 from contrack.core.atomic import atomic_path
 from contrack.core.errors import field_error
-from contrack.datasets.human_motion import HandMotion, HumanMotion, ObjectMotion, check_array, check_finite, continuous_quats, select_frames
+from contrack.core.safe_pickle import load_npz
+from contrack.datasets.human_motion import HandMotion, HumanMotion, ObjectMotion, check_array, check_finite, check_text, continuous_quats, select_frames
+from contrack.datasets.meshio import check_mesh
+from contrack.datasets.plausibility import check_fps, check_motion
 from contrack.human.mano import MANO_FROM_OPENPOSE, OPENPOSE_FROM_MANO
 
 FORMAT_VERSION = 1
 
 
-def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = None) -> HumanMotion:
+def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = None, force: bool = False) -> HumanMotion:
     """Read a keypoint ``.npz`` (see the module doc).
 
+    ``force`` accepts implausible data (:mod:`contrack.datasets.plausibility`).
+
     Raises:
-        UserError: missing file / key, wrong shapes, bad frame range, NaN values, zero quaternions.
+        UserError: missing file / key, wrong shapes, bad frame range, NaN values, zero quaternions, a frame
+            rate that is not a positive number, implausible data (unless ``force``).
     """
     path = Path(path)
     if not path.is_file():
         raise field_error(path, "file", "not found", "a keypoint .npz file")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            data = {k: npz[k] for k in npz.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
-        raise field_error(path, "file", f"cannot read ({exc})", "a keypoint .npz (numpy savez, no pickles)") from None
+    data = load_npz(path, allow_objects=False, expected="a keypoint .npz (numpy savez, no pickles)")
     if "fps" not in data:
         raise field_error(path, "fps", "missing", "() frame rate in Hz")
-    fps = float(check_array(data["fps"], (), path, "fps"))
-    if not np.isfinite(fps) or fps <= 0:
-        raise field_error(path, "fps", f"{fps}", "a positive frame rate")
+    fps = check_fps(data["fps"], path, "fps", force=force)
     present = [s for s in ("right", "left") if f"keypoints_{s}" in data]
-    order_hint = [str(s) for s in np.atleast_1d(data.get("sides", np.array(present)))]
+    order_hint = [check_text(s, path, "sides") for s in np.atleast_1d(data.get("sides", np.array(present)))]
     sides = [s for s in order_hint if s in present] + [s for s in present if s not in order_hint]
     if not sides:
         raise field_error(path, "keypoints_right", "missing (and keypoints_left)", "(T, 21, 3) for at least one hand")
-    order = str(data.get("keypoint_order", "mano"))
+    order = check_text(data.get("keypoint_order", "mano"), path, "keypoint_order")
     if order not in ("mano", "openpose"):
         raise field_error(path, "keypoint_order", f"'{order}'", "'mano' or 'openpose'")
     T_total = int(np.shape(data[f"keypoints_{sides[0]}"])[0]) if np.ndim(data[f"keypoints_{sides[0]}"]) == 3 else -1
@@ -96,7 +95,7 @@ def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = 
         hands.append(HandMotion(side=side, keypoints=kp, wrist_position=pos, wrist_rotation=R))  # type: ignore[arg-type]
 
     objects = []
-    names = [str(n) for n in np.atleast_1d(data.get("object_names", np.array([], dtype=str)))]
+    names = [check_text(n, path, "object_names") for n in np.atleast_1d(data.get("object_names", np.array([], dtype=str)))]
     for i, name in enumerate(names):
         arrs = {}
         for field, shape in (("vertices", (None, 3)), ("faces", (None, 3)), ("translations", (T_total, 3)), ("orientations_xyzw", (T_total, 4))):
@@ -104,6 +103,7 @@ def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = 
             if k not in data:
                 raise field_error(path, k, "missing", "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")")
             arrs[field] = check_array(data[k], shape, path, k)
+        check_mesh(arrs["vertices"], arrs["faces"], path, f"object_{i}_vertices / _faces")
         tr, q = arrs["translations"][sl], arrs["orientations_xyzw"][sl]
         check_finite(tr, path, f"object_{i}_translations", start)
         check_finite(q, path, f"object_{i}_orientations_xyzw", start)
@@ -118,16 +118,18 @@ def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = 
             a = check_array(v, (T_total,), path, k)[sl]
             check_finite(a, path, k, start)
             arts[(int(m.group(1)), int(m.group(2)))] = a
-    return HumanMotion(
+    motion = HumanMotion(
         fps=fps,
-        source=str(data.get("source", "keypoints")),
-        sequence_id=str(data.get("sequence_id", path.stem)),
+        source=check_text(data.get("source", "keypoints"), path, "source"),
+        sequence_id=check_text(data.get("sequence_id", path.stem), path, "sequence_id"),
         frame_range=(start, end),
         hands=hands,
         objects=objects,
         articulations=arts,
         meta={"file": str(path), "keypoint_order_in_file": order},
     )
+    check_motion(motion, path, force=force)
+    return motion
 
 
 def write_keypoints(path: str | Path, motion: HumanMotion, *, keypoint_order: str = "mano") -> Path:

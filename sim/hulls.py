@@ -3,7 +3,8 @@
 :func:`convex_hulls` turns an object mesh into at most ``max_hulls`` convex pieces (each a vertex array
 and a triangle array, in the object frame), the collision model of the object in simulation. A convex
 mesh (watertight, hull volume within ``convex_tolerance`` of the mesh volume) becomes its own hull
-without running coacd. Results are cached under :func:`cache_dir` keyed by a SHA-256 of the vertices,
+without running coacd. coacd runs in a child process (it aborts the process on some degenerate meshes;
+that becomes one error line). Results are cached under :func:`cache_dir` keyed by a SHA-256 of the vertices,
 the faces and the decomposition parameters, so building a clip's scene a second time takes seconds.
 
 The cache folder is ``$CONTRACK_CACHE/hulls`` when ``CONTRACK_CACHE`` is set, else
@@ -16,12 +17,16 @@ import dataclasses
 import hashlib
 import json
 import os
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
 from contrack.core.atomic import atomic_path
+from contrack.core.errors import UserError
 from contrack.sim.config import HullConfig
 
 Hull = tuple[np.ndarray, np.ndarray]
@@ -59,25 +64,52 @@ def _hull_of(points: np.ndarray) -> Hull:
     return np.asarray(hull.vertices, dtype=np.float64), np.asarray(hull.faces, dtype=np.int32)
 
 
+_COACD_CHILD = """
+import json, sys
+import numpy as np
+import coacd
+src, dst, params = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
+with np.load(src) as z:
+    mesh = coacd.Mesh(z["vertices"], z["faces"])
+coacd.set_log_level("error")
+parts = coacd.run_coacd(mesh, **params)
+np.savez(dst, count=len(parts), **{f"{k}{i}": np.asarray(a) for i, p in enumerate(parts) for k, a in zip("vf", p)})
+"""
+
+
+def _isolated_coacd(vertices: np.ndarray, faces: np.ndarray, config: HullConfig) -> list[tuple[np.ndarray, np.ndarray]]:
+    """coacd on one mesh, in a child Python process: coacd aborts the whole process (a C++ assertion) on some
+    degenerate meshes, which becomes one UserError line here instead of killing the command."""
+    params = {
+        "threshold": config.threshold, "max_convex_hull": config.max_hulls,
+        "preprocess_resolution": config.preprocess_resolution, "resolution": config.resolution,
+        "mcts_iterations": config.mcts_iterations, "decimate": True, "max_ch_vertex": config.max_hull_vertices,
+        "seed": config.seed,
+    }  # fmt: skip
+    with tempfile.TemporaryDirectory(prefix="contrack-coacd-") as folder:
+        src, dst = Path(folder) / "mesh.npz", Path(folder) / "hulls.npz"
+        np.savez(src, vertices=vertices, faces=faces)
+        proc = subprocess.run([sys.executable, "-c", _COACD_CHILD, str(src), str(dst), json.dumps(params)],
+                              capture_output=True, text=True, check=False)  # fmt: skip
+        if proc.returncode != 0 or not dst.is_file():
+            how = f"killed by signal {-proc.returncode}" if proc.returncode < 0 else f"exit {proc.returncode}"
+            last = (proc.stderr.strip().splitlines() or [""])[-1][:200]
+            raise UserError(
+                f"object mesh ({len(vertices)} vertices, {len(faces)} faces): the convex decomposition (coacd) failed "
+                f"({how}{': ' + last if last else ''}) (expected a mesh coacd can decompose: a corrupted or degenerate mesh?)"
+            )
+        with np.load(dst) as z:
+            return [(z[f"v{i}"], z[f"f{i}"]) for i in range(int(z["count"]))]
+
+
 def decompose(vertices: np.ndarray, faces: np.ndarray, config: HullConfig) -> list[Hull]:
     """Run the decomposition (no cache): one hull for a convex mesh, else coacd with ``config``."""
     mesh = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), process=False)
-    if is_convex(mesh, config.convex_tolerance):
+    with np.errstate(invalid="ignore", divide="ignore"):  # a degenerate (zero-volume) mesh is simply not convex
+        convex = is_convex(mesh, config.convex_tolerance)
+    if convex:
         return [_hull_of(mesh.vertices)]
-    import coacd  # imported lazily: only needed on a cache miss
-
-    coacd.set_log_level("error")
-    parts = coacd.run_coacd(
-        coacd.Mesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int32)),
-        threshold=config.threshold,
-        max_convex_hull=config.max_hulls,
-        preprocess_resolution=config.preprocess_resolution,
-        resolution=config.resolution,
-        mcts_iterations=config.mcts_iterations,
-        decimate=True,
-        max_ch_vertex=config.max_hull_vertices,
-        seed=config.seed,
-    )
+    parts = _isolated_coacd(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int32), config)
     hulls = [_hull_of(v) for v, _f in parts if len(v) >= 4]
     if not hulls:  # degenerate input: fall back to the hull of the whole mesh
         hulls = [_hull_of(mesh.vertices)]
