@@ -37,11 +37,16 @@ GROUND_NAME = "ground"
 
 @dataclass(frozen=True)
 class PhysicsOptions:
-    """Global MuJoCo options of the scene. ``implicitfast`` integrates the servos' damping implicitly."""
+    """Global MuJoCo options of the scene. ``implicitfast`` integrates the servos' damping implicitly.
+
+    ``multiccd`` is MuJoCo's multi-contact convex collision (on by default in MuJoCo); the clip scene turns
+    it off (:class:`contrack.sim.config.SceneConfig`, ``docs/contact_physics.md``).
+    """
 
     timestep: float = 1.0 / 120.0
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
     integrator: mujoco.mjtIntegrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    multiccd: bool = True
 
 
 @dataclass(frozen=True)
@@ -157,9 +162,7 @@ def build_robot_spec(
 
     spec = new_spec()
     spec.modelname = "contrack_robot_" + "_".join(sides)
-    spec.option.timestep = opts.timestep
-    spec.option.gravity = opts.gravity
-    spec.option.integrator = opts.integrator
+    set_physics_options(spec, opts)
     if ground:
         spec.worldbody.add_geom(
             name=GROUND_NAME, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0.0, 0.0, 0.05],
@@ -168,6 +171,15 @@ def build_robot_spec(
     for side, pos in zip(sides, base):
         add_arm_hand(spec, spec.worldbody, side, pos, config)
     return spec, RobotLayout(sides=sides, base_translation=base.copy())
+
+
+def set_physics_options(spec: mujoco.MjSpec, options: PhysicsOptions) -> None:
+    """Write ``options`` into ``spec.option`` (timestep, gravity, integrator, the multi-contact CCD flag)."""
+    spec.option.timestep = options.timestep
+    spec.option.gravity = options.gravity
+    spec.option.integrator = options.integrator
+    multiccd = int(mujoco.mjtDisableBit.mjDSBL_MULTICCD)
+    spec.option.disableflags = (spec.option.disableflags & ~multiccd) | (0 if options.multiccd else multiccd)
 
 
 def object_contact_kwargs() -> dict[str, int]:

@@ -45,12 +45,18 @@ class SceneConfig:
     ``ground_friction`` (1.0): hand-object = max(4, 4) = 4.0, object-object = 4.0, object-ground = 1.0 and
     hand-ground = 1.0 exactly, the release's four values (checked by a test on ``data.contact.friction``).
 
-    Contact detection. ``contact_margin`` (on the object geoms) widens collision detection and ``gap`` is
-    set to the same value, so a hand link closer than the margin to an object yields a MuJoCo contact
-    that the contact sensors report but that exerts no force until the geoms touch. The default, 5 mm,
-    is the reference labels' threshold (a MANO vertex within 5 mm of the surface is in contact), so sim
-    and reference contacts mean the same thing; the release's PhysX sensors likewise report points
-    within the contact offset (1 cm on objects) before touching. 0 reports only touching pairs.
+    Contact detection and force (``docs/contact_physics.md``). Since MuJoCo 3.9 a geom's ``margin`` inflates
+    its surface (force once the distance is below it) and its ``gap`` widens detection beyond that (contacts
+    reported, no force). The object geoms get ``gap = sensing_distance`` and ``margin = object_margin``:
+    by default a hand link closer than 5 mm to an object yields a MuJoCo contact that the contact sensors
+    report but that exerts no force until the surfaces touch. 5 mm is the reference labels' threshold (a
+    MANO vertex within 5 mm of the surface is in contact), so sim and reference contacts mean the same
+    thing; the release's PhysX sensors likewise report points within the contact offset (1 cm on objects)
+    before touching. ``multiccd`` is MuJoCo's multi-contact convex collision; it is off because C MuJoCo
+    4.1 then reports capsule / box vs hull contacts at wrong distances (up to several mm; the
+    reproduction is in ``docs/upstream/multiccd_margin_gap``), with it off every contact's distance is the
+    true signed distance. Each geom pair then has one contact. The MuJoCo ``margin = gap = 5 mm`` used
+    before meant, under MuJoCo >= 3.9, a 5 mm inflation of the objects with contacts sensed up to 10 mm.
     """
 
     density: float = 200.0  # kg / m^3
@@ -59,7 +65,9 @@ class SceneConfig:
     torsional_friction: float = 0.005  # MuJoCo defaults; unused at condim 3
     rolling_friction: float = 0.0001
     condim: int = 3
-    contact_margin: float = 0.005  # m (= the reference contact threshold)
+    sensing_distance: float = 0.005  # m (= the reference contact threshold): MuJoCo gap of the object geoms
+    object_margin: float = 0.0  # m: MuJoCo margin (inflation) of the object geoms; 0 = force only on touching
+    multiccd: bool = False  # MuJoCo multi-contact convex collision (wrong distances in C MuJoCo 4.1)
     contact_slots: int = 4  # contact-sensor slots per (link, object): the point is the mean of these
     hinge_damping: float = 0.0  # release: no drive, no damping
     hulls: HullConfig = field(default_factory=HullConfig)

@@ -20,7 +20,10 @@ xArm7 + XHAND1 per hand at ``base_translation`` and a ground plane at z = 0), th
   ``body1`` = the link group's body, ``body2`` = the object's body, data ``found pos``, no reduction,
   :attr:`SceneConfig.contact_slots` slots. It reports every MuJoCo contact between the two bodies' geoms;
   the link's contact point is the mean of the reported positions. Object geoms carry
-  ``margin = gap = SceneConfig.contact_margin`` (5 mm): pairs that close are reported without any force.
+  ``gap = SceneConfig.sensing_distance`` (5 mm) and ``margin = SceneConfig.object_margin`` (0): pairs that
+  close are reported without any force until they touch. Multi-contact CCD is off
+  (``SceneConfig.multiccd``): one contact per geom pair, at the true signed distance
+  (``docs/contact_physics.md``).
 """
 
 from __future__ import annotations
@@ -108,6 +111,17 @@ class TrackingScene:
         return len(self.objects)
 
 
+def object_contact_distances(cfg: SceneConfig) -> dict[str, float]:
+    """MuJoCo ``margin`` / ``gap`` of an object geom: force below ``object_margin``, sensed below
+    ``object_margin + sensing_distance`` (see :class:`SceneConfig`)."""
+    return {"margin": cfg.object_margin, "gap": cfg.sensing_distance}
+
+
+def scene_physics_options(cfg: SceneConfig, sim: SimConfig) -> PhysicsOptions:
+    """The global MuJoCo options of a clip scene (timestep from ``sim``, multi-contact CCD from ``cfg``)."""
+    return PhysicsOptions(timestep=sim.physics_dt, multiccd=cfg.multiccd)
+
+
 def fit_clip_hinges(clip: Clip) -> list[HingeFit]:
     """A :class:`HingeFit` per ``articulation_<i>_<j>`` of the clip (raw-rate tracks)."""
     fits = []
@@ -128,7 +142,7 @@ def build_scene(
     sim = sim_config or SimConfig()
     friction = [cfg.object_friction, cfg.torsional_friction, cfg.rolling_friction]
     robot_cfg = replace(robot_config or RobotModelConfig(), friction=tuple(friction), condim=cfg.condim)
-    physics = PhysicsOptions(timestep=sim.physics_dt)
+    physics = scene_physics_options(cfg, sim)
     spec, layout = build_robot_spec(clip.is_rhand, clip.base_translation, config=robot_cfg, physics=physics)
     spec.option.iterations = sim.solver_iterations
     spec.option.tolerance = sim.solver_tolerance
@@ -172,8 +186,7 @@ def build_scene(
             body.add_geom(
                 name=f"{name}_hull{k}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh.name,
                 density=cfg.density, friction=friction, condim=cfg.condim,
-                margin=cfg.contact_margin, gap=cfg.contact_margin,
-                rgba=[0.8, 0.5, 0.2, 1.0], **object_contact_kwargs(),
+                rgba=[0.8, 0.5, 0.2, 1.0], **object_contact_kwargs(), **object_contact_distances(cfg),
             )
 
     links = link_names()
