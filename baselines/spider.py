@@ -79,6 +79,7 @@ from pathlib import Path
 import numpy as np
 
 from contrack.baselines.sampling import SamplingConfig, optimize
+from contrack.core.versions import physics_versions
 from contrack.robot.spec import N_ARM, N_JOINTS
 
 RATE_HZ = 60.0
@@ -434,6 +435,7 @@ def run_spider(
         params = {
             "config": dataclasses.asdict(cfg),
             "method": cfg.method,
+            **physics_versions(),
             "guidance_gains": cfg.guidance.gains(cfg.sampling.max_iterations).tolist(),
             "windows": [dataclasses.asdict(w) for w in windows],
             "wall_s": wall,

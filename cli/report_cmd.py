@@ -9,6 +9,7 @@ from pathlib import Path
 
 from contrack.core.atomic import write_text_atomic
 from contrack.core.errors import UserError
+from contrack.core.versions import physics_versions
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -23,7 +24,7 @@ def _report(args: argparse.Namespace) -> int:
     results = Path(args.results)
     report = build_report([Path(c) for c in args.clips], methods, results, budget, args.run_missing,
                           log=lambda s: print(s, file=sys.stderr))  # fmt: skip
-    payload = report.as_json()
+    payload = {**report.as_json(), **physics_versions()}
     write_text_atomic(results / "report.json", json.dumps(payload, indent=2) + "\n")
     write_text_atomic(results / "report.md", report.markdown() + "\n")
     if args.json:

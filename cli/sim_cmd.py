@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from contrack.core.errors import UserError
+from contrack.core.versions import physics_versions
 
 
 def _check_clip(path: str) -> Path:
@@ -52,7 +53,7 @@ def format_value(value: object) -> str:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    result = replay_metrics(_check_clip(args.clip), nthread=args.threads)
+    result = {**replay_metrics(_check_clip(args.clip), nthread=args.threads), **physics_versions()}
     if args.json:
         print(json.dumps(result))
         return 0
@@ -61,6 +62,7 @@ def _replay(args: argparse.Namespace) -> int:
     for key in ("progress", "success_rate", "obj_pos_err_m", "obj_rot_err_rad", "arm_err_rad", "finger_err_rad",
                 "contact_precision", "contact_recall", "contact_f1", "contact_pt_err_m"):  # fmt: skip
         print(f"{key:<18}{format_value(result[key])}")
+    print(f"{'mujoco':<18}{result['mujoco_version']}")
     return 0
 
 

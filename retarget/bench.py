@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from contrack.core.errors import UserError
+from contrack.core.versions import physics_versions
 from contrack.retarget.config import RetargetConfig
 from contrack.retarget.ik import ARM_NEUTRAL, HAND_NEUTRAL, MinkRetargeter
 from contrack.retarget.targets import HandTargets, targets_from_fk
@@ -283,6 +284,7 @@ def run_bench(clip_name: str = DEFAULT_CLIP, side: str = "right", repeats: int =
         "peer_sweep": sweep,
         "fps_ratio_ours_over_peer": ours["fps"] / tight["fps"],
         "meets_tip_target": ours["tip_err_mm"] <= TARGET_TIP_ERR_MM,
+        **physics_versions(),
         "meets_fps_target": ours["fps"] >= tight["fps"],
         "meets_bimanual_target": bimanual["seconds"] < TARGET_BIMANUAL_SECONDS,
         "bimanual_tip_err_mm": bimanual["tip_err_mm"],

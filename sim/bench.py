@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from contrack.core.versions import physics_versions
 from contrack.datasets.clip import Clip
 from contrack.sim.config import EnvConfig, TerminationConfig
 from contrack.sim.env import TrackingEnv
@@ -94,4 +95,5 @@ def bench_sim(
         "split": {k: round(v, 4) for k, v in split.items()},
         "nthread": getattr(env.backend, "nthread", None),
         "max_state_diff_env_vs_raw": max_diff,
+        **physics_versions(),
     }

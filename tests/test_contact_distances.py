@@ -262,3 +262,42 @@ def test_grab_held_contact_frames_have_true_contacts(scene_env):
         c, s = _hold(env, f, 4, "cubemedium")
         checked, sensed = checked + c, sensed + s
     assert checked >= 20 and sensed >= 10
+
+
+# ---------------------------------------------------------------------------------------------- MuJoCo Warp
+@pytest.mark.parametrize("probe", ["capsule", "box"])
+def test_mujoco_warp_contacts_match_the_truth(probe):
+    """The same settings in MuJoCo Warp (the ``gpu`` extra; its CPU device here): true distances, no force apart."""
+    mjw = pytest.importorskip("mujoco_warp")
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_ERROR
+    m = _synthetic_model(probe, SceneConfig())
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(2)
+    qpos = []
+    for target in TARGETS:
+        for _ in range(2):
+            _place(m, d, target, rng)
+            qpos.append(d.qpos.astype(np.float32).astype(np.float64))  # exactly what the float32 worlds hold
+    qpos = np.array(qpos)
+    with wp.ScopedDevice("cpu"):
+        mw = mjw.put_model(m)
+        dw = mjw.put_data(m, d, nworld=len(qpos))
+        wp.copy(dw.qpos, wp.array(qpos.astype(np.float32), dtype=float))
+        mjw.forward(mw, dw)
+        n = int(dw.nacon.numpy()[0])
+        world, dist = dw.contact.worldid.numpy()[:n], dw.contact.dist.numpy()[:n]
+        rows = dw.contact.efc_address.numpy()[:n, 0]
+    for w, q in enumerate(qpos):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        true = mujoco.mj_geomDistance(m, d, 0, 1, DISTMAX, None)
+        mine = world == w
+        where = f"warp {probe} world {w} at {true * 1e3:+.3f} mm"
+        assert (mine.sum() >= 1) == (true < SENSING), where  # no pose sits within 1e-4 m of 5 mm
+        assert np.all(np.abs(dist[mine] - true) <= TOL), f"{where}: contacts at {dist[mine] * 1e3}"
+        if true > TOL:
+            assert np.all(rows[mine] < 0), f"{where}: constraint rows while apart"
+        if true < -TOL:
+            assert np.all(rows[mine] >= 0), f"{where}: no constraint rows while penetrating"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import mujoco
 import pytest
 
 from contrack.cli.main import main
@@ -20,6 +21,7 @@ def test_report_builds_computes_and_reuses(tmp_path, capsys):
     first = json.loads(capsys.readouterr().out)
     assert {(m["method"], m["clip"]) for m in first["missing"]} == {("contrack", "toy0"), ("contrack", "toy1")}
     assert list(first["methods"]) == ["replay"] and first["methods"]["replay"]["runs"] == 2
+    assert first["mujoco_version"] == mujoco.__version__
 
     assert main([*base, "--run-missing", "--updates", "2", "--envs", "4"]) == 0
     second = json.loads(capsys.readouterr().out)

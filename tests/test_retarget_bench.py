@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 
+import mujoco
 import pytest
 
 from contrack.core.errors import UserError
@@ -23,6 +24,7 @@ def test_bench_record_on_a_short_clip(release_clips):
     assert record["peer_reached_ours"] and record["peer_tip_err_mm"] <= record["ours_tip_err_mm"]
     assert record["peer_default_tip_err_mm"] > record["ours_tip_err_mm"]
     assert record["bimanual_frames"] == 360 and record["bimanual_seconds"] < bench.TARGET_BIMANUAL_SECONDS
+    assert record["mujoco_version"] == mujoco.__version__
 
 
 def test_bench_without_shared_says_so(monkeypatch, tmp_path):

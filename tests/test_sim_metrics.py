@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -142,6 +143,7 @@ def test_cli_replay_and_bench(dexter_path, tmp_path, monkeypatch, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["method"] == "replay" and out["clip"] == dexter_path.stem and out["episodes"] == 1
     assert set(METRIC_KEYS) <= set(out)
+    assert out["mujoco_version"] == mujoco.__version__
 
     argv = ["bench", "sim", str(dexter_path), "--envs", "2", "--steps", "3", "--reps", "1", "--json"]
     args = _parser().parse_args(argv)
@@ -150,6 +152,7 @@ def test_cli_replay_and_bench(dexter_path, tmp_path, monkeypatch, capsys):
     assert {"env_steps_per_s", "raw_steps_per_s", "ratio", "split"} <= set(out)
     assert set(out["split"]) == {"physics", "rewards_obs", "other"}
     assert out["env_steps_per_s"] > 0 and out["ratio"] > 0
+    assert out["mujoco_version"] == mujoco.__version__
 
 
 def test_cli_missing_clip_is_a_user_error():

@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import json
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -76,6 +77,7 @@ def test_trajectory_file_replays_exactly(spider_run, toy_path):
     assert traj.object_pos.shape == (59, 1, 3) and traj.object_quat_xyzw.shape == (59, 1, 4)
     assert traj.params["config"]["sampling"]["num_samples"] == 16 and traj.params["resim_exact"] is True
     assert traj.params["guidance_gains"][-1] == 0.0
+    assert traj.params["mujoco_version"] == mujoco.__version__
     # contrack eval TRAJ: same metrics as the run reported, same JSON keys as aggregate()
     metrics = evaluate_trajectory(out)
     assert metrics == result.metrics

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import math
 
+import mujoco
 import numpy as np
 import pytest
 import torch
@@ -84,6 +86,7 @@ def test_run_folder_contents(tmp_path):
                  "plots/dual.png", "plots/task_ratio.png", "plots/reset_hist.png", "plots/progress.png"):
         assert (run / name).is_file(), name
     assert any((run / "tb").iterdir())
+    assert json.loads((run / "config.json").read_text())["mujoco_version"] == mujoco.__version__
     hist = np.load(run / "reset_hist.npy")
     assert hist.shape == (2, 90)
     # every reset is counted once: the initial 16 plus one per completed episode

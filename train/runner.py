@@ -30,6 +30,7 @@ import torch
 
 from contrack.core.atomic import atomic_path, write_text_atomic
 from contrack.core.errors import UserError
+from contrack.core.versions import physics_versions
 from contrack.sim.api import TrackingEnvAPI
 from contrack.train.config import GuidanceConfig, TrainConfig, config_from_dict, config_to_dict, flag_of, with_overrides
 from contrack.evaluation.metrics import METRIC_KEYS
@@ -406,7 +407,7 @@ class Trainer:
     def write_config(self) -> None:
         assert self.run_dir is not None
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        meta = {"clip": self.clip, "config": config_to_dict(self.cfg),
+        meta = {"clip": self.clip, "config": config_to_dict(self.cfg), **physics_versions(),
                 "env": {"num_frames": self.num_frames, "obs_dim": self.env.obs_dim,
                         "critic_obs_dim": self.env.critic_obs_dim, "action_dim": self.env.action_dim}}  # fmt: skip
         write_text_atomic(self.run_dir / "config.json", json.dumps(meta, indent=2) + "\n")
