@@ -52,8 +52,8 @@ class SceneConfig:
     report but that exerts no force until the surfaces touch. 5 mm is the reference labels' threshold (a
     MANO vertex within 5 mm of the surface is in contact), so sim and reference contacts mean the same
     thing; the release's PhysX sensors likewise report points within the contact offset (1 cm on objects)
-    before touching. ``multiccd`` is MuJoCo's multi-contact convex collision; it is off because C MuJoCo
-    4.1 then reports capsule / box vs hull contacts at wrong distances (up to several mm; the
+    before touching. ``multiccd`` is MuJoCo's multi-contact convex collision; it is off because MuJoCo
+    4.1 (C and Warp) then reports capsule / box vs hull contacts at wrong distances (up to several mm; the
     reproduction is in ``docs/upstream/multiccd_margin_gap``), with it off every contact's distance is the
     true signed distance. Each geom pair then has one contact. The MuJoCo ``margin = gap = 5 mm`` used
     before meant, under MuJoCo >= 3.9, a 5 mm inflation of the objects with contacts sensed up to 10 mm.
@@ -67,7 +67,7 @@ class SceneConfig:
     condim: int = 3
     sensing_distance: float = 0.005  # m (= the reference contact threshold): MuJoCo gap of the object geoms
     object_margin: float = 0.0  # m: MuJoCo margin (inflation) of the object geoms; 0 = force only on touching
-    multiccd: bool = False  # MuJoCo multi-contact convex collision (wrong distances in C MuJoCo 4.1)
+    multiccd: bool = False  # MuJoCo multi-contact convex collision (wrong distances in MuJoCo 4.1, C and Warp)
     contact_slots: int = 4  # contact-sensor slots per (link, object): the point is the mean of these
     hinge_damping: float = 0.0  # release: no drive, no damping
     hulls: HullConfig = field(default_factory=HullConfig)

@@ -13,7 +13,8 @@ Scenes: a capsule, a box and a sphere against a seeded convex hull at distances 
 built with the scene's own contact settings; the release scenes of DexterHand Cuboid_01 (frame 0 held, the
 state where C MuJoCo's multi-contact put a penetrating thumb capsule 4.3 mm away) and GRAB cubemedium
 (held at frames where the reference has contacts). Under the settings before this test existed (object
-``margin = gap = 5 mm``, multi-contact CCD on) every check of this file fails.
+``margin = gap = 5 mm``, multi-contact CCD on) every contact check of this file fails; the two checks
+of the truth itself pass under any setting.
 """
 
 from __future__ import annotations
