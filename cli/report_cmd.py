@@ -11,6 +11,7 @@ from contrack.core.atomic import write_text_atomic
 from contrack.core.argtypes import POSITIVE_FLOAT
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
+from contrack.core.versions import physics_versions
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -33,7 +34,7 @@ def _report(args: argparse.Namespace) -> int:
     except TrainingInterrupted as exc:
         again = "run the same contrack bench report command again (the interrupted run continues)"
         raise exc.with_hint(again, again) from None
-    payload = report.as_json()
+    payload = {**report.as_json(), **physics_versions()}
     write_text_atomic(results / "report.json", json.dumps(payload, indent=2) + "\n")
     write_text_atomic(results / "report.md", report.markdown() + "\n")
     if args.json:

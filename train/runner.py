@@ -39,6 +39,7 @@ import torch
 
 from contrack.core.atomic import atomic_path, write_text_atomic
 from contrack.core.errors import Interrupted, UserError
+from contrack.core.versions import physics_versions
 from contrack.sim.api import TrackingEnvAPI
 from contrack.train.checkpoint import CHECKPOINT_FORMAT, save_checkpoint
 from contrack.train.checkpoint import load_checkpoint as _read_checkpoint
@@ -499,7 +500,8 @@ class Trainer:
     def write_config(self) -> None:
         assert self.run_dir is not None
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        meta = {"clip": self.clip, "clip_sha256": self.clip_sha256, "config": config_to_dict(self.cfg), "env": env_meta(self.env)}
+        meta = {"clip": self.clip, "clip_sha256": self.clip_sha256, "config": config_to_dict(self.cfg),
+                **physics_versions(), "env": env_meta(self.env)}  # fmt: skip
         write_text_atomic(self.run_dir / "config.json", json.dumps(meta, indent=2) + "\n")
 
     def state_dict(self) -> dict[str, Any]:
