@@ -5,15 +5,27 @@ Every number here is SPEC section 7 or the release setting of ``../shared/notes/
 
 * :class:`SceneConfig`: how a clip becomes a MuJoCo model (objects, friction, contact detection).
 * :class:`SimConfig`: timing, action scaling, threads, instability thresholds.
-* :class:`RewardConfig`: kernel widths and weights of the 14 reward terms (paper appendix table).
+* :class:`~contrack.sim.rewards.RewardConfig`: weight and kernel width of every reward term, keyed by the
+  term's name (generated from the reward table :data:`contrack.sim.rewards.TERMS`).
 * :class:`TerminationConfig`: pose-break thresholds and the optional threshold curriculum.
 * :class:`VirtualObjectConfig`: the virtual object controller (guidance wrench; off unless a driver sets gains).
-* :class:`EnvConfig`: all of the above plus observation options.
+* :class:`EnvSettings`: all of the above plus observation options: everything but the batch size and seed
+  (what a training run records as its ``env`` settings, :mod:`contrack.train.config`).
+* :class:`EnvConfig`: :class:`EnvSettings` plus ``num_envs`` and ``seed``, what :class:`~contrack.sim.env.
+  TrackingEnv` takes.
+
+Every command that builds an env reaches these fields with ``--set env.<group>.<field>=VALUE``
+(:mod:`contrack.core.config_tree`), e.g. ``--set env.scene.object_friction=2`` or
+``--set env.obs.delay_steps=0,2``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from contrack.core.errors import UserError
+from contrack.sim.rewards import RewardConfig
 
 
 @dataclass(frozen=True)
@@ -98,40 +110,6 @@ class SimConfig:
 
 
 @dataclass(frozen=True)
-class RewardConfig:
-    """The paper's reward table (appendix "Reward Specification"), weights as the release.
-
-    Every term enters as ``weight * kernel * dt_scale`` with ``dt_scale = 1/60`` (Isaac Lab's step_dt
-    scaling, kept so returns are comparable with the release). ``acc_dt`` is the time base of the
-    acceleration finite difference: one action step (1/60 s), with the previous velocity updated every
-    step (the release never updates it; we do not copy that bug).
-    """
-
-    sigma_obj_pos: float = 0.05  # m
-    sigma_obj_rot: float = 0.5  # rad
-    sigma_joint: float = 0.5  # rad
-    sigma_contact: float = 0.03  # m
-    sigma_vel: float = 1.0
-    sigma_acc: float = 50.0
-    w_obj_pos: float = 500.0
-    w_obj_rot: float = 500.0
-    w_arm: float = 10.0
-    w_finger: float = 10.0
-    w_contact: float = 100.0
-    w_contact_distance: float = 100.0
-    w_qvel_arm: float = -1.0
-    w_qvel_finger: float = -1.0
-    w_qvel_obj_pos: float = -1.0
-    w_qvel_obj_rot: float = -0.1
-    w_qacc_arm: float = -10.0
-    w_qacc_finger: float = -10.0
-    w_qacc_obj_pos: float = -100.0
-    w_qacc_obj_rot: float = -10.0
-    dt_scale: float = 1.0 / 60.0
-    acc_dt: float = 1.0 / 60.0
-
-
-@dataclass(frozen=True)
 class TerminationConfig:
     """Pose break and the release's threshold curriculum (notes section 4).
 
@@ -163,7 +141,7 @@ class ObsConfig:
     """
 
     num_future: int = 5
-    actor: str = "full"  # "full" (release) or "compact" (paper)
+    actor: str = field(default="full", metadata={"choices": ("full", "compact")})  # full: release, compact: paper
     delay_steps: tuple[int, int] = (0, 0)
     qpos_noise_std: float = 0.0
     qvel_noise_std: float = 0.0
@@ -186,14 +164,61 @@ class VirtualObjectConfig:
 
 
 @dataclass(frozen=True)
-class EnvConfig:
-    """Everything the batched tracking environment needs besides the clip."""
+class EnvSettings:
+    """Everything the batched tracking environment needs besides the clip, its batch size and its seed."""
 
-    num_envs: int = 64
-    seed: int = 0
     scene: SceneConfig = field(default_factory=SceneConfig)
     sim: SimConfig = field(default_factory=SimConfig)
-    reward: RewardConfig = field(default_factory=RewardConfig)
+    rewards: RewardConfig = field(default_factory=RewardConfig)
     termination: TerminationConfig = field(default_factory=TerminationConfig)
     obs: ObsConfig = field(default_factory=ObsConfig)
     virtual_object: VirtualObjectConfig = field(default_factory=VirtualObjectConfig)
+
+    def env_config(self, num_envs: int, seed: int) -> EnvConfig:
+        """These settings as the :class:`EnvConfig` of ``num_envs`` envs seeded with ``seed``."""
+        return EnvConfig(num_envs=num_envs, seed=seed, **{f.name: getattr(self, f.name) for f in fields(EnvSettings)})
+
+    def check(self, prefix: str = "env.") -> None:
+        """Raise :class:`UserError` naming the setting (``prefix`` + its path) for a value the env cannot use."""
+        s, t, o, v = self.sim, self.termination, self.obs, self.virtual_object
+        lo, hi = o.delay_steps
+        checks: list[tuple[bool, str, Any, str]] = [
+            (s.physics_dt > 0, "sim.physics_dt", s.physics_dt, "> 0"),
+            (s.decimation >= 1, "sim.decimation", s.decimation, ">= 1"),
+            (s.nthread >= 0 and s.chunk_size >= 0, "sim.nthread / sim.chunk_size", (s.nthread, s.chunk_size), ">= 0"),
+            (s.solver_iterations >= 1, "sim.solver_iterations", s.solver_iterations, ">= 1"),
+            (min(s.max_joint_speed, s.max_object_speed, s.max_object_angular_speed) > 0, "sim.max_*_speed",
+             (s.max_joint_speed, s.max_object_speed, s.max_object_angular_speed), "> 0"),
+            (self.scene.density > 0 and self.scene.condim in (1, 3, 4, 6), "scene.density / scene.condim",
+             (self.scene.density, self.scene.condim), "density > 0, condim 1, 3, 4 or 6"),
+            (self.scene.contact_slots >= 1, "scene.contact_slots", self.scene.contact_slots, ">= 1"),
+            (min(t.pos_threshold, t.rot_threshold, t.final_pos_threshold, t.final_rot_threshold) > 0,
+             "termination thresholds", (t.pos_threshold, t.rot_threshold), "> 0"),
+            (0 < t.ema_alpha <= 1 and t.sr_low < t.sr_high, "termination.ema_alpha / sr_low / sr_high",
+             (t.ema_alpha, t.sr_low, t.sr_high), "ema_alpha in (0, 1], sr_low < sr_high"),
+            (o.num_future >= 0, "obs.num_future", o.num_future, ">= 0"),
+            (0 <= lo <= hi, "obs.delay_steps", f"{lo},{hi}", "0 <= first <= second"),
+            (o.qpos_noise_std >= 0 and o.qvel_noise_std >= 0, "obs.qpos_noise_std / qvel_noise_std",
+             (o.qpos_noise_std, o.qvel_noise_std), ">= 0"),
+            (v.damping_ratio >= 0 and v.max_linear_accel > 0 and v.max_angular_accel > 0, "virtual_object",
+             (v.damping_ratio, v.max_linear_accel, v.max_angular_accel), "damping_ratio >= 0, accelerations > 0"),
+        ]  # fmt: skip
+        for ok, name, value, expected in checks:
+            if not ok:
+                raise UserError(f"{prefix}{name}: {value} (expected {expected})")
+
+
+@dataclass(frozen=True)
+class EnvConfig(EnvSettings):
+    """:class:`EnvSettings` plus the number of parallel envs and the seed of the env's RNG."""
+
+    num_envs: int = 64
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class EnvTree:
+    """The env settings as a command's configuration tree: ``--set env.<group>.<field>=VALUE``
+    (the commands that build an env without a configuration of their own: ``replay``, ``bench sim``)."""
+
+    env: EnvSettings = field(default_factory=EnvSettings)

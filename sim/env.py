@@ -398,7 +398,7 @@ class TrackingEnv:
         q_ref = ref.qpos[f]
         aux: dict = {}
         terms, groups = reward_terms(
-            self.config.reward, q=q, q_ref=q_ref, qd=qd, qd_prev=self._qd_prev[sel],
+            self.config.rewards, q=q, q_ref=q_ref, qd=qd, qd_prev=self._qd_prev[sel],
             obj_pos=pos, obj_pos_ref=ref.obj_pos[f], obj_quat=quat, obj_quat_ref=ref.obj_quat[f],
             obj_linvel=lin, obj_linvel_prev=self._lin_prev[sel], obj_angvel=ang, obj_angvel_prev=self._ang_prev[sel],
             c_sim=c_sim, y_sim=y_sim, c_ref=c_ref, y_ref=y_ref, aux=aux,

@@ -1,11 +1,18 @@
-"""The paper's reward terms (appendix "Reward Specification"), vectorised over environments.
+"""The paper's reward terms (appendix "Reward Specification") as one table, computed batched over environments.
 
-Every function takes arrays with a leading env axis N and returns (N,) kernels in [0, 1];
-:func:`reward_terms` weights them, scales by ``dt_scale = 1/60`` (as the release) and groups them:
+:data:`TERMS` is the table: one :class:`RewardTerm` per term with its group, release weight, kernel width
+and kernel. Everything else is built from it by name: :class:`RewardConfig` (one weight field per term,
+``sigma.<term>`` the widths, e.g. ``env.rewards.contact_reward`` / ``env.rewards.sigma.tracking_arm`` in a
+command's configuration), :data:`TERM_NAMES`, :data:`GROUPS` and the index arrays of :func:`reward_terms`.
+Adding a term is one table row plus its kernel: for an ``exp`` / ``penalty`` kernel the squared error it
+reads (:func:`squared_errors`), and its per-term reference function (the readable form, used by the tests
+to check the batched code term by term).
 
-* ``rg`` (task): ``tracking_obj_pos``, ``tracking_obj_rot``;
-* ``rs`` (style): ``tracking_arm``, ``tracking_finger``, ``contact_reward``, ``contact_distance_reward``;
-* ``rp`` (penalty): ``qvel_penalty_{arm,finger,obj_pos,obj_rot}``, ``qacc_penalty_{arm,finger,obj_pos,obj_rot}``.
+Groups (the trainer's channels): ``rg`` task, ``rs`` style, ``rp`` penalty. Every term enters as
+``weight * kernel * dt_scale`` with ``dt_scale = 1/60`` (Isaac Lab's step_dt scaling, kept so returns are
+comparable with the release). Kernels: ``exp`` = ``exp(-e / sigma^2)`` and ``penalty`` =
+``1 - exp(-e / sigma^2)`` of a mean squared error ``e``; ``contact`` = per hand the fraction of links with
+a matched contact; ``contact_distance`` = the contact-point kernel of :func:`contact_distance_reward`.
 
 Shapes: joints (N, H, 19) clip order (7 arm, then 12 finger joints); objects (N, O, 3) positions and
 (N, O, 4) xyzw quaternions; velocities world frame; contacts (N, O, H, L) bool and (N, O, H, L, 3)
@@ -19,23 +26,16 @@ action step (or the reset state's velocity on an episode's first step) and ``acc
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass, field, make_dataclass
+import operator
 from functools import lru_cache
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from contrack.robot.spec import ARM_SLICE, HAND_SLICE
-from contrack.sim.config import RewardConfig
 from contrack.core.rotations import quat_angle as quat_angle_err
-
-TASK_TERMS = ("tracking_obj_pos", "tracking_obj_rot")
-STYLE_TERMS = ("tracking_arm", "tracking_finger", "contact_reward", "contact_distance_reward")
-PENALTY_TERMS = (
-    "qvel_penalty_arm", "qvel_penalty_finger", "qvel_penalty_obj_pos", "qvel_penalty_obj_rot",
-    "qacc_penalty_arm", "qacc_penalty_finger", "qacc_penalty_obj_pos", "qacc_penalty_obj_rot",
-)  # fmt: skip
-TERM_NAMES = TASK_TERMS + STYLE_TERMS + PENALTY_TERMS
-GROUPS = {"rg": TASK_TERMS, "rs": STYLE_TERMS, "rp": PENALTY_TERMS}
-
+from contrack.robot.spec import ARM_SLICE, HAND_SLICE
 
 def _mean_sq(x: np.ndarray) -> np.ndarray:
     """mse over every axis but the first: ``||x||^2 / m``."""
@@ -97,23 +97,170 @@ def contact_distance_reward(
     return per_hand.mean(axis=1)
 
 
-@lru_cache(maxsize=32)
-def _weights(cfg: RewardConfig) -> np.ndarray:
-    """(14, 1) weight x dt_scale per term, TERM_NAMES order."""
-    w = np.array([
-        cfg.w_obj_pos, cfg.w_obj_rot, cfg.w_arm, cfg.w_finger, cfg.w_contact, cfg.w_contact_distance,
-        cfg.w_qvel_arm, cfg.w_qvel_finger, cfg.w_qvel_obj_pos, cfg.w_qvel_obj_rot,
-        cfg.w_qacc_arm, cfg.w_qacc_finger, cfg.w_qacc_obj_pos, cfg.w_qacc_obj_rot,
-    ]) * cfg.dt_scale  # fmt: skip
-    return w[:, None]
+# ---------------------------------------------------------------------------------------------- the table
+
+Reference = Callable[[dict[str, np.ndarray], Any, float], np.ndarray]
+"""A term's single-term kernel: ``(inputs of reward_terms, sigma, acc_dt) -> (N,)``."""
+
+
+@dataclass(frozen=True)
+class RewardTerm:
+    """One reward term (a row of :data:`TERMS`).
+
+    Attributes:
+        name: the term's name (its key in step results, its weight's name in :class:`RewardConfig`).
+        group: ``"rg"`` task, ``"rs"`` style or ``"rp"`` penalty.
+        weight: the release weight (the default of ``RewardConfig.<name>``; negative for penalties).
+        width: kernel width sigma (default of ``RewardConfig.sigma.<name>``); None when the kernel has none.
+        kernel: ``"exp"`` (``exp(-e / sigma^2)``), ``"penalty"`` (``1 - exp(-e / sigma^2)``), ``"contact"``
+            or ``"contact_distance"`` (module docstring).
+        error: the squared error ``e`` an ``exp`` / ``penalty`` kernel reads (a key of the batched
+            computation's error table in :func:`reward_terms`); None for the contact kernels.
+        reference: the single-term computation of the kernel (before weight and ``dt_scale``).
+    """
+
+    name: str
+    group: str
+    weight: float
+    width: float | None
+    kernel: str
+    error: str | None
+    reference: Reference = field(repr=False, compare=False)
+
+
+def _arm(a: np.ndarray) -> np.ndarray:
+    return a[..., ARM_SLICE]
+
+
+def _fin(a: np.ndarray) -> np.ndarray:
+    return a[..., HAND_SLICE]
+
+
+TERMS: tuple[RewardTerm, ...] = (
+    RewardTerm("tracking_obj_pos", "rg", 500.0, 0.05, "exp", "obj_pos",  # m
+               lambda x, s, dt: tracking_obj_pos(x["obj_pos"], x["obj_pos_ref"], s)),
+    RewardTerm("tracking_obj_rot", "rg", 500.0, 0.5, "exp", "obj_rot",  # rad
+               lambda x, s, dt: tracking_obj_rot(x["obj_quat"], x["obj_quat_ref"], s)),
+    RewardTerm("tracking_arm", "rs", 10.0, 0.5, "exp", "arm_pos",  # rad
+               lambda x, s, dt: tracking_joints(_arm(x["q"]), _arm(x["q_ref"]), s)),
+    RewardTerm("tracking_finger", "rs", 10.0, 0.5, "exp", "finger_pos",
+               lambda x, s, dt: tracking_joints(_fin(x["q"]), _fin(x["q_ref"]), s)),
+    RewardTerm("contact_reward", "rs", 100.0, None, "contact", None,
+               lambda x, s, dt: contact_reward(x["c_sim"], x["c_ref"])),
+    RewardTerm("contact_distance_reward", "rs", 100.0, 0.03, "contact_distance", None,  # m
+               lambda x, s, dt: contact_distance_reward(x["c_sim"], x["y_sim"], x["c_ref"], x["y_ref"], s)),
+    RewardTerm("qvel_penalty_arm", "rp", -1.0, 1.0, "penalty", "arm_vel",
+               lambda x, s, dt: velocity_penalty(_arm(x["qd"]), s)),
+    RewardTerm("qvel_penalty_finger", "rp", -1.0, 1.0, "penalty", "finger_vel",
+               lambda x, s, dt: velocity_penalty(_fin(x["qd"]), s)),
+    RewardTerm("qvel_penalty_obj_pos", "rp", -1.0, 1.0, "penalty", "obj_linvel",
+               lambda x, s, dt: velocity_penalty(x["obj_linvel"], s)),
+    RewardTerm("qvel_penalty_obj_rot", "rp", -0.1, 1.0, "penalty", "obj_angvel",
+               lambda x, s, dt: velocity_penalty(x["obj_angvel"], s)),
+    RewardTerm("qacc_penalty_arm", "rp", -10.0, 50.0, "penalty", "arm_acc",
+               lambda x, s, dt: acceleration_penalty(_arm(x["qd"]), _arm(x["qd_prev"]), dt, s)),
+    RewardTerm("qacc_penalty_finger", "rp", -10.0, 50.0, "penalty", "finger_acc",
+               lambda x, s, dt: acceleration_penalty(_fin(x["qd"]), _fin(x["qd_prev"]), dt, s)),
+    RewardTerm("qacc_penalty_obj_pos", "rp", -100.0, 50.0, "penalty", "obj_linacc",
+               lambda x, s, dt: acceleration_penalty(x["obj_linvel"], x["obj_linvel_prev"], dt, s)),
+    RewardTerm("qacc_penalty_obj_rot", "rp", -10.0, 50.0, "penalty", "obj_angacc",
+               lambda x, s, dt: acceleration_penalty(x["obj_angvel"], x["obj_angvel_prev"], dt, s)),
+)  # fmt: skip
+"""The paper's reward table, weights and widths as the release (appendix "Reward Specification")."""
+
+TERM_NAMES: tuple[str, ...] = tuple(t.name for t in TERMS)
+TERM_BY_NAME: dict[str, RewardTerm] = {t.name: t for t in TERMS}
+GROUPS: dict[str, tuple[str, ...]] = {g: tuple(t.name for t in TERMS if t.group == g) for g in ("rg", "rs", "rp")}
+"""Group -> the names of its terms, in table order."""
+_SETTINGS = ("sigma", "dt_scale", "acc_dt")
+if len(TERM_BY_NAME) != len(TERMS) or set(TERM_BY_NAME) & set(_SETTINGS) or sum(map(len, GROUPS.values())) != len(TERMS):
+    raise ValueError("reward table: term names must be unique, not sigma / dt_scale / acc_dt, groups rg / rs / rp")
+
+
+def _check_config(cfg: Any) -> None:
+    """``RewardConfig.__post_init__``: finite weights, positive finite widths and time steps."""
+    for t in TERMS:
+        if not np.isfinite(getattr(cfg, t.name)):
+            raise ValueError(f"the weight of {t.name} must be finite (got {getattr(cfg, t.name)})")
+        if t.width is not None and not 0.0 < getattr(cfg.sigma, t.name) < np.inf:
+            raise ValueError(f"sigma.{t.name} must be > 0 (got {getattr(cfg.sigma, t.name)})")
+    if not (0.0 < cfg.dt_scale < np.inf and 0.0 < cfg.acc_dt < np.inf):
+        raise ValueError(f"dt_scale and acc_dt must be > 0 (got {cfg.dt_scale}, {cfg.acc_dt})")
+
+
+def _config_classes() -> tuple[type, type]:
+    """:class:`RewardWidths` and :class:`RewardConfig`, one field per row of :data:`TERMS`."""
+    widths = make_dataclass(
+        "RewardWidths", [(t.name, float, field(default=t.width)) for t in TERMS if t.width is not None], frozen=True,
+        namespace={"__doc__": "Kernel width sigma per reward term (m, rad, rad/s, rad/s^2 as the term's error)."},
+    )  # fmt: skip
+    config = make_dataclass(
+        "RewardConfig",
+        [(t.name, float, field(default=t.weight)) for t in TERMS]
+        + [("sigma", widths, field(default_factory=widths)), ("dt_scale", float, field(default=1.0 / 60.0)),
+           ("acc_dt", float, field(default=1.0 / 60.0))],
+        frozen=True,
+        namespace={"__post_init__": _check_config, "__doc__": (
+            "The reward settings, keyed by term name: ``<term>`` its weight (0 switches it off), ``sigma.<term>`` "
+            "its kernel width, ``dt_scale`` the factor of every term (1/60, as the release) and ``acc_dt`` the time "
+            "base of the acceleration finite difference (one action step, 1/60 s). Defaults: :data:`TERMS`.")},
+    )  # fmt: skip
+    for cls in (widths, config):
+        cls.__module__ = __name__
+    return widths, config
+
+
+if TYPE_CHECKING:
+
+    class RewardWidths:
+        """Kernel width sigma per reward term (generated from :data:`TERMS`)."""
+
+        def __init__(self, **widths: float) -> None: ...
+        def __getattr__(self, name: str) -> float: ...
+
+    class RewardConfig:
+        """The reward settings keyed by term name (generated from :data:`TERMS`)."""
+
+        sigma: RewardWidths
+        dt_scale: float
+        acc_dt: float
+
+        def __init__(self, *, sigma: RewardWidths = ..., dt_scale: float = ..., acc_dt: float = ...,
+                     **weights: float) -> None: ...  # fmt: skip
+        def __getattr__(self, name: str) -> float: ...
+
+else:
+    RewardWidths, RewardConfig = _config_classes()
+
+
+def _index(rows: list[int]) -> slice | np.ndarray:
+    """Rows as a slice when contiguous (views, no copies), else an index array."""
+    if rows and rows == list(range(rows[0], rows[-1] + 1)):
+        return slice(rows[0], rows[-1] + 1)
+    return np.array(rows, dtype=np.int64)
+
+
+_ROW = {t.name: i for i, t in enumerate(TERMS)}
+_EXP = tuple(t for t in TERMS if t.kernel in ("exp", "penalty"))
+"""The terms with an exponential kernel, in the order of the batched exponent stack."""
+_EXP_ERRORS = operator.itemgetter(*(t.error for t in _EXP))
+_EXP_GAUSS = _index([i for i, t in enumerate(_EXP) if t.kernel == "exp"])
+_EXP_PENALTY = _index([i for i, t in enumerate(_EXP) if t.kernel == "penalty"])
+_ROWS_GAUSS = _index([_ROW[t.name] for t in _EXP if t.kernel == "exp"])
+_ROWS_PENALTY = _index([_ROW[t.name] for t in _EXP if t.kernel == "penalty"])
+_ROWS_GROUP = {g: _index([_ROW[n] for n in names]) for g, names in GROUPS.items()}
+_ROW_CONTACT = next(_ROW[t.name] for t in TERMS if t.kernel == "contact")
+_ROW_CONTACT_DISTANCE = next(_ROW[t.name] for t in TERMS if t.kernel == "contact_distance")
+_SIGMA_CONTACT_DISTANCE = TERMS[_ROW_CONTACT_DISTANCE].name
 
 
 @lru_cache(maxsize=32)
-def _inv_sigma2(cfg: RewardConfig) -> np.ndarray:
-    """(12, 1) 1 / sigma^2 of the exponential kernels, in the order of ``reward_terms``' exponent stack."""
-    sq, sv, sa = cfg.sigma_joint**2, cfg.sigma_vel**2, cfg.sigma_acc**2
-    s = np.array([cfg.sigma_obj_pos**2, cfg.sigma_obj_rot**2, sq, sq, sv, sv, sv, sv, sa, sa, sa, sa])
-    return (1.0 / s)[:, None]
+def _constants(cfg: RewardConfig) -> tuple[np.ndarray, np.ndarray, float]:
+    """Per config: (terms, 1) weight x dt_scale in table order, (exponential terms, 1) ``-1 / sigma^2`` in the
+    order of the exponent stack, and ``-1 / sigma^2`` of the contact-distance kernel."""
+    w = np.array([getattr(cfg, t.name) for t in TERMS]) * cfg.dt_scale
+    s = np.array([getattr(cfg.sigma, t.name) ** 2 for t in _EXP])
+    return w[:, None], -(1.0 / s)[:, None], -1.0 / getattr(cfg.sigma, _SIGMA_CONTACT_DISTANCE) ** 2
 
 
 @lru_cache(maxsize=64)
@@ -156,14 +303,16 @@ def reward_terms(
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Weighted, dt-scaled terms ``{name: (N,)}`` and their groups ``{"rg", "rs", "rp": (N,)}``.
 
-    Computes the same kernels as the single-term functions above (a test checks it), batched: squared
-    errors reduced by matmuls with constant selector matrices, one exponential for the twelve kernels.
+    Computes the kernels of :data:`TERMS` batched (each equals its term's ``reference``, which
+    :func:`reference_terms` evaluates; a test checks every term): squared errors reduced by matmuls with
+    constant selector matrices, one exponential for all ``exp`` / ``penalty`` kernels.
     When ``aux`` is a dict it receives intermediate errors: ``obj_pos_err`` / ``obj_rot_err`` (N, O) per
     object (m, rad), ``joint_err`` (N, 19 H) ``q - q_ref`` and ``contact_sq_dist`` (N, O, H, L).
     """
     n, h = q.shape[0], q.shape[1]
     n_obj, links = obj_pos.shape[1], c_sim.shape[-1]
     sel = _selectors(h, n_obj, links)
+    weights, neg_inv_sigma2, neg_inv_sigma2_contact = _constants(cfg)
     inv_dt = 1.0 / cfg.acc_dt
 
     # joints: (N, 19 H) -> arm / finger mse, for position error, velocity, acceleration
@@ -189,15 +338,18 @@ def reward_terms(
     theta_o = 2.0 * np.arccos(dot)  # (N, O)
     theta = theta_o.sum(axis=1) * (1.0 / n_obj) if n_obj > 1 else theta_o[:, 0]
 
-    exponent = np.stack([
-        om[0], theta * theta, jm[0, :, 0], jm[0, :, 1], jm[1, :, 0], jm[1, :, 1], om[1], om[2],
-        jm[2, :, 0], jm[2, :, 1], om[3], om[4],
-    ])  # fmt: skip
-    exponent *= -_inv_sigma2(cfg)
+    # the squared error each exp / penalty kernel reads (RewardTerm.error)
+    errors = {
+        "obj_pos": om[0], "obj_rot": theta * theta, "arm_pos": jm[0, :, 0], "finger_pos": jm[0, :, 1],
+        "arm_vel": jm[1, :, 0], "finger_vel": jm[1, :, 1], "obj_linvel": om[1], "obj_angvel": om[2],
+        "arm_acc": jm[2, :, 0], "finger_acc": jm[2, :, 1], "obj_linacc": om[3], "obj_angacc": om[4],
+    }  # fmt: skip
+    exponent = np.stack(_EXP_ERRORS(errors))
+    exponent *= neg_inv_sigma2
     k = np.exp(exponent)
-    kernels = np.empty((len(TERM_NAMES), n))
-    kernels[:4] = k[:4]
-    np.subtract(1.0, k[4:], out=kernels[6:])
+    kernels = np.empty((len(TERMS), n))
+    kernels[_ROWS_GAUSS] = k[_EXP_GAUSS]
+    kernels[_ROWS_PENALTY] = 1.0 - k[_EXP_PENALTY]
 
     # contact terms (see contact_reward / contact_distance_reward)
     m = c_sim & c_ref  # (N, O, H, L)
@@ -214,25 +366,34 @@ def reward_terms(
         count = mf_o.sum(axis=1)
         d2 = np.einsum("nohl,nohl->nhl", mf_o, sq) / np.maximum(count, 1.0)
         mf = matched.astype(np.float64)
-    kernels[4] = mf.reshape(n, -1).sum(axis=1) * (1.0 / (h * links))
-    r_link = np.exp(d2 * (-1.0 / cfg.sigma_contact**2))
+    kernels[_ROW_CONTACT] = mf.reshape(n, -1).sum(axis=1) * (1.0 / (h * links))
+    r_link = np.exp(d2 * neg_inv_sigma2_contact)
     r_link *= mf
     per_hand = r_link.reshape(n, -1) @ sel["hands"]  # (N, H)
     n_links = mf.reshape(n, -1) @ sel["hands"]
     np.maximum(n_links, 1.0, out=n_links)
     per_hand /= n_links
-    kernels[5] = per_hand.sum(axis=1) * (1.0 / h) if h > 1 else per_hand[:, 0]
+    kernels[_ROW_CONTACT_DISTANCE] = per_hand.sum(axis=1) * (1.0 / h) if h > 1 else per_hand[:, 0]
 
-    weighted = kernels * _weights(cfg)
+    weighted = kernels * weights
     terms = dict(zip(TERM_NAMES, weighted.astype(np.float32)))
-    groups = {
-        "rg": (weighted[0] + weighted[1]).astype(np.float32),
-        "rs": weighted[2:6].sum(axis=0).astype(np.float32),
-        "rp": weighted[6:].sum(axis=0).astype(np.float32),
-    }
+    groups = {g: weighted[rows].sum(axis=0).astype(np.float32) for g, rows in _ROWS_GROUP.items()}
     if aux is not None:
         aux["obj_pos_err"] = np.sqrt(per_obj[0])
         aux["obj_rot_err"] = theta_o
         aux["joint_err"] = joint_err
         aux["contact_sq_dist"] = sq
     return terms, groups
+
+
+def reference_terms(cfg: RewardConfig, **inputs: np.ndarray) -> dict[str, np.ndarray]:
+    """Every term computed on its own from its ``reference`` kernel: ``{name: weight * kernel * dt_scale}``.
+
+    Takes the inputs of :func:`reward_terms` (float64 results, no grouping); the readable per-term form the
+    batched computation is checked against.
+    """
+    out = {}
+    for t in TERMS:
+        sigma = None if t.width is None else getattr(cfg.sigma, t.name)
+        out[t.name] = getattr(cfg, t.name) * t.reference(inputs, sigma, cfg.acc_dt) * cfg.dt_scale
+    return out

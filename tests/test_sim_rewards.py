@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -132,3 +134,52 @@ def test_single_hand_contact_terms_are_not_halved():
     y = np.zeros((1, 1, 1, L, 3))
     assert contact_reward(c, c)[0] == pytest.approx(0.5)
     assert contact_distance_reward(c, y, c, y, 0.03)[0] == pytest.approx(1.0)
+
+
+def _random_case(rng, n: int, h: int, o: int) -> dict:
+    q = rng.normal(size=(n, h, 19)) * 0.3
+    quat = rng.normal(size=(n, o, 4))
+    quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
+    quat_ref = quat + rng.normal(size=quat.shape) * 0.2
+    quat_ref /= np.linalg.norm(quat_ref, axis=-1, keepdims=True)
+    v = lambda scale: rng.normal(size=(n, o, 3)) * scale  # noqa: E731
+    return dict(
+        q=q, q_ref=q + rng.normal(size=q.shape) * 0.2, qd=rng.normal(size=q.shape), qd_prev=rng.normal(size=q.shape),
+        obj_pos=v(0.05), obj_pos_ref=v(0.05), obj_quat=quat, obj_quat_ref=quat_ref,
+        obj_linvel=v(1.0), obj_linvel_prev=v(1.0), obj_angvel=v(1.0), obj_angvel_prev=v(1.0),
+        c_sim=rng.random((n, o, h, L)) < 0.4, y_sim=rng.normal(size=(n, o, h, L, 3)) * 0.03,
+        c_ref=rng.random((n, o, h, L)) < 0.4, y_ref=rng.normal(size=(n, o, h, L, 3)) * 0.03,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("n, h, o", [(16, 1, 1), (16, 2, 1), (9, 2, 2), (5, 1, 3)])
+def test_batched_terms_equal_the_per_term_reference(n, h, o):
+    """Every row of the table: the batched computation equals the term's own reference kernel, with a distinct
+    weight and width per term (so a term reading another term's weight, width or error would show)."""
+    from contrack.sim.rewards import TERMS, RewardWidths, reference_terms
+
+    rng = np.random.default_rng(n + 10 * h + 100 * o)
+    widths = {t.name: t.width * (1.0 + 0.1 * i) for i, t in enumerate(TERMS) if t.width is not None}
+    weights = {t.name: t.weight * (1.0 + 0.05 * i) for i, t in enumerate(TERMS)}
+    for cfg in (RewardConfig(), RewardConfig(sigma=RewardWidths(**widths), acc_dt=1 / 30, **weights)):
+        x = _random_case(rng, n, h, o)
+        terms, groups = reward_terms(cfg, **x)
+        ref = reference_terms(cfg, **x)
+        assert list(terms) == list(ref) == list(TERM_NAMES) == [t.name for t in TERMS]
+        for name in TERM_NAMES:
+            assert np.abs(ref[name]).max() > 0, name  # the case exercises every term
+            np.testing.assert_allclose(terms[name], ref[name], rtol=2e-6, atol=1e-9, err_msg=name)
+        for g, names in GROUPS.items():
+            np.testing.assert_allclose(groups[g], np.sum([ref[k] for k in names], axis=0), rtol=2e-6, atol=1e-8)
+
+
+def test_reward_config_is_keyed_by_the_table():
+    from contrack.sim.rewards import TERMS
+
+    cfg = RewardConfig()
+    for t in TERMS:
+        assert getattr(cfg, t.name) == t.weight
+        assert (getattr(cfg.sigma, t.name) == t.width) if t.width is not None else not hasattr(cfg.sigma, t.name)
+    assert {t.group for t in TERMS} == set(GROUPS) and sum(len(v) for v in GROUPS.values()) == len(TERMS)
+    with pytest.raises(ValueError, match="sigma.tracking_arm must be > 0"):
+        RewardConfig(sigma=dataclasses.replace(cfg.sigma, tracking_arm=0.0))

@@ -32,7 +32,7 @@ def test_config_flags_roundtrip():
                               "--actor-hidden", "64", "32", "--reset-mode", "uniform", "--fixed-w", "0.25"])  # fmt: skip
     cfg = config_from_args(TrainConfig(), args)
     assert (cfg.env.num_envs, cfg.dual.alpha, cfg.run.updates, cfg.run.seed) == (128, 0.8, 7, 3)
-    assert cfg.env.curriculum is False and cfg.ppo.actor_hidden == (64, 32) and cfg.reset.reset_mode == "uniform"
+    assert cfg.env.termination.curriculum is False and cfg.ppo.actor_hidden == (64, 32) and cfg.reset.reset_mode == "uniform"
     assert cfg.dual.fixed_w == 0.25
     assert cfg.ppo == TrainConfig().ppo.__class__(actor_hidden=(64, 32))  # untouched fields keep defaults
     assert config_from_dict(TrainConfig, json.loads(json.dumps(config_to_dict(cfg)))) == cfg
@@ -109,7 +109,7 @@ def test_ablate_writes_paper_shaped_table(tmp_path, capsys):
                        "no_contact_dist", "fixed_w=0.7", "alpha=0.5"}  # fmt: skip
     # the contact ablations zero exactly their term in the env
     cfg = json.loads((out / "runs" / "no_contact" / "toy" / "seed0" / "config.json").read_text())["config"]
-    assert not cfg["env"]["contact_reward"] and cfg["env"]["contact_distance_reward"]
+    assert not cfg["env"]["rewards"]["contact_reward"] and cfg["env"]["rewards"]["contact_distance_reward"]
     # a second call reuses the finished runs
     capsys.readouterr()
     assert run(["ablate", "toy", "--variants", "full", "--updates", "1", "--seeds", "2", "--out", str(out), *TOY]) == 0

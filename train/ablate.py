@@ -45,8 +45,8 @@ VARIANTS: dict[str, dict[tuple[str, ...], Any]] = {
     "fixed_equal": {("dual", "mode"): "fixed", ("dual", "fixed_w"): 0.5},
     "reset_start": {("reset", "reset_mode"): "start"},
     "reset_uniform": {("reset", "reset_mode"): "uniform"},
-    "no_contact": {("env", "contact_reward"): False},
-    "no_contact_dist": {("env", "contact_distance_reward"): False},
+    "no_contact": {("env", "rewards", "contact_reward"): 0.0},
+    "no_contact_dist": {("env", "rewards", "contact_distance_reward"): 0.0},
 }
 LABELS = {
     "full": "Full (ours)", "fixed_task": "Fixed task", "fixed_equal": "Fixed 1:1",
@@ -99,9 +99,9 @@ def method_name(cfg: TrainConfig) -> str:
         parts.append(f"alpha={cfg.dual.alpha:g}")
     if cfg.reset.reset_mode != "library":
         parts.append(f"reset_{cfg.reset.reset_mode}")
-    if not cfg.env.contact_reward:
+    if cfg.env.rewards.contact_reward == 0.0:
         parts.append("no_contact")
-    if not cfg.env.contact_distance_reward:
+    if cfg.env.rewards.contact_distance_reward == 0.0:
         parts.append("no_contact_dist")
     return "+".join(parts) if parts else "contrack"
 

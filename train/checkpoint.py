@@ -27,8 +27,11 @@ import torch
 from contrack.core.atomic import atomic_path
 from contrack.core.errors import UserError
 
-CHECKPOINT_FORMAT = "contrack-train-checkpoint/2"
-"""Version 2: weights-only loadable (numpy arrays stored as tensors, clip path absolute with its sha256)."""
+CHECKPOINT_FORMAT = "contrack-train-checkpoint/3"
+"""Version 3: the config holds the whole env configuration (:class:`contrack.train.config.TrainEnvConfig`).
+Version 2 (weights-only loadable: numpy arrays stored as tensors, clip path absolute with its sha256)
+recorded only the trainer's env options; its runs are refused rather than continued with today's env
+defaults."""
 NDARRAY_KEY = "__ndarray__"
 
 _BOILERPLATE = ("Weights only load failed", "Re-running", "Please file", "Check the documentation", "WeightsUnpickler error")

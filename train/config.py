@@ -1,8 +1,19 @@
-"""Training configuration: dataclasses with the spec's defaults, and their command-line and JSON forms.
+"""Training configuration: one tree of dataclasses with the spec's defaults, its flags and its JSON form.
 
-Every field of :class:`TrainConfig` (and of the nested groups) becomes one ``contrack train`` flag, named
-after the field (``learning_rate`` -> ``--learning-rate``) unless its metadata sets ``flag``. Flags are
-unique across the groups. Booleans get ``--x`` / ``--no-x``, tuples take several values.
+:class:`TrainConfig` holds everything a run depends on, the environment included: ``env`` is a
+:class:`TrainEnvConfig`, the env's own settings (:class:`contrack.sim.config.EnvSettings`: scene, physics,
+the reward table keyed by term name, observations including the compact actor, terminations, virtual
+object) plus which env to build and how many copies. The whole tree is written to ``config.json`` and the
+checkpoint and restored on ``--resume``.
+
+Every leaf is reachable from the command line (:mod:`contrack.core.config_tree`): by ``--set PATH=VALUE``
+with its dotted path (``--set ppo.learning_rate=3e-4``, ``--set env.rewards.contact_reward=0``,
+``--set env.rewards.sigma.tracking_arm=0.3``, ``--set env.obs.delay_steps=0,2``), and the common ones by a
+named flag (:data:`FLAGS`): each field of the trainer's groups with help metadata (``learning_rate`` ->
+``--learning-rate`` unless the metadata sets ``flag``), and a few env settings (``--envs``, ``--env``,
+``--env-threads``, ``--curriculum``, ``--actor full|compact``, ``--no-contact-reward``,
+``--no-contact-distance-reward``). Flags are unique; booleans get ``--x`` / ``--no-x``, tuples take several
+values.
 
 Defaults are SPEC section 8 and the release (official notes section 5), except the sizes that follow the
 machine: ``num_envs`` 64 (release 8000) and ``num_minibatches`` 4 (release 16) on a 2-core CPU; see
@@ -11,22 +22,22 @@ machine: ``num_envs`` 64 (release 8000) and ``num_minibatches`` 4 (release 16) o
 Example:
     >>> parser = argparse.ArgumentParser()
     >>> add_config_arguments(parser, TrainConfig)
-    >>> cfg = config_from_args(TrainConfig(), parser.parse_args(["--envs", "128", "--alpha", "0.8"]))
-    >>> cfg.env.num_envs, cfg.dual.alpha
-    (128, 0.8)
+    >>> args = parser.parse_args(["--envs", "128", "--alpha", "0.8", "--set", "env.rewards.contact_reward=0"])
+    >>> cfg = config_from_args(TrainConfig(), args)
+    >>> cfg.env.num_envs, cfg.dual.alpha, cfg.env.rewards.contact_reward
+    (128, 0.8, 0.0)
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import types
-import typing
 from dataclasses import dataclass, field
 from typing import Any
 
-from contrack.core.argtypes import finite_float
+from contrack.core import config_tree
+from contrack.core.config_tree import Flag
 from contrack.core.errors import UserError
+from contrack.sim.config import EnvSettings
 
 SCALING_NOTE = (
     "CPU defaults: 64 envs x 16 steps = 1024 transitions per update, 4 minibatches of 256. "
@@ -129,19 +140,15 @@ class ResetConfig:
     boundary_shift: int = _f(100, "frames a boundary start is moved earlier (clamped at 0)")
 
 
-@dataclass
-class EnvConfig:
-    """What the trainer asks of the environment."""
+@dataclass(frozen=True)
+class TrainEnvConfig(EnvSettings):
+    """The environment of a run: its settings (:class:`~contrack.sim.config.EnvSettings`, ``--set env.*``),
+    which env to build and how many copies. The threshold curriculum (``termination.curriculum``) applies to
+    the training env only; evaluation envs keep the fixed 0.10 m / 1.00 rad."""
 
     kind: str = _f("mujoco", "environment: mujoco (the clip) or toy (analytic test env, clip is a label)",
                    flag="env", choices=("mujoco", "toy"))
     num_envs: int = _f(64, "parallel environments (release: 8000)", flag="envs")
-    contact_reward: bool = _f(True, "contact prior: the contact_reward term (--no-contact-reward: ablation, weight 0)")
-    contact_distance_reward: bool = _f(
-        True, "contact prior: the contact_distance_reward term (--no-contact-distance-reward: ablation, weight 0)"
-    )
-    curriculum: bool = _f(True, "threshold curriculum (0.10 m / 1.0 rad -> 0.05 / 0.5 as training success rises)")
-    env_threads: int = _f(0, "physics threads (0 = the env's default)")
     toy_frames: int = _f(90, "toy env only: clip length T")
 
 
@@ -194,7 +201,7 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     dual: DualConfig = field(default_factory=DualConfig)
     reset: ResetConfig = field(default_factory=ResetConfig)
-    env: EnvConfig = field(default_factory=EnvConfig)
+    env: TrainEnvConfig = field(default_factory=TrainEnvConfig)
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
     run: RunConfig = field(default_factory=RunConfig)
 
@@ -226,108 +233,54 @@ class TrainConfig:
         for ok, message in checks:
             if not ok:
                 raise UserError(message)
+        self.env.check()
         return self
 
 
-# --------------------------------------------------------------------------------------------------
-# dataclass <-> argparse / dict
+ENV_FLAGS: dict[config_tree.Path, Flag] = {
+    ("env", "sim", "nthread"): Flag("env-threads", "physics threads (0 = all cores)"),
+    ("env", "termination", "curriculum"): Flag(
+        "curriculum", "threshold curriculum (0.10 m / 1.0 rad -> 0.05 / 0.5 as training success rises)"),
+    ("env", "obs", "actor"): Flag(
+        "actor", "actor observation: full (release: the critic's vector) or compact (paper: [z_{t-d}; v_{t-d}], "
+        "joint and object poses and velocities; delay and noise: --set env.obs.delay_steps / qpos_noise_std / "
+        "qvel_noise_std); the critic always sees the full vector", choices=("full", "compact")),
+    ("env", "rewards", "contact_reward"): Flag(
+        "no-contact-reward", "contact prior ablation: the contact_reward term's weight 0 "
+        "(= --set env.rewards.contact_reward=0)", const=0.0),
+    ("env", "rewards", "contact_distance_reward"): Flag(
+        "no-contact-distance-reward", "contact prior ablation: the contact_distance_reward term's weight 0 "
+        "(= --set env.rewards.contact_distance_reward=0)", const=0.0),
+}  # fmt: skip
+"""Named flags of env settings (every other env setting: ``--set env.<path>=VALUE``)."""
+
+FLAGS: dict[config_tree.Path, Flag] = {**config_tree.flags_from_metadata(TrainConfig), **ENV_FLAGS}
+"""Every named flag of ``contrack train`` / ``ablate``, by the path of the setting it sets."""
+
+SET_EXAMPLE = "e.g. --set env.rewards.contact_reward=0.5, --set ppo.learning_rate=3e-4"
 
 
-def _iter_fields(cls: type, prefix: tuple[str, ...] = ()) -> typing.Iterator[tuple[tuple[str, ...], Any, Any]]:
-    """Yield ``(path, field, resolved_type)`` for every leaf field of a (nested) config dataclass."""
-    hints = typing.get_type_hints(cls)
-    for f in dataclasses.fields(cls):
-        tp = hints[f.name]
-        if dataclasses.is_dataclass(tp):
-            yield from _iter_fields(tp, (*prefix, f.name))
-        else:
-            yield (*prefix, f.name), f, tp
+def add_config_arguments(parser: argparse.ArgumentParser, cls: type = TrainConfig, skip: tuple[str, ...] = ()) -> None:
+    """Add the named flags (:data:`FLAGS`) and ``--set PATH=VALUE`` of the training config to ``parser``.
 
-
-def _flag_name(f: dataclasses.Field) -> str:
-    return f.metadata.get("flag", f.name.replace("_", "-"))
-
-
-def _dest(path: tuple[str, ...]) -> str:
-    return "cfg__" + "__".join(path)
-
-
-def _leaf_default(cls: type, path: tuple[str, ...]) -> Any:
-    obj: Any = cls()
-    for name in path:
-        obj = getattr(obj, name)
-    return obj
-
-
-def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...] = ()) -> None:
-    """Add one flag per leaf field of ``cls`` (a config dataclass) to ``parser``.
-
-    Flags default to "not given" (``argparse.SUPPRESS``) so :func:`config_from_args` can tell an
-    explicit value from the default. ``skip`` lists flag names to leave out.
+    Flags default to "not given" so :func:`given_overrides` can tell an explicit value from the default.
+    ``skip`` lists flag names to leave out.
     """
-    seen: set[str] = set()
-    group_cache: dict[str, argparse._ArgumentGroup] = {}
-    for path, f, tp in _iter_fields(cls):
-        flag = _flag_name(f)
-        if flag in seen:
-            raise ValueError(f"duplicate config flag --{flag}")
-        seen.add(flag)
-        if flag in skip:
-            continue
-        group_name = path[0] if len(path) > 1 else "config"
-        group = group_cache.setdefault(group_name, parser.add_argument_group(f"{group_name} options"))
-        default = _leaf_default(cls, path)
-        shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
-        kwargs: dict[str, Any] = {
-            "dest": _dest(path),
-            "default": argparse.SUPPRESS,
-            "help": f"{f.metadata.get('help', '')} (default: {shown})",
-        }
-        if tp is bool:
-            kwargs["action"] = argparse.BooleanOptionalAction
-        elif typing.get_origin(tp) is tuple:
-            kwargs.update(nargs="+", type=_flag_type(typing.get_args(tp)[0]), metavar="N")
-        elif tp in (int, float, str):
-            kwargs["type"] = _flag_type(tp)
-            if "choices" in f.metadata:
-                kwargs["choices"] = f.metadata["choices"]
-            else:
-                kwargs["metavar"] = {int: "N", float: "X", str: "S"}[tp]
-        else:  # pragma: no cover - guarded by the config definitions
-            raise TypeError(f"unsupported config field type {tp!r} for {'.'.join(path)}")
-        group.add_argument(f"--{flag}", **kwargs)
-
-
-def _flag_type(tp: type) -> Any:
-    """The argparse type of a field: floats must be finite (``--learning-rate nan`` is a flag error)."""
-    return finite_float if tp is float else tp
+    config_tree.add_arguments(parser, cls, FLAGS, skip=skip, set_help=SET_EXAMPLE)
 
 
 def given_overrides(args: argparse.Namespace) -> dict[tuple[str, ...], Any]:
-    """The config values the user gave explicitly, keyed by field path."""
-    out = {}
-    for key, value in vars(args).items():
-        if key.startswith("cfg__"):
-            out[tuple(key[5:].split("__"))] = tuple(value) if isinstance(value, list) else value
-    return out
+    """The config values the user gave explicitly (flags and ``--set``), keyed by field path."""
+    return config_tree.given(args, TrainConfig, FLAGS)
 
 
 def with_overrides(config: Any, overrides: dict[tuple[str, ...], Any]) -> Any:
     """A copy of ``config`` with ``overrides`` (field path -> value) applied."""
-    changes: dict[str, Any] = {}
-    nested: dict[str, dict[tuple[str, ...], Any]] = {}
-    for path, value in overrides.items():
-        if len(path) == 1:
-            changes[path[0]] = value
-        else:
-            nested.setdefault(path[0], {})[path[1:]] = value
-    for name, sub in nested.items():
-        changes[name] = with_overrides(getattr(config, name), sub)
-    return dataclasses.replace(config, **changes)
+    return config_tree.replace(config, overrides)
 
 
 def config_from_args(config: Any, args: argparse.Namespace) -> Any:
-    """``config`` with every flag the user gave applied."""
+    """``config`` with every flag and ``--set`` the user gave applied."""
     return with_overrides(config, given_overrides(args))
 
 
@@ -341,34 +294,21 @@ def preset_config(overrides: dict[tuple[str, ...], Any]) -> TrainConfig:
 
 def config_to_dict(config: Any) -> dict[str, Any]:
     """A JSON-ready nested dict (tuples become lists)."""
-    return dataclasses.asdict(config)
+    return config_tree.to_dict(config)
 
 
 def config_from_dict(cls: type, data: dict[str, Any]) -> Any:
-    """Rebuild a config dataclass from :func:`config_to_dict` output; missing keys take defaults.
+    """Rebuild a config dataclass from :func:`config_to_dict` output.
 
-    Unknown keys raise :class:`UserError` (a run folder written by an incompatible version).
+    Strict: an unknown or missing key, a value of the wrong type or a non-finite number raises
+    :class:`UserError` naming its path (a run folder written by an incompatible version: a run recorded
+    before the env settings were part of the config is refused, not read with today's defaults).
     """
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(data) - names
-    if unknown:
-        raise UserError(f"config: unknown field(s) {sorted(unknown)} for {cls.__name__}")
-    kwargs = {}
-    for name, value in data.items():
-        tp = hints[name]
-        if dataclasses.is_dataclass(tp):
-            kwargs[name] = config_from_dict(tp, value)
-        elif typing.get_origin(tp) is tuple or isinstance(tp, types.GenericAlias):
-            kwargs[name] = tuple(value)
-        else:
-            kwargs[name] = value
-    return cls(**kwargs)
+    return config_tree.from_dict(cls, data)
 
 
 def flag_of(path: tuple[str, ...], cls: type = TrainConfig) -> str:
-    """The command-line flag of a field path, e.g. ``("env", "num_envs")`` -> ``--envs``."""
-    for p, f, _ in _iter_fields(cls):
-        if p == path:
-            return f"--{_flag_name(f)}"
-    raise KeyError(path)
+    """The command-line flag of a field path, e.g. ``("env", "num_envs")`` -> ``--envs``; ``--set a.b`` without one."""
+    if config_tree.dotted(path) not in config_tree.leaf_index(cls):
+        raise KeyError(path)
+    return config_tree.flag_of(path, FLAGS)

@@ -1,9 +1,10 @@
 """Building the environments the trainer drives (the only place that knows the concrete env classes).
 
-* ``toy``: :class:`contrack.train.testing.ToyTrackingEnv` (tests, smoke runs); the clip is only a label.
-* ``mujoco``: the batched MuJoCo env of :mod:`contrack.sim.env` built from the clip, with the trainer's
-  ablations mapped onto its :class:`contrack.sim.config.RewardConfig` (contact weights set to 0) and its
-  threshold curriculum switched on for training (evaluation envs keep the fixed 0.10 m / 1.00 rad).
+* ``toy``: :class:`contrack.train.testing.ToyTrackingEnv` (tests, smoke runs); the clip is only a label. It
+  takes the reward weights of its terms from the run's reward table (:func:`contrack.train.testing.toy_weights`)
+  and refuses env settings it does not model.
+* ``mujoco``: the batched MuJoCo env of :mod:`contrack.sim.env` built from the clip with the run's env
+  settings, its threshold curriculum on for training only (evaluation envs keep the fixed 0.10 m / 1.00 rad).
 
 Both satisfy :class:`contrack.sim.api.TrackingEnvAPI`; the trainer also uses, when present,
 ``update_curriculum(success)``, ``state_dict()`` / ``load_state_dict()`` (env-level state such as the
@@ -18,45 +19,32 @@ from typing import Any
 
 from contrack.core.errors import UserError
 from contrack.sim.api import TrackingEnvAPI
-from contrack.train.config import EnvConfig
+from contrack.train.config import TrainEnvConfig
 
 
-def check_clip(clip: str, cfg: EnvConfig) -> None:
+def check_clip(clip: str, cfg: TrainEnvConfig) -> None:
     """Raise :class:`UserError` when the clip file a MuJoCo run needs is missing."""
     if cfg.kind == "mujoco" and not Path(clip).is_file():
         raise UserError(f"{clip}: clip file not found (expected an .h5 clip)")
 
 
-def make_env(clip: str, cfg: EnvConfig, num_envs: int, seed: int, evaluation: bool = False) -> TrackingEnvAPI:
+def make_env(clip: str, cfg: TrainEnvConfig, num_envs: int, seed: int, evaluation: bool = False) -> TrackingEnvAPI:
     """The environment of ``clip`` with ``num_envs`` copies, seeded; ``evaluation`` fixes the thresholds."""
     check_clip(clip, cfg)
     if cfg.kind == "toy":
-        from contrack.train.testing import ToyTrackingEnv
+        from contrack.train.testing import ToyTrackingEnv, toy_weights
 
-        weights = {}
-        if not cfg.contact_reward:
-            weights["contact_reward"] = 0.0
-        if not cfg.contact_distance_reward:
-            weights["contact_distance_reward"] = 0.0
-        return ToyTrackingEnv(num_envs, cfg.toy_frames, seed=seed, reward_weights=weights,
-                              curriculum=cfg.curriculum and not evaluation)  # fmt: skip
+        return ToyTrackingEnv(num_envs, cfg.toy_frames, seed=seed, reward_weights=toy_weights(cfg),
+                              curriculum=cfg.termination.curriculum and not evaluation)  # fmt: skip
     return _make_mujoco_env(clip, cfg, num_envs, seed, evaluation)
 
 
-def _make_mujoco_env(clip: str, cfg: EnvConfig, num_envs: int, seed: int, evaluation: bool) -> Any:
-    from contrack.sim import config as sim_config
+def _make_mujoco_env(clip: str, cfg: TrainEnvConfig, num_envs: int, seed: int, evaluation: bool) -> Any:
     from contrack.sim import env as sim_env
 
-    ecfg = sim_config.EnvConfig()
-    reward = ecfg.reward
-    if not cfg.contact_reward:
-        reward = dataclasses.replace(reward, w_contact=0.0)
-    if not cfg.contact_distance_reward:
-        reward = dataclasses.replace(reward, w_contact_distance=0.0)
-    termination = dataclasses.replace(ecfg.termination, curriculum=cfg.curriculum and not evaluation)
-    sim = ecfg.sim if cfg.env_threads <= 0 else dataclasses.replace(ecfg.sim, nthread=cfg.env_threads)
-    ecfg = dataclasses.replace(ecfg, num_envs=num_envs, seed=seed, reward=reward, termination=termination, sim=sim)
-    env = sim_env.TrackingEnv(clip, ecfg)
+    ecfg = cfg.env_config(num_envs, seed)
+    termination = dataclasses.replace(ecfg.termination, curriculum=ecfg.termination.curriculum and not evaluation)
+    env = sim_env.TrackingEnv(clip, dataclasses.replace(ecfg, termination=termination))
     if evaluation and hasattr(env, "set_eval_mode"):
         env.set_eval_mode(True)
     return env
@@ -64,7 +52,7 @@ def _make_mujoco_env(clip: str, cfg: EnvConfig, num_envs: int, seed: int, evalua
 
 def evaluate_clip(
     clip: str,
-    cfg: EnvConfig,
+    cfg: TrainEnvConfig,
     policy_fn: Any,
     episodes: int,
     seed: int = 0,

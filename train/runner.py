@@ -279,7 +279,7 @@ class Trainer:
         st["reset_calls"] += 1
         self.dual.add_episodes(self.ep_sums["rg"][ids])
         success = ends >= self.num_frames - 1
-        if self.cfg.env.curriculum and hasattr(self.env, "update_curriculum"):
+        if self.cfg.env.termination.curriculum and hasattr(self.env, "update_curriculum"):
             self.env.update_curriculum(float(success.mean()))
         st["ep_len"] += self.ep_len[ids].tolist()
         st["ep_start"] += self.library.episode_start[ids].tolist()
@@ -637,7 +637,7 @@ class Trainer:
                             "(start a new run: --overwrite or another --out)")  # fmt: skip
         try:
             cfg = config_from_dict(TrainConfig, state["config"])
-        except (TypeError, ValueError, AttributeError) as exc:
+        except (UserError, TypeError, ValueError, AttributeError) as exc:
             raise UserError(f"{path}: config: {exc}") from None
         if overrides:
             overrides = {p: v for p, v in overrides.items() if _get(cfg, p) != v}

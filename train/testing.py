@@ -8,8 +8,9 @@ replaying the reference (zero residual) drifts off and breaks the 0.10 m thresho
 a policy must learn the phase-dependent correction (task) against the joint and contact-point tracking
 terms (style), which pull back to the biased reference - the task/style conflict in miniature.
 
-Everything the trainer relies on is here: rg / rs / rp groups and named terms (``contact_reward`` and
-``contact_distance_reward`` in rs, weights overridable with ``reward_weights``), every term x 1/60,
+Everything the trainer relies on is here: rg / rs / rp groups and named terms (seven terms of the reward
+table :data:`contrack.sim.rewards.TERMS`, under its names and groups, with its default kernel widths; weights overridable
+with ``reward_weights``, from a run's reward settings with :func:`toy_weights`), every term x 1/60,
 termination and time-out, the threshold curriculum (:meth:`update_curriculum`), full state capture and
 restore, a seeded process-noise RNG and :meth:`state_dict` / :meth:`load_state_dict` for the rest.
 ``info`` carries the per-step quantities :mod:`contrack.evaluation.metrics` reads (the keys of
@@ -20,7 +21,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from contrack.core import config_tree
+from contrack.core.errors import UserError
 from contrack.sim.api import StepResult
+from contrack.sim.config import EnvSettings
+from contrack.sim.rewards import TERM_BY_NAME
 
 DT = 1.0 / 60.0
 SUBSTEPS = 2
@@ -33,16 +38,30 @@ DEFAULT_WEIGHTS = {
     "qvel_penalty_arm": -1.0,
     "qacc_penalty_arm": -10.0,
 }
-GROUPS = {
-    "tracking_obj_pos": "rg",
-    "tracking_arm": "rs",
-    "tracking_finger": "rs",
-    "contact_reward": "rs",
-    "contact_distance_reward": "rs",
-    "qvel_penalty_arm": "rp",
-    "qacc_penalty_arm": "rp",
-}
+GROUPS = {name: TERM_BY_NAME[name].group for name in DEFAULT_WEIGHTS}
 NUM_FUTURE = 3
+
+
+def toy_weights(settings: EnvSettings) -> dict[str, float]:
+    """The toy's reward weights from a run's env settings; :class:`UserError` for a setting the toy lacks.
+
+    Each toy term takes its table weight (``env.rewards.<term>``), except that the point-mass object has no
+    orientation: ``tracking_obj_pos`` carries the weight of both task terms (``tracking_obj_pos +
+    tracking_obj_rot``, 1000 by default), so the task reward spans the same range as in the MuJoCo env.
+    Besides these weights the toy honours only ``termination.curriculum``; any other setting changed from
+    its default (widths, physics, observations, a weight of a term the toy has not) is refused.
+    """
+    rewards = settings.rewards
+    honoured = {("rewards", n) for n in (*DEFAULT_WEIGHTS, "tracking_obj_rot")} | {("termination", "curriculum")}
+    default = EnvSettings()
+    other = [config_tree.dotted(("env", *p)) for p, _, _ in config_tree.leaves(EnvSettings)
+             if p not in honoured and config_tree.get(settings, p) != config_tree.get(default, p)]  # fmt: skip
+    if other:
+        raise UserError(f"--env toy: the toy env does not model {', '.join(other)} (it takes only the weights of "
+                        f"its terms {', '.join(DEFAULT_WEIGHTS)} and env.termination.curriculum)")  # fmt: skip
+    weights = {name: float(getattr(rewards, name)) for name in DEFAULT_WEIGHTS}
+    weights["tracking_obj_pos"] = float(rewards.tracking_obj_pos + rewards.tracking_obj_rot)
+    return weights
 
 
 class ToyTrackingEnv:
