@@ -1,27 +1,42 @@
-"""``contrack export-real`` (CSV per arm) and ``contrack stream`` (the same rows over TCP)."""
+"""``contrack export-real`` (CSV per arm) and ``contrack stream`` (the same rows over TCP).
+
+Both take :class:`~contrack.export.real.ExportConfig` (recorded in ``export.json``): ``--period``,
+``--slowdown``, ``--force``, and every field with ``--set PATH=VALUE`` (e.g. ``--set velocity_scale=0.8``).
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
+from contrack.core import config_tree
 from contrack.core.argtypes import POSITIVE_FLOAT, port
+from contrack.core.config_tree import Flag
 from contrack.core.outputs import check_output
 from contrack.export.real import ExportConfig, export_joint_commands
 from contrack.export.sources import load_joint_source
 from contrack.train.run_folder import CLIP_HELP
 
 
+EXPORT_FLAGS: dict[config_tree.Path, Flag] = {
+    ("period_s",): Flag("period", "controller update period in s", type=POSITIVE_FLOAT),
+    ("slowdown",): Flag("slowdown", "play the motion this many times slower", type=POSITIVE_FLOAT),
+    ("force",): Flag("force", "write even when a velocity or effort check fails", const=True),
+}
+"""Named flags of :class:`~contrack.export.real.ExportConfig` fields (the rest: ``--set``)."""
+
+
 def _config(args: argparse.Namespace) -> ExportConfig:
-    return ExportConfig(period_s=args.period, slowdown=args.slowdown, force=args.force)
+    return config_tree.replace(ExportConfig(), config_tree.given(args, ExportConfig, EXPORT_FLAGS))
 
 
 def _export(args: argparse.Namespace) -> int:
     check_output(args.out, [args.source], kind="folder")
     src = load_joint_source(args.source, args.checkpoint, args.clip)
-    res = export_joint_commands(src.q, src.rate_hz, src.sides, args.out, src.provenance, _config(args))
+    cfg = _config(args)
+    res = export_joint_commands(src.q, src.rate_hz, src.sides, args.out, src.provenance, cfg)
     print(
-        f"wrote {', '.join(str(f) for f in res.files)}: {len(res.times)} rows every {args.period:g} s, "
+        f"wrote {', '.join(str(f) for f in res.files)}: {len(res.times)} rows every {cfg.period_s:g} s, "
         f"{res.clamped} values clamped, max velocity {100 * res.max_velocity_ratio:.0f}% and "
         f"max effort {100 * res.max_effort_ratio:.0f}% of the limits"
     )
@@ -36,10 +51,11 @@ def _stream(args: argparse.Namespace) -> int:
     from contrack.export.stream import send_rows
 
     src = load_joint_source(args.source, args.checkpoint, args.clip)
+    cfg = _config(args)
     with tempfile.TemporaryDirectory() as tmp:  # the same checks as export-real; the CSVs are discarded
-        res = export_joint_commands(src.q, src.rate_hz, src.sides, tmp, src.provenance, _config(args))
-    print(f"streaming {len(res.times)} rows to {args.host}:{args.port} every {args.period:g} s ...", flush=True)
-    sent = send_rows(res.times, res.rows, src.sides, args.period, args.host, args.port,
+        res = export_joint_commands(src.q, src.rate_hz, src.sides, tmp, src.provenance, cfg)
+    print(f"streaming {len(res.times)} rows to {args.host}:{args.port} every {cfg.period_s:g} s ...", flush=True)
+    sent = send_rows(res.times, res.rows, src.sides, cfg.period_s, args.host, args.port,
                      reconnect_s=args.reconnect_wait if args.reconnect else None,
                      log=lambda line: print(line, file=sys.stderr, flush=True))
     print(f"sent {sent} rows")
@@ -48,9 +64,7 @@ def _stream(args: argparse.Namespace) -> int:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("source", help="run folder, trajectory file (.h5) or clip file (its reference qpos)")
-    p.add_argument("--period", type=POSITIVE_FLOAT, default=ExportConfig.period_s, help="controller update period in s (default 0.15)")
-    p.add_argument("--slowdown", type=POSITIVE_FLOAT, default=ExportConfig.slowdown, help="play the motion this many times slower (default 1)")
-    p.add_argument("--force", action="store_true", help="write even when a velocity or effort check fails")
+    config_tree.add_arguments(p, ExportConfig, EXPORT_FLAGS, set_help="e.g. --set velocity_scale=0.8")
     p.add_argument("--checkpoint", choices=("last", "best"), default="last", help="which checkpoint of a run folder (default last)")
     p.add_argument("--clip", default=None, metavar="CLIP", help=CLIP_HELP)
 

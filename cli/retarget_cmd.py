@@ -4,8 +4,9 @@
 a clip file for the xArm7 + XHAND1 arms (:mod:`contrack.retarget.pipeline`): per-frame IK (mink, or
 ``--solver placo``), optionally refined over the whole clip (``--smooth``, casadi + IPOPT), with per-frame
 diagnostics stored under ``robot/diagnostics/`` and summarised on the terminal. Every field of
-:class:`contrack.retarget.config.RetargetConfig` / :class:`contrack.retarget.smooth.SmoothConfig` can be
-overridden with ``--set NAME=VALUE``.
+:class:`contrack.retarget.config.RetargetSettings` can be overridden with ``--set PATH=VALUE``
+(:mod:`contrack.core.config_tree`): the IK's by name (``--set tip_cost=2``), the whole-clip program's under
+``smooth.`` (``--set smooth.acceleration_cost=1e-4``, which implies ``--smooth``).
 
 ``bench retarget``: our frames/s and median fingertip error against dex-retargeting on the same release
 fingertip targets, plus a 360-frame bimanual timing (:mod:`contrack.retarget.bench`); one JSON line with
@@ -19,13 +20,15 @@ import dataclasses
 import json
 import sys
 import time
-import typing
 from pathlib import Path
 from typing import Any
 
-from contrack.core.argtypes import NON_NEGATIVE_FLOAT, POSITIVE_FLOAT, finite_float, parse_finite
+from contrack.core import config_tree
+from contrack.core.argtypes import NON_NEGATIVE_FLOAT, POSITIVE_FLOAT
+from contrack.core.config_tree import Flag
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
+from contrack.retarget.config import SOLVERS, RetargetSettings
 
 # ---- argument helpers --------------------------------------------------------------------------------
 
@@ -43,73 +46,23 @@ def parse_frames(text: str | None) -> tuple[int, int | None] | None:
         raise UserError(f"--frames: '{text}' (expected START:END raw frames, END exclusive, e.g. 0:240)") from None
 
 
-def _coerce(cls: type, name: str, raw: str) -> Any:
-    """``raw`` converted to the annotated type of field ``name`` of dataclass ``cls``."""
-    kind = typing.get_type_hints(cls)[name]
-    text = raw.strip()
-    args = typing.get_args(kind)
-    if type(None) in args:  # Optional[X]
-        if text.lower() in ("none", "null", ""):
-            return None
-        kind = next(a for a in args if a is not type(None))
-        args = typing.get_args(kind)
-    origin = typing.get_origin(kind)
-    try:
-        if origin is typing.Literal:
-            if text not in args:
-                raise ValueError
-            return text
-        if origin is tuple and args and args[0] in (float, int):
-            return tuple((parse_finite if args[0] is float else int)(v) for v in text.split(","))
-        if kind is float:
-            return parse_finite(text)
-        if kind in (int, str):
-            return kind(text)
-    except ValueError as exc:
-        raise UserError(f"--set {name}={raw}: not a valid {getattr(kind, '__name__', kind)} ({exc})") from None
-    raise UserError(f"--set {name}: cannot be set from the command line")
-
-
-def apply_overrides(config: Any, smooth: Any, items: list[str]) -> tuple[Any, Any]:
-    """Apply ``--set NAME=VALUE`` items to the retarget config (or the smoothing config)."""
-    from contrack.retarget.config import RetargetConfig
-    from contrack.retarget.smooth import SmoothConfig
-
-    changes: dict[str, Any] = {}
-    smooth_changes: dict[str, Any] = {}
-    fields = {f.name for f in dataclasses.fields(RetargetConfig)}
-    smooth_fields = {f.name for f in dataclasses.fields(SmoothConfig)}
-    for item in items:
-        name, sep, value = item.partition("=")
-        name = name.strip().replace("-", "_")
-        if not sep:
-            raise UserError(f"--set {item}: expected NAME=VALUE")
-        if name in fields:
-            changes[name] = _coerce(RetargetConfig, name, value)
-        elif name in smooth_fields:
-            smooth_changes[name] = _coerce(SmoothConfig, name, value)
-        else:
-            known = ", ".join(sorted(fields | smooth_fields))
-            raise UserError(f"--set {name}: unknown setting (known: {known})")
-    try:
-        config = dataclasses.replace(config, **changes)
-        if smooth_changes:
-            smooth = dataclasses.replace(smooth or SmoothConfig(), **smooth_changes)
-    except ValueError as exc:
-        raise UserError(f"--set: {exc}") from None
-    return config, smooth
+RETARGET_FLAGS: dict[config_tree.Path, Flag] = {
+    ("hand_scale",): Flag("hand-scale", "robot/human hand size (default: estimated per subject from the finger chains)",
+                          type=POSITIVE_FLOAT, metavar="S"),
+    ("solver",): Flag("solver", "per-frame IK backend", choices=SOLVERS),
+    ("velocity_limit_scale",): Flag("velocity-limit-scale", "joint speeds within K x the URDF velocity limits (0: off)",
+                                    type=NON_NEGATIVE_FLOAT, metavar="K"),
+    ("base_y",): Flag("base-y", "bimanual arm bases at y = -M (right) / +M (left)", metavar="M"),
+}  # fmt: skip
+"""Named flags of :class:`~contrack.retarget.config.RetargetSettings` fields (the rest: ``--set``)."""
 
 
 def _config_from_args(args: argparse.Namespace) -> tuple[Any, Any]:
-    from contrack.retarget.config import RetargetConfig
-    from contrack.retarget.smooth import SmoothConfig
-
-    config = RetargetConfig().replace(
-        solver=args.solver, hand_scale=args.hand_scale, velocity_limit_scale=args.velocity_limit_scale,
-        base_y=args.base_y,
-    )
-    smooth = SmoothConfig() if args.smooth else None
-    return apply_overrides(config, smooth, args.set or [])
+    """The IK config and the smoothing config (None without ``--smooth`` or a ``smooth.*`` setting)."""
+    overrides = config_tree.given(args, RetargetSettings, RETARGET_FLAGS)
+    config, smooth = config_tree.replace(RetargetSettings(), overrides).split()
+    use_smooth = args.smooth or any(path[0] == "smooth" for path in overrides)
+    return config, smooth if use_smooth else None
 
 
 # ---- the command -------------------------------------------------------------------------------------
@@ -204,16 +157,10 @@ def _add_common(p: argparse.ArgumentParser, mano: bool) -> None:
     if mano:
         p.add_argument("--mano-dir", metavar="DIR", help="folder (or file) with MANO_RIGHT.pkl / MANO_LEFT.pkl")
         p.add_argument("--root", metavar="DIR", help="dataset root, when SEQ is an id like s1/cubesmall_pass_1")
-    p.add_argument("--hand-scale", type=POSITIVE_FLOAT, metavar="S",
-                   help="robot/human hand size (default: estimated per subject from the finger chains)")
-    p.add_argument("--solver", choices=("mink", "placo"), help="per-frame IK backend (default mink)")
     p.add_argument("--smooth", action="store_true",
                    help="refine the per-frame result with one whole-clip program (casadi + IPOPT)")
-    p.add_argument("--velocity-limit-scale", type=NON_NEGATIVE_FLOAT, metavar="K",
-                   help="joint speeds within K x the URDF velocity limits (0: off; default 1)")
-    p.add_argument("--base-y", type=finite_float, metavar="M", help="bimanual arm bases at y = -M (right) / +M (left); default 0.4")
-    p.add_argument("--set", action="append", metavar="NAME=VALUE",
-                   help="override any RetargetConfig / SmoothConfig field, e.g. --set tip_cost=2 (repeatable)")
+    config_tree.add_arguments(p, RetargetSettings, RETARGET_FLAGS,
+                              set_help="e.g. --set tip_cost=2, --set smooth.acceleration_cost=1e-4")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON summary line instead of the table")
     p.add_argument("--force", action="store_true",
                    help="accept implausible input: frame rate outside (1, 1000] Hz, hands / objects more than a few "
@@ -289,4 +236,4 @@ def register_bench(bench_subparsers: argparse._SubParsersAction) -> None:
     b.set_defaults(func=_bench)
 
 
-__all__ = ["apply_overrides", "parse_frames", "register", "register_bench"]
+__all__ = ["RETARGET_FLAGS", "parse_frames", "register", "register_bench"]

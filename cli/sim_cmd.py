@@ -2,20 +2,25 @@
 
 ``replay`` runs the clip's reference with zero residual from frame 0 in the MuJoCo tracking environment
 and prints the evaluation metrics of SPEC section 9 (method ``replay``). ``bench sim`` prints env steps/s
-against raw ``mujoco.rollout`` stepping of the same model (:mod:`contrack.sim.bench`).
+against raw ``mujoco.rollout`` stepping of the same model (:mod:`contrack.sim.bench`). Both take the env
+settings with ``--set env.<group>.<field>=VALUE`` (:class:`contrack.sim.config.EnvTree`; threads from
+``--threads``); the settings changed are echoed in the JSON as ``settings``.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from contrack.core import config_tree
 from contrack.core.errors import UserError
 from contrack.core.versions import physics_versions
+from contrack.sim.config import EnvSettings, EnvTree
 
 
 def _check_clip(path: str) -> Path:
@@ -25,15 +30,26 @@ def _check_clip(path: str) -> Path:
     return p
 
 
-def replay_metrics(clip_path: str | Path, nthread: int = 0) -> dict:
+def _env_settings(args: argparse.Namespace) -> tuple[EnvSettings, dict[str, object]]:
+    """The ``--set env.*`` settings and the changed values by dotted path (threads come from ``--threads``)."""
+    overrides = config_tree.given(args, EnvTree)
+    if ("env", "sim", "nthread") in overrides:
+        raise UserError("--set env.sim.nthread: give the threads with --threads")
+    settings = config_tree.replace(EnvTree(), overrides).env
+    settings.check()
+    return settings, {config_tree.dotted(p): v for p, v in overrides.items()}
+
+
+def replay_metrics(clip_path: str | Path, nthread: int = 0, settings: EnvSettings | None = None) -> dict:
     """Metrics of the zero-residual reference replay of one clip (one env, deterministic)."""
     from contrack.datasets.clip import read_clip
     from contrack.evaluation.metrics import aggregate, episode_metrics, rollout_episode
-    from contrack.sim.config import EnvConfig, SimConfig
     from contrack.sim.env import TrackingEnv
 
     clip = read_clip(clip_path)
-    env = TrackingEnv(clip, EnvConfig(num_envs=1, sim=SimConfig(nthread=max(1, nthread))))
+    base = settings or EnvSettings()
+    cfg = dataclasses.replace(base.env_config(1, 0), sim=dataclasses.replace(base.sim, nthread=max(1, nthread)))
+    env = TrackingEnv(clip, cfg)
     try:
         records = rollout_episode(env, lambda obs: np.zeros((len(obs), env.action_dim), dtype=np.float32))
     finally:
@@ -51,7 +67,10 @@ def format_value(value: object) -> str:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    result = {**replay_metrics(_check_clip(args.clip), nthread=args.threads), **physics_versions()}
+    settings, changed = _env_settings(args)
+    result = {**replay_metrics(_check_clip(args.clip), nthread=args.threads, settings=settings), **physics_versions()}
+    if changed:
+        result["settings"] = changed
     if args.json:
         print(json.dumps(result))
         return 0
@@ -66,13 +85,15 @@ def _replay(args: argparse.Namespace) -> int:
 
 def _bench_sim(args: argparse.Namespace) -> int:
     from contrack.sim.bench import bench_sim
-    from contrack.sim.config import EnvConfig, SimConfig
 
     if args.envs < 1 or args.steps < 1 or args.reps < 1:
         raise UserError(f"--envs, --steps and --reps must be positive (got {args.envs}, {args.steps}, {args.reps})")
-    cfg = EnvConfig(sim=SimConfig(nthread=args.threads))
+    settings, changed = _env_settings(args)
+    cfg = dataclasses.replace(settings.env_config(args.envs, 0), sim=dataclasses.replace(settings.sim, nthread=args.threads))
     print(f"bench sim: {args.envs} envs x {args.steps} steps x {args.reps} reps ...", file=sys.stderr)
     result = bench_sim(_check_clip(args.clip), num_envs=args.envs, steps=args.steps, reps=args.reps, config=cfg)
+    if changed:
+        result["settings"] = changed
     if args.json:
         print(json.dumps(result))
     else:
@@ -92,6 +113,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("clip", help="clip file (.h5)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--threads", type=int, default=1, help="rollout threads (default 1: one env)")
+    config_tree.add_arguments(p, EnvTree, {}, set_help="e.g. --set env.scene.object_friction=2")
     p.set_defaults(func=_replay)
 
 
@@ -108,4 +130,5 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     p.add_argument("--reps", type=int, default=10, help="interleaved repetitions (default 10)")
     p.add_argument("--threads", type=int, default=0, help="rollout threads (default: all cores)")
     p.add_argument("--json", action="store_true", help="print one JSON line")
+    config_tree.add_arguments(p, EnvTree, {}, set_help="e.g. --set env.sim.solver_iterations=50")
     p.set_defaults(func=_bench_sim)

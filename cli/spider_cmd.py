@@ -4,38 +4,54 @@ Optimises joint targets for the clip in physics (receding horizon, annealed samp
 guidance annealed to zero), writes the trajectory file (method ``spider``, or ``spider-noguide`` with
 ``--no-guidance``) and prints its SPEC-9 metrics next to the reference replay's (both re-simulated from
 the reference frame-0 state with gain 0; the trajectory's are what ``contrack eval TRAJ`` reports).
+
+Every field of :class:`~contrack.baselines.spider.SpiderConfig` is reachable with ``--set PATH=VALUE``
+(:mod:`contrack.core.config_tree`, e.g. ``--set sampling.temperature=0.2``, ``--set cost.obj_rot=0.5``);
+the common ones have flags (:data:`SPIDER_FLAGS`). The whole config is recorded in the trajectory's
+``params["config"]``.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 from pathlib import Path
 
 from contrack.cli.sim_cmd import format_value
+from contrack.core import config_tree
 from contrack.core.argtypes import NON_NEGATIVE_FLOAT
+from contrack.core.config_tree import Flag
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
 from contrack.evaluation.metrics import METRIC_KEYS
 
-def config_from_args(args: argparse.Namespace):
-    """The :class:`~contrack.baselines.spider.SpiderConfig` the flags ask for."""
-    from contrack.baselines.spider import GuidanceSchedule, SpiderConfig
+SPIDER_FLAGS: dict[config_tree.Path, Flag] = {
+    ("sampling", "num_samples"): Flag("samples", "samples (= parallel envs) per iteration"),
+    ("sampling", "max_iterations"): Flag("iterations", "max optimiser iterations per replanning window"),
+    ("threads",): Flag("threads", "rollout threads (0: all cores)"),
+    ("guidance", "gain"): Flag("guidance-gain", "guidance gain g0 of iteration 0, 1/s^2 per unit mass",
+                               type=NON_NEGATIVE_FLOAT),
+    ("seed",): Flag("seed", "random seed"),
+}  # fmt: skip
+"""Named flags of :class:`~contrack.baselines.spider.SpiderConfig` fields (the rest: ``--set``)."""
 
-    base = SpiderConfig()
-    if args.samples < 2 or args.iterations < 1:
-        raise UserError(f"--samples must be >= 2 and --iterations >= 1 (got {args.samples}, {args.iterations})")
-    if args.threads < 0:
-        raise UserError(f"--threads must be >= 0 (got {args.threads})")
-    sampling = dataclasses.replace(base.sampling, num_samples=args.samples, max_iterations=args.iterations)
-    gain = 0.0 if args.no_guidance else args.guidance_gain
-    return dataclasses.replace(
-        base, sampling=sampling, threads=args.threads, seed=args.seed,
-        guidance=GuidanceSchedule(gain=gain, final_ratio=base.guidance.final_ratio,
-                                  guided_fraction=base.guidance.guided_fraction),
-    )  # fmt: skip
+
+def config_from_args(args: argparse.Namespace):
+    """The :class:`~contrack.baselines.spider.SpiderConfig` the flags and ``--set`` ask for."""
+    from contrack.baselines.spider import SpiderConfig
+
+    overrides = config_tree.given(args, SpiderConfig, SPIDER_FLAGS)
+    if args.no_guidance:
+        overrides[("guidance", "gain")] = 0.0
+    cfg = config_tree.replace(SpiderConfig(), overrides)
+    if cfg.threads < 0:
+        raise UserError(f"--threads must be >= 0 (got {cfg.threads})")
+    try:
+        cfg.validate()
+    except ValueError as exc:
+        raise UserError(f"spider config: {exc}") from None
+    return cfg
 
 
 def _spider(args: argparse.Namespace) -> int:
@@ -72,7 +88,6 @@ def _spider(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     from contrack.baselines.spider import SpiderConfig
 
-    d = SpiderConfig()
     p = sub.add_parser(
         "spider",
         help="SPIDER-like sampling baseline: optimise joint targets in physics, write a trajectory file",
@@ -83,15 +98,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("clip", help="clip file (.h5)")
     p.add_argument("--out", required=True, help="trajectory file to write (.h5)")
-    p.add_argument("--samples", type=int, default=d.sampling.num_samples,
-                   help=f"samples (= parallel envs) per iteration (default {d.sampling.num_samples})")
-    p.add_argument("--iterations", type=int, default=d.sampling.max_iterations,
-                   help=f"max optimiser iterations per replanning window (default {d.sampling.max_iterations})")
-    p.add_argument("--threads", type=int, default=d.threads, help="rollout threads (default 0: all cores)")
-    p.add_argument("--no-guidance", action="store_true", help="no virtual object guidance (plain annealed sampling)")
-    p.add_argument("--guidance-gain", type=NON_NEGATIVE_FLOAT, default=d.guidance.gain,
-                   help=f"guidance gain g0 of iteration 0, 1/s^2 per unit mass (default {d.guidance.gain:g})")
-    p.add_argument("--seed", type=int, default=d.seed, help="random seed (default 0)")
+    p.add_argument("--no-guidance", action="store_true", help="no virtual object guidance (plain annealed sampling; "
+                   "= --set guidance.gain=0)")
+    config_tree.add_arguments(p, SpiderConfig, SPIDER_FLAGS, set_help="e.g. --set sampling.temperature=0.2")
     p.add_argument("--json", action="store_true", help="print one JSON object (the trajectory's metrics + replay)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_spider)

@@ -33,7 +33,7 @@ import difflib
 import math
 import types
 import typing
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -59,12 +59,17 @@ class Flag:
         choices: allowed values of a ``str`` leaf.
         const: when given, the flag takes no value and sets the leaf to ``const`` (a switch such as
             ``--no-contact-reward``, which sets that weight to 0).
+        type: the argparse type when the leaf's own is not enough (a ranged float such as
+            :data:`~contrack.core.argtypes.POSITIVE_FLOAT`); floats are always finite.
+        metavar: the value's name in the help.
     """
 
     name: str
     help: str = ""
     choices: tuple[str, ...] | None = None
     const: Any = _NO_CONST
+    type: Callable[[str], Any] | None = None
+    metavar: str | None = None
 
 
 def dotted(path: Path) -> str:
@@ -96,10 +101,11 @@ def get(config: Any, path: Path) -> Any:
     return config
 
 
-def replace(config: Any, overrides: Mapping[Path, Any]) -> Any:
+def replace(config: Any, overrides: Mapping[Path, Any], _prefix: Path = ()) -> Any:
     """A copy of ``config`` with ``overrides`` (path -> value) applied.
 
-    A value a dataclass refuses in its ``__post_init__`` (``ValueError``) becomes a :class:`UserError`.
+    A value a dataclass refuses in its ``__post_init__`` (``ValueError``) becomes a :class:`UserError`
+    naming that dataclass's path.
     """
     changes: dict[str, Any] = {}
     nested: dict[str, dict[Path, Any]] = {}
@@ -109,11 +115,11 @@ def replace(config: Any, overrides: Mapping[Path, Any]) -> Any:
         else:
             nested.setdefault(path[0], {})[path[1:]] = value
     for name, sub in nested.items():
-        changes[name] = replace(getattr(config, name), sub)
+        changes[name] = replace(getattr(config, name), sub, (*_prefix, name))
     try:
         return dataclasses.replace(config, **changes)
     except ValueError as exc:
-        raise UserError(f"{type(config).__name__}: {exc}") from None
+        raise UserError(f"{dotted(_prefix) or type(config).__name__}: {exc}") from None
 
 
 def to_dict(config: Any) -> dict[str, Any]:
@@ -245,9 +251,11 @@ def coerce(text: str, tp: Any, choices: tuple[str, ...] | None = None) -> Any:
             raise ValueError(f"expected one of {', '.join(map(str, args))}")
         return s
     if origin is tuple:
+        if any(typing.get_origin(a) is tuple or a is Any for a in args):
+            raise ValueError("cannot be set from the command line")
         parts = [p for p in s.replace(" ", ",").split(",") if p]
         elems = _tuple_elems(tp, len(parts))
-        if elems is None or any(typing.get_origin(e) is tuple for e in elems):
+        if elems is None:
             raise ValueError(f"expected {_type_name(tp)}")
         return tuple(coerce(p, e) for p, e in zip(parts, elems))
     if tp is bool:
@@ -313,10 +321,12 @@ def parse_set(item: str, cls: type, flag: str = SET_FLAG) -> tuple[Path, Any]:
     if name not in index:
         raise unknown_setting(name, list(index), flag)
     path, f, tp = index[name]
+    choices = f.metadata.get("choices")
     try:
-        return path, coerce(raw, tp, f.metadata.get("choices"))
+        return path, coerce(raw, tp, choices)
     except ValueError as exc:
-        raise UserError(f"{flag} {name}={raw}: not a valid {_type_label(tp)} ({exc})") from None
+        label = "choice" if choices else _type_label(tp)
+        raise UserError(f"{flag} {name}={raw}: not a valid {label} ({exc})") from None
 
 
 def _example(cls: type) -> str:
@@ -366,27 +376,29 @@ def add_arguments(
         if flag.name in skip:
             continue
         f, tp = index[path]
-        name = path[0] if len(path) > 1 else "config"
-        group = groups.setdefault(name, parser.add_argument_group(f"{name} options"))
+        if len(path) == 1:
+            group: Any = parser
+        else:
+            group = groups.setdefault(path[0], parser.add_argument_group(f"{path[0]} options"))
         value = get(default, path)
         shown = " ".join(map(str, value)) if isinstance(value, tuple) else value
         kwargs: dict[str, Any] = {"dest": _dest(path), "default": argparse.SUPPRESS}
         if flag.const is not _NO_CONST:
             group.add_argument(f"--{flag.name}", action="store_const", const=flag.const, help=flag.help, **kwargs)
             continue
-        kwargs["help"] = f"{flag.help} (default: {shown})"
+        kwargs["help"] = flag.help if value is None else f"{flag.help} (default: {shown})"
         base = _optional_inner(tp)
         if base is bool:
             kwargs["action"] = argparse.BooleanOptionalAction
         elif typing.get_origin(base) is tuple:
             kwargs.update(nargs="+", type=_flag_type(typing.get_args(base)[0]), metavar="N")
-        elif base in (int, float, str):
-            kwargs["type"] = _flag_type(base)
-            choices = flag.choices or f.metadata.get("choices")
+        elif base in (int, float, str) or typing.get_origin(base) is typing.Literal:
+            kwargs["type"] = flag.type or _flag_type(base if base in (int, float) else str)
+            choices = flag.choices or f.metadata.get("choices") or typing.get_args(base) or None
             if choices:
                 kwargs["choices"] = choices
             else:
-                kwargs["metavar"] = {int: "N", float: "X", str: "S"}[base]
+                kwargs["metavar"] = flag.metavar or {int: "N", float: "X", str: "S"}[base]
         else:  # pragma: no cover - guarded by the flag tables
             raise TypeError(f"unsupported flag type {tp!r} for {dotted(path)}")
         group.add_argument(f"--{flag.name}", **kwargs)

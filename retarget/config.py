@@ -2,7 +2,9 @@
 
 :class:`RetargetConfig` collects the weights and tolerances of the per-frame IK (both backends), the
 velocity-limit handling, the human-to-robot mapping and the arm base placement. The whole-clip smoothing
-program has its own :class:`contrack.retarget.smooth.SmoothConfig`. Units: m, rad, s.
+program (:mod:`contrack.retarget.smooth`) has its own :class:`SmoothConfig`. :class:`RetargetSettings` is
+the ``retarget`` command's configuration tree: every field of both, ``--set tip_cost=2`` /
+``--set smooth.acceleration_cost=1e-4`` (:mod:`contrack.core.config_tree`). Units: m, rad, s.
 
 Cost convention (both backends): a task's weighted residual is ``cost * error``, so a position cost of
 1 per metre and an orientation cost of ``c`` per radian make 1 rad of palm rotation weigh as much as
@@ -17,7 +19,7 @@ Example:
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 Solver = Literal["mink", "placo"]
@@ -126,3 +128,57 @@ class RetargetConfig:
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+
+HESSIANS: tuple[str, ...] = ("gauss-newton", "exact", "limited-memory")
+
+
+@dataclass(frozen=True)
+class SmoothConfig:
+    """Weights and solver settings of the whole-clip program.
+
+    Attributes:
+        acceleration_cost: weight of the joint acceleration (per rad/s^2): an acceleration of
+            ``1 / acceleration_cost`` rad/s^2 costs as much as 1 m of tracking error at cost 1. The
+            default makes 10 rad/s^2 weigh like 0.2 mm.
+        max_iterations: IPOPT iteration cap.
+        tolerance: IPOPT convergence tolerance (``tol``, on the mm^2-scaled objective).
+        acceptable_tolerance: IPOPT ``acceptable_tol``: it stops there once three iterations in a row
+            meet it and the objective changes by less than 1e-4 relative.
+        hessian: ``"gauss-newton"`` (default: ``2 J^T J`` of the residuals, positive semidefinite and
+            exact at zero residual; measured 3-5x fewer iterations than the alternatives on release
+            clips), ``"exact"`` (casadi's exact Lagrangian Hessian) or ``"limited-memory"`` (IPOPT's
+            L-BFGS).
+        print_level: IPOPT verbosity (0 = silent).
+        ipopt_options: further IPOPT options as ``(name, value)`` pairs (override the defaults).
+    """
+
+    acceleration_cost: float = 2e-5
+    max_iterations: int = 200
+    tolerance: float = 1e-5
+    acceptable_tolerance: float = 1e-3
+    hessian: str = "gauss-newton"
+    print_level: int = 0
+    ipopt_options: tuple[tuple[str, Any], ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.hessian not in HESSIANS:
+            raise ValueError(f"hessian must be one of {HESSIANS} (got {self.hessian!r})")
+        if self.acceleration_cost < 0:
+            raise ValueError(f"acceleration_cost must be >= 0 (got {self.acceleration_cost})")
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class RetargetSettings(RetargetConfig):
+    """The ``retarget`` command's configuration tree: the per-frame IK settings at the top (``tip_cost``) and
+    the whole-clip program's under ``smooth`` (used with ``--smooth``, or when one of them is set)."""
+
+    smooth: SmoothConfig = field(default_factory=SmoothConfig)
+
+    def split(self) -> tuple[RetargetConfig, SmoothConfig]:
+        """The :class:`RetargetConfig` and :class:`SmoothConfig` these settings hold."""
+        ik = RetargetConfig(**{f.name: getattr(self, f.name) for f in dataclasses.fields(RetargetConfig)})
+        return ik, self.smooth

@@ -19,60 +19,20 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from contrack.retarget.casadi_fk import hand_fk_function
-from contrack.retarget.config import RetargetConfig
+from contrack.retarget.config import HESSIANS, RetargetConfig, SmoothConfig
 from contrack.retarget.targets import HandTargets
 from contrack.robot.spec import N_JOINTS, joint_limits
 
 
-HESSIANS: tuple[str, ...] = ("gauss-newton", "exact", "limited-memory")
-
 OBJECTIVE_SCALE = 1e6
 """The objective is evaluated in mm^2 (tracking) so that its values are of order one for IPOPT."""
-
-
-@dataclass(frozen=True)
-class SmoothConfig:
-    """Weights and solver settings of the whole-clip program.
-
-    Attributes:
-        acceleration_cost: weight of the joint acceleration (per rad/s^2): an acceleration of
-            ``1 / acceleration_cost`` rad/s^2 costs as much as 1 m of tracking error at cost 1. The
-            default makes 10 rad/s^2 weigh like 0.2 mm.
-        max_iterations: IPOPT iteration cap.
-        tolerance: IPOPT convergence tolerance (``tol``, on the mm^2-scaled objective).
-        acceptable_tolerance: IPOPT ``acceptable_tol``: it stops there once three iterations in a row
-            meet it and the objective changes by less than 1e-4 relative.
-        hessian: ``"gauss-newton"`` (default: ``2 J^T J`` of the residuals, positive semidefinite and
-            exact at zero residual; measured 3-5x fewer iterations than the alternatives on release
-            clips), ``"exact"`` (casadi's exact Lagrangian Hessian) or ``"limited-memory"`` (IPOPT's
-            L-BFGS).
-        print_level: IPOPT verbosity (0 = silent).
-        ipopt_options: further IPOPT options as ``(name, value)`` pairs (override the defaults).
-    """
-
-    acceleration_cost: float = 2e-5
-    max_iterations: int = 200
-    tolerance: float = 1e-5
-    acceptable_tolerance: float = 1e-3
-    hessian: str = "gauss-newton"
-    print_level: int = 0
-    ipopt_options: tuple[tuple[str, Any], ...] = ()
-
-    def __post_init__(self) -> None:
-        if self.hessian not in HESSIANS:
-            raise ValueError(f"hessian must be one of {HESSIANS} (got {self.hessian!r})")
-        if self.acceleration_cost < 0:
-            raise ValueError(f"acceleration_cost must be >= 0 (got {self.acceleration_cost})")
-
-    def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 @dataclass(frozen=True)
