@@ -138,13 +138,14 @@ def from_dict(cls: type, data: Any, prefix: Path = ()) -> Any:
         raise UserError(f"{where}: {_kind(data)} (expected an object)")
     hints = _hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(data) - set(names))
-    if unknown:
-        raise UserError(f"{where}: unknown key(s) {', '.join(map(str, unknown))} (expected {', '.join(names)})")
+    unknown = sorted(map(str, set(data) - set(names)))
     missing = [n for n in names if n not in data]
     if missing:
-        raise UserError(f"{where}: missing {', '.join(missing)} (written by another version of contrack, "
-                        "which recorded less of the configuration)")  # fmt: skip
+        extra = f"; unknown {', '.join(unknown)}" if unknown else ""
+        raise UserError(f"{where}: missing {', '.join(missing)}{extra} (written by another version of contrack, "
+                        "which recorded other settings)")  # fmt: skip
+    if unknown:
+        raise UserError(f"{where}: unknown key(s) {', '.join(unknown)} (expected {', '.join(names)})")
     kwargs = {}
     for f in dataclasses.fields(cls):
         tp, path = hints[f.name], (*prefix, f.name)

@@ -1,15 +1,17 @@
 """contrack.sim: the batched MuJoCo tracking environment (SPEC section 7).
 
 * :mod:`contrack.sim.api`: the backend-agnostic contract (``TrackingEnvAPI``, ``StepResult``);
-* :mod:`contrack.sim.config`: ``EnvConfig`` = ``SceneConfig`` + ``SimConfig`` + ``RewardConfig`` +
-  ``TerminationConfig`` + ``ObsConfig``, with the spec / release defaults;
+* :mod:`contrack.sim.config`: ``EnvSettings`` = ``SceneConfig`` + ``SimConfig`` + ``RewardConfig`` +
+  ``TerminationConfig`` + ``ObsConfig`` + ``VirtualObjectConfig``, with the spec / release defaults, and
+  ``EnvConfig`` = those + ``num_envs`` and ``seed``;
 * :mod:`contrack.sim.env`: ``TrackingEnv``, N environments of one clip;
 * :mod:`contrack.sim.scene`: the clip's MuJoCo model (robot, object hulls, ARCTIC hinge, contact sensors),
   with :mod:`contrack.sim.hulls` (coacd, cached) and :mod:`contrack.sim.hinge` (joint fit);
 * :mod:`contrack.sim.physics`: the physics seam (``PhysicsBackend``; ``MujocoRolloutBackend`` on CPU);
 * :mod:`contrack.sim.state`: the state-vector layout; :mod:`contrack.sim.reference`: the 60 Hz reference;
 * :mod:`contrack.sim.rewards`, :mod:`contrack.sim.observations`, :mod:`contrack.sim.contacts`: the
-  vectorised reward terms, observations and simulated link-group contacts;
+  reward table (``TERMS``, ``RewardConfig`` keyed by term name) and its vectorised computation,
+  observations and simulated link-group contacts;
 * :mod:`contrack.sim.bench`: ``contrack bench sim``.
 
 Import the submodules directly (``from contrack.sim.env import TrackingEnv``); importing this package
