@@ -17,8 +17,9 @@ import shlex
 from pathlib import Path
 from typing import Any
 
+from contrack.core import config_tree
 from contrack.core.errors import UserError, field_error
-from contrack.train.config import TrainConfig, config_from_dict, config_to_dict, flag_of
+from contrack.train.config import TrainConfig, config_from_dict, flag_of
 
 RUN_FILES = ("config.json", "log.csv", "reset_hist.npy", "reset_library.npz", "eval_curve.csv", "replay.json",
              "eval.json", "eval_best.json")  # fmt: skip
@@ -128,20 +129,9 @@ def read_run_meta(run_dir: str | Path) -> dict[str, Any]:
 
 def config_differences(stored: dict[str, Any], cfg: TrainConfig) -> list[str]:
     """Flags whose value in a stored config differs from ``cfg``, run options a resume may change aside."""
-    old = _flatten(config_to_dict(config_from_dict(TrainConfig, stored)))
-    new = _flatten(config_to_dict(cfg))
-    return [f"{flag_of(p)} {_show(old[p])} in the run, {_show(new[p])} now" for p in new
-            if old.get(p) != new[p] and not (p[0] == "run" and p[1] in RESUME_OVERRIDABLE)]  # fmt: skip
-
-
-def _flatten(d: dict[str, Any], prefix: tuple[str, ...] = ()) -> dict[tuple[str, ...], Any]:
-    out: dict[tuple[str, ...], Any] = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flatten(v, (*prefix, k)))
-        else:
-            out[(*prefix, k)] = tuple(v) if isinstance(v, list) else v
-    return out
+    old = config_from_dict(TrainConfig, stored)
+    return [f"{flag_of(p)} {_show(config_tree.get(old, p))} in the run, {_show(config_tree.get(cfg, p))} now"
+            for p in config_tree.differences(old, cfg) if not (p[0] == "run" and p[1] in RESUME_OVERRIDABLE)]  # fmt: skip
 
 
 def _show(v: Any) -> str:
