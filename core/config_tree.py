@@ -153,7 +153,7 @@ def from_dict(cls: type, data: Any, prefix: Path = ()) -> Any:
             kwargs[f.name] = from_dict(tp, data[f.name], path)
         else:
             try:
-                kwargs[f.name] = _check_json(data[f.name], tp, f.metadata.get("choices"))
+                kwargs[f.name] = _convert(data[f.name], tp, f.metadata.get("choices"), text=False)
             except ValueError as exc:
                 raise UserError(f"{dotted(path)}: {exc}") from None
     try:
@@ -166,45 +166,61 @@ def _kind(value: Any) -> str:
     return "null" if value is None else f"a {type(value).__name__} {value!r:.40}"
 
 
-def _check_json(value: Any, tp: Any, choices: tuple | None = None) -> Any:
-    """``value`` (from JSON) as type ``tp``; ``ValueError`` saying what was expected otherwise."""
+def _convert(value: Any, tp: Any, choices: tuple | None, text: bool) -> Any:
+    """``value`` as type ``tp``: parsed from a string (``text``, :func:`coerce`) or checked as read from JSON;
+    ``ValueError`` saying what was expected otherwise."""
+
+    def bad(expected: str) -> ValueError:
+        return ValueError(f"expected {expected}" if text else f"{_kind(value)} (expected {expected})")
+
+    inner = _optional_inner(tp)
+    if inner is not tp:
+        none = value.strip().lower() in ("none", "null") if text else value is None
+        return None if none else _convert(value, inner, choices, text)
     origin, args = typing.get_origin(tp), typing.get_args(tp)
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        inner = [a for a in args if a is not type(None)]
-        return _check_json(value, inner[0], choices)
     if origin is typing.Literal:
-        if value not in args:
-            raise ValueError(f"{_kind(value)} (expected one of {', '.join(map(str, args))})")
-        return value
+        tp, choices = str, args
     if origin is tuple:
-        if not isinstance(value, (list, tuple)):
-            raise ValueError(f"{_kind(value)} (expected a list, {_type_name(tp)})")
-        elems = _tuple_elems(tp, len(value))
+        if any(typing.get_origin(a) is tuple or a is Any for a in args):
+            raise ValueError("cannot be set from the command line")
+        if not text and not isinstance(value, (list, tuple)):
+            raise bad(f"a list, {_type_name(tp)}")
+        items = [p for p in value.replace(" ", ",").split(",") if p] if text else list(value)
+        elems = _tuple_elems(tp, len(items))
         if elems is None:
-            raise ValueError(f"{len(value)} values (expected {_type_name(tp)})")
-        return tuple(_check_json(v, e) for v, e in zip(value, elems))
+            raise ValueError(f"expected {_type_name(tp)}" if text else f"{len(items)} values (expected {_type_name(tp)})")
+        return tuple(_convert(v, e, None, text) for v, e in zip(items, elems))
+    if text:
+        value = value.strip()
     if tp is bool:
-        if not isinstance(value, bool):
-            raise ValueError(f"{_kind(value)} (expected true or false)")
-        return value
+        words = {"true": True, "1": True, "yes": True, "on": True, "false": False, "0": False, "no": False, "off": False}
+        if text and value.lower() in words:
+            return words[value.lower()]
+        if not text and isinstance(value, bool):
+            return value
+        raise bad("true or false")
     if tp is int:
+        if text:
+            try:
+                return int(value)
+            except ValueError:
+                raise ValueError(f"'{value}' is not an integer") from None
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{_kind(value)} (expected an integer)")
+            raise bad("an integer")
         return value
     if tp is float:
+        if text:
+            return parse_finite(value)
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ValueError(f"{_kind(value)} (expected a finite number)")
+            raise bad("a finite number")
         return float(value)
     if tp is str:
         if not isinstance(value, str) or (choices is not None and value not in choices):
-            expected = f"one of {', '.join(choices)}" if choices is not None else "a string"
-            raise ValueError(f"{_kind(value)} (expected {expected})")
+            raise bad(f"one of {', '.join(map(str, choices))}" if choices is not None else "a string")
         return value
-    if tp is Any:
+    if tp is Any and not text:
         return value
-    raise ValueError(f"unsupported config type {tp!r}")  # pragma: no cover - guarded by the definitions
+    raise ValueError("cannot be set from the command line")
 
 
 def _tuple_elems(tp: Any, n: int) -> tuple | None:
@@ -225,9 +241,8 @@ def _type_name(tp: Any) -> str:
         return f"{len(args)} comma-separated values ({', '.join(_type_name(a) for a in args)})"
     if origin is typing.Literal:
         return f"one of {', '.join(map(str, args))}"
-    if origin in (typing.Union, types.UnionType):
-        inner = [a for a in args if a is not type(None)]
-        return f"{_type_name(inner[0])} or none"
+    if _optional_inner(tp) is not tp:
+        return f"{_type_name(_optional_inner(tp))} or none"
     return str(tp)
 
 
@@ -240,51 +255,14 @@ def coerce(text: str, tp: Any, choices: tuple[str, ...] | None = None) -> Any:
     Floats must be finite (``nan`` and ``inf`` are refused), booleans are ``true/false`` (also
     ``1/0``, ``yes/no``, ``on/off``), tuples are comma-separated, ``X | None`` accepts ``none``.
     """
-    s = text.strip()
-    origin, args = typing.get_origin(tp), typing.get_args(tp)
-    if origin in (typing.Union, types.UnionType):
-        if type(None) in args and s.lower() in ("none", "null"):
-            return None
-        inner = [a for a in args if a is not type(None)]
-        return coerce(s, inner[0], choices)
-    if origin is typing.Literal:
-        if s not in args:
-            raise ValueError(f"expected one of {', '.join(map(str, args))}")
-        return s
-    if origin is tuple:
-        if any(typing.get_origin(a) is tuple or a is Any for a in args):
-            raise ValueError("cannot be set from the command line")
-        parts = [p for p in s.replace(" ", ",").split(",") if p]
-        elems = _tuple_elems(tp, len(parts))
-        if elems is None:
-            raise ValueError(f"expected {_type_name(tp)}")
-        return tuple(coerce(p, e) for p, e in zip(parts, elems))
-    if tp is bool:
-        low = s.lower()
-        if low in ("true", "1", "yes", "on"):
-            return True
-        if low in ("false", "0", "no", "off"):
-            return False
-        raise ValueError("expected true or false")
-    if tp is int:
-        try:
-            return int(s)
-        except ValueError:
-            raise ValueError(f"'{s}' is not an integer") from None
-    if tp is float:
-        return parse_finite(s)
-    if tp is str:
-        if choices is not None and s not in choices:
-            raise ValueError(f"expected one of {', '.join(choices)}")
-        return s
-    raise ValueError("cannot be set from the command line")
+    return _convert(text, tp, choices, text=True)
 
 
 def _type_label(tp: Any) -> str:
     """The short type word of ``--set`` errors: ``float``, ``int``, ``bool``, ``str``, ``tuple``."""
+    if _optional_inner(tp) is not tp:
+        return _type_label(_optional_inner(tp))
     origin = typing.get_origin(tp)
-    if origin in (typing.Union, types.UnionType):
-        return _type_label(next(a for a in typing.get_args(tp) if a is not type(None)))
     if origin is typing.Literal:
         return "choice"
     if origin is tuple:
@@ -410,7 +388,8 @@ def add_arguments(
 
 
 def _optional_inner(tp: Any) -> Any:
-    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+    """``X`` for ``X | None`` (``Optional[X]``), else ``tp`` itself."""
+    if typing.get_origin(tp) in (typing.Union, types.UnionType) and type(None) in typing.get_args(tp):
         return next(a for a in typing.get_args(tp) if a is not type(None))
     return tp
 
