@@ -44,7 +44,7 @@ out.
 **Virtual contact guidance (curriculum).** The environment's virtual object controller
 (:mod:`contrack.sim.virtual_object`) pulls each object toward its reference pose during the first
 iterations of every replanning window; its gain is annealed to zero over the iterations
-(:class:`GuidanceSchedule`)::
+(:class:`WindowGuidanceSchedule`)::
 
     K_g = min(K - 1, max(1, round(guided_fraction * K)))          guided iterations (0 with --no-guidance)
     gain_i = g0 * final_ratio ** (i / (K_g - 1))   for i < K_g      (g0 when K_g = 1)
@@ -80,13 +80,22 @@ import numpy as np
 
 from contrack.baselines.sampling import SamplingConfig, optimize
 from contrack.core.versions import physics_versions
-from contrack.robot.spec import N_ARM, N_JOINTS
+from contrack.datasets.clip import read_clip
+from contrack.datasets.trajectory import Trajectory, write_trajectory
+from contrack.evaluation.metrics import EpisodeRecord, first_break
+from contrack.evaluation.replay import METHOD as REPLAY_METHOD
+from contrack.evaluation.replay import reference_replay
+from contrack.evaluation.trajectory_eval import resimulate, resimulation_metrics
+from contrack.robot.spec import N_ARM, N_ARM_HAND
+from contrack.sim.config import EnvConfig
+from contrack.sim.env import TrackingEnv
+from contrack.sim.factory import make_replay_env
 
 RATE_HZ = 60.0
 
 
 @dataclass(frozen=True)
-class GuidanceSchedule:
+class WindowGuidanceSchedule:
     """Virtual object gain per optimiser iteration within a replanning window (module docstring)."""
 
     gain: float = 100.0  # g0, k_p of iteration 0 (1/s^2 per unit mass / inertia); 0 = no guidance
@@ -139,7 +148,7 @@ class SpiderConfig:
     arm_max_offset: float = 0.15  # rad, |delta| bound
     finger_max_offset: float = 0.6
     cost: CostWeights = field(default_factory=CostWeights)
-    guidance: GuidanceSchedule = field(default_factory=GuidanceSchedule)
+    guidance: WindowGuidanceSchedule = field(default_factory=WindowGuidanceSchedule)
     threads: int = 0  # rollout threads; 0 = all cores
     seed: int = 0
 
@@ -196,7 +205,7 @@ class WindowLog:
 class SpiderResult:
     """What :func:`run_spider` produced (the trajectory is also written when ``out`` was given)."""
 
-    trajectory: object  # contrack.datasets.trajectory.Trajectory
+    trajectory: Trajectory
     metrics: dict  # SPEC-9 metrics of the trajectory (gain 0 re-simulation)
     replay: dict  # SPEC-9 metrics of the reference replay (zero offsets), same env
     cost: float  # episode_cost of the trajectory (gain 0 re-simulation from frame 0)
@@ -207,14 +216,12 @@ class SpiderResult:
     path: Path | None = None
 
 
-def episode_cost(record, weights: CostWeights | None = None) -> float:
+def episode_cost(record: EpisodeRecord, weights: CostWeights | None = None) -> float:
     """The planning cost (gain 0) of a whole recorded episode from frame 0: mean per-step cost over the clip.
 
     Steps up to and including the first frame breaking 0.10 m / 1.00 rad pay the tracking cost, later
     frames pay ``fail`` each (as a frozen sample does in planning).
     """
-    from contrack.evaluation.metrics import first_break
-
     w = weights or CostWeights()
     c = (
         w.obj_pos * record.obj_pos_err.mean(axis=1) + w.obj_rot * record.obj_rot_err.mean(axis=1)
@@ -249,11 +256,7 @@ class SpiderPlanner:
             are replaced.
     """
 
-    def __init__(self, clip_path: str | Path, config: SpiderConfig | None = None, env_config=None):
-        from contrack.evaluation.trajectory_eval import make_replay_env
-        from contrack.sim.config import EnvConfig
-        from contrack.sim.env import TrackingEnv
-
+    def __init__(self, clip_path: str | Path, config: SpiderConfig | None = None, env_config: EnvConfig | None = None):
         self.config = cfg = config or SpiderConfig()
         cfg.validate()
         self.clip_path = Path(clip_path)
@@ -274,7 +277,7 @@ class SpiderPlanner:
         limited = env.model.actuator_ctrllimited[act].astype(bool)
         self.ctrl_lo = np.where(limited, rng_[:, 0], -np.inf)
         self.ctrl_hi = np.where(limited, rng_[:, 1], np.inf)
-        is_arm = np.tile(np.arange(N_JOINTS) < N_ARM, env.num_hands)
+        is_arm = np.tile(np.arange(N_ARM_HAND) < N_ARM, env.num_hands)
         self.sigma = np.where(is_arm, cfg.arm_noise, cfg.finger_noise)
         bound = np.where(is_arm, cfg.arm_max_offset, cfg.finger_max_offset)
         self.bounds = (-bound, bound)
@@ -383,13 +386,9 @@ def run_spider(
     config: SpiderConfig | None = None,
     out: str | Path | None = None,
     progress: bool = True,
-    env_config=None,
+    env_config: EnvConfig | None = None,
 ) -> SpiderResult:
     """Run the SPIDER-like sampler on ``clip_path`` (see the module docstring); write the trajectory to ``out``."""
-    from contrack.datasets.clip import read_clip
-    from contrack.datasets.trajectory import Trajectory, write_trajectory
-    from contrack.evaluation.trajectory_eval import resimulate, resimulation_metrics
-
     t_start = time.perf_counter()
     cfg = config or SpiderConfig()
     planner = SpiderPlanner(clip_path, cfg, env_config)
@@ -424,11 +423,11 @@ def run_spider(
         # gain-0 re-simulation of the whole executed trajectory from the reference frame-0 state
         resim = resimulate(planner.exec_env, q_exec)
         resim_exact = bool(np.array_equal(resim.final_state, state))
-        replay = resimulate(planner.exec_env, planner.q_ref)
+        replay = reference_replay(planner.exec_env)  # same env, zero offsets (the reference), gain 0
         clip_name = planner.clip_path.stem
         metrics = resimulation_metrics(resim, clip_name, cfg.method)
-        replay_metrics = resimulation_metrics(replay, clip_name, "replay")
-        cost, replay_cost = episode_cost(resim.record, cfg.cost), episode_cost(replay.record, cfg.cost)
+        replay_metrics = replay.metrics(clip_name, REPLAY_METHOD)
+        cost, replay_cost = episode_cost(resim.record, cfg.cost), episode_cost(replay.records[0], cfg.cost)
         clip = read_clip(planner.clip_path)
         wall = time.perf_counter() - t_start
         h = planner.env.num_hands
@@ -447,7 +446,7 @@ def run_spider(
             "replay_cost": replay_cost,
         }
         traj = Trajectory(
-            q_target=q_exec.reshape(t_len, h, N_JOINTS).astype(np.float32),
+            q_target=q_exec.reshape(t_len, h, N_ARM_HAND).astype(np.float32),
             rate_hz=RATE_HZ,
             clip=str(clip_path),
             method=cfg.method,
@@ -480,10 +479,10 @@ def _progress(total: int, enabled: bool, desc: str):
 
 __all__ = [
     "CostWeights",
-    "GuidanceSchedule",
     "SpiderConfig",
     "SpiderPlanner",
     "SpiderResult",
+    "WindowGuidanceSchedule",
     "WindowLog",
     "episode_cost",
     "interpolation_matrix",

@@ -8,7 +8,6 @@ import sys
 from contrack.core.argtypes import POSITIVE_FLOAT, port
 from contrack.core.outputs import check_output
 from contrack.export.real import ExportConfig, export_joint_commands
-from contrack.export.sources import load_joint_source
 from contrack.train.run_folder import CLIP_HELP
 
 
@@ -17,6 +16,8 @@ def _config(args: argparse.Namespace) -> ExportConfig:
 
 
 def _export(args: argparse.Namespace) -> int:
+    from contrack.export.sources import load_joint_source
+
     check_output(args.out, [args.source], kind="folder")
     src = load_joint_source(args.source, args.checkpoint, args.clip)
     res = export_joint_commands(src.q, src.rate_hz, src.sides, args.out, src.provenance, _config(args))
@@ -33,6 +34,7 @@ def _export(args: argparse.Namespace) -> int:
 def _stream(args: argparse.Namespace) -> int:
     import tempfile
 
+    from contrack.export.sources import load_joint_source
     from contrack.export.stream import send_rows
 
     src = load_joint_source(args.source, args.checkpoint, args.clip)

@@ -5,45 +5,19 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 from contrack.core.argtypes import POSITIVE_FLOAT
 from contrack.core.outputs import check_output
-from contrack.evaluation.recording import Recording, record_rollout
+from contrack.core.rotations import xyzw_to_wxyz
 from contrack.export.render import RenderConfig, render_rollout
 from contrack.train.run_folder import CLIP_HELP
 
 
-def rollout_for(source: Path, checkpoint: str = "last", clip: str | None = None) -> tuple[object, Recording, str]:
-    """(env, recording, label) over the whole clip: a run's policy (on ``clip`` when given), a trajectory
-    replayed open loop, or a clip's reference replay (zero residual)."""
-    from contrack.core.errors import field_error
-    from contrack.datasets.trajectory import is_trajectory_file
-    from contrack.evaluation.trajectory_eval import load_trajectory, make_replay_env
-
-    if source.is_dir():
-        from contrack.train.rollout import policy_rollout
-
-        r = policy_rollout(source, checkpoint, clip)
-        return r.env, r.recording, f"policy of {source} ({r.method}, {checkpoint} checkpoint, update {r.update})"
-    if clip is not None:
-        raise field_error(clip, "--clip", "given for a source that is not a run folder", "--clip only with a run folder")
-    if is_trajectory_file(source):
-        traj, traj_clip = load_trajectory(source)
-        env = make_replay_env(traj_clip)
-        return env, record_rollout(env, q_target=traj.q_target), f"trajectory {source.name} ({traj.method})"
-    if not source.is_file():
-        raise field_error(source, "<file>", "does not exist", "a run folder, a trajectory file or a clip file (.h5)")
-    env = make_replay_env(source)
-    zero = np.zeros((1, env.action_dim), dtype=np.float32)
-    return env, record_rollout(env, lambda obs: zero), "reference replay"
-
-
 def _render(args: argparse.Namespace) -> int:
-    from contrack.core.rotations import xyzw_to_wxyz
+    from contrack.export.sources import recorded_rollout
 
     check_output(args.out, [args.source])
-    env, rec, label = rollout_for(Path(args.source), args.checkpoint, args.clip)
+    rollout = recorded_rollout(Path(args.source), args.checkpoint, args.clip)
+    env, rec, label = rollout.env, rollout.recording, rollout.label
     check_output(args.out, [args.source, env.clip.source_path])  # a run's or a trajectory's clip, too
     ref = env.reference
     cfg = RenderConfig(width=args.width, height=args.height, fps=args.fps)

@@ -15,7 +15,7 @@ from contrack.core.versions import physics_versions
 
 
 def _report(args: argparse.Namespace) -> int:
-    from contrack.evaluation.report import Budget, build_report
+    from contrack.experiments.report import Budget, build_report
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     if not methods:

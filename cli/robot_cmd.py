@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from contrack.core.errors import UserError, field_error
-from contrack.robot.spec import FINGERS, N_JOINTS, side_of
+from contrack.robot.spec import FINGERS, N_ARM_HAND, side_of
 
 
 @dataclass(frozen=True)
@@ -48,8 +48,8 @@ def read_robot_frame(path: Path, frame: int) -> RobotFrame:
                 raise field_error(path, key, "missing", f"a dataset of shape {expected}")
         qpos_ds = h5["qpos"]
         shape = qpos_ds.shape
-        if len(shape) != 3 or shape[2] != N_JOINTS or shape[1] not in (1, 2):
-            raise field_error(path, "qpos", f"shape {shape}", f"(T, H, {N_JOINTS}) with H = 1 or 2")
+        if len(shape) != 3 or shape[2] != N_ARM_HAND or shape[1] not in (1, 2):
+            raise field_error(path, "qpos", f"shape {shape}", f"(T, H, {N_ARM_HAND}) with H = 1 or 2")
         n_frames, n_hands = shape[0], shape[1]
         is_rhand = np.asarray(h5["is_rhand"][()]).reshape(-1)
         base = np.asarray(h5["base_translation"][()], dtype=np.float64)

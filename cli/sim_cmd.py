@@ -1,7 +1,8 @@
 """``contrack replay CLIP`` (the reference-replay row of every results table) and ``contrack bench sim CLIP``.
 
 ``replay`` runs the clip's reference with zero residual from frame 0 in the MuJoCo tracking environment
-and prints the evaluation metrics of SPEC section 9 (method ``replay``). ``bench sim`` prints env steps/s
+(:func:`contrack.evaluation.replay.replay_clip`) and prints the evaluation metrics of SPEC section 9
+(method ``replay``). ``bench sim`` prints env steps/s
 against raw ``mujoco.rollout`` stepping of the same model (:mod:`contrack.sim.bench`).
 """
 
@@ -12,10 +13,9 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from contrack.core.errors import UserError
 from contrack.core.versions import physics_versions
+from contrack.evaluation.metrics import METRIC_KEYS, format_metric
 
 
 def _check_clip(path: str) -> Path:
@@ -25,40 +25,21 @@ def _check_clip(path: str) -> Path:
     return p
 
 
-def replay_metrics(clip_path: str | Path, nthread: int = 0) -> dict:
-    """Metrics of the zero-residual reference replay of one clip (one env, deterministic)."""
-    from contrack.datasets.clip import read_clip
-    from contrack.evaluation.metrics import aggregate, episode_metrics, rollout_episode
-    from contrack.sim.config import EnvConfig, SimConfig
-    from contrack.sim.env import TrackingEnv
-
-    clip = read_clip(clip_path)
-    env = TrackingEnv(clip, EnvConfig(num_envs=1, sim=SimConfig(nthread=max(1, nthread))))
-    try:
-        records = rollout_episode(env, lambda obs: np.zeros((len(obs), env.action_dim), dtype=np.float32))
-    finally:
-        env.close()
-    result = aggregate([episode_metrics(r) for r in records], clip=Path(clip_path).stem, method="replay")
-    result["unstable"] = int(env.unstable_count)
-    return result
-
-
 def format_value(value: object) -> str:
     """A metric's text: 4 decimals, ``n/a`` when undefined (None or NaN)."""
-    from contrack.evaluation.metrics import format_metric
-
     return format_metric(value) if value is None or isinstance(value, float) else str(value)
 
 
 def _replay(args: argparse.Namespace) -> int:
-    result = {**replay_metrics(_check_clip(args.clip), nthread=args.threads), **physics_versions()}
+    from contrack.evaluation.replay import replay_clip
+
+    result = {**replay_clip(_check_clip(args.clip), nthread=args.threads), **physics_versions()}
     if args.json:
         print(json.dumps(result))
         return 0
     print(f"clip      {result['clip']}")
     print(f"method    {result['method']} (zero residual from frame 0)")
-    for key in ("progress", "success_rate", "obj_pos_err_m", "obj_rot_err_rad", "arm_err_rad", "finger_err_rad",
-                "contact_precision", "contact_recall", "contact_f1", "contact_pt_err_m"):  # fmt: skip
+    for key in METRIC_KEYS:
         print(f"{key:<18}{format_value(result[key])}")
     print(f"{'mujoco':<18}{result['mujoco_version']}")
     return 0

@@ -22,7 +22,7 @@ from contrack.evaluation.metrics import METRIC_KEYS
 
 def config_from_args(args: argparse.Namespace):
     """The :class:`~contrack.baselines.spider.SpiderConfig` the flags ask for."""
-    from contrack.baselines.spider import GuidanceSchedule, SpiderConfig
+    from contrack.baselines.spider import SpiderConfig, WindowGuidanceSchedule
 
     base = SpiderConfig()
     if args.samples < 2 or args.iterations < 1:
@@ -33,7 +33,7 @@ def config_from_args(args: argparse.Namespace):
     gain = 0.0 if args.no_guidance else args.guidance_gain
     return dataclasses.replace(
         base, sampling=sampling, threads=args.threads, seed=args.seed,
-        guidance=GuidanceSchedule(gain=gain, final_ratio=base.guidance.final_ratio,
+        guidance=WindowGuidanceSchedule(gain=gain, final_ratio=base.guidance.final_ratio,
                                   guided_fraction=base.guidance.guided_fraction),
     )  # fmt: skip
 

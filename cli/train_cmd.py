@@ -95,7 +95,7 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _ablate(args: argparse.Namespace) -> int:
-    from contrack.train.ablate import format_tables, parse_seeds, run_ablation
+    from contrack.experiments.ablation import format_tables, parse_seeds, run_ablation
     from contrack.train.envs import check_clip
 
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]

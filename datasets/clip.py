@@ -38,6 +38,7 @@ import numpy as np
 from contrack import __version__
 from contrack.core.atomic import atomic_path
 from contrack.core.errors import exception_line, field_error
+from contrack.datasets.validate import raise_if_invalid
 from contrack.robot.spec import Side, clip_urdf_name, side_of
 
 SCHEMA_VERSION = "contrack-clip/1"
@@ -356,8 +357,6 @@ def read_clip(path: str | Path, validate: bool = True) -> Clip:
     With ``validate`` (the default) the file is first checked by :func:`contrack.datasets.validate.validate_clip_file`
     and every violation is raised at once as a :class:`contrack.core.errors.ValidationError`.
     """
-    from contrack.datasets.validate import raise_if_invalid
-
     path = Path(path)
     if validate:
         raise_if_invalid(path)

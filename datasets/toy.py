@@ -11,7 +11,8 @@ import numpy as np
 
 from contrack.core.rotations import matrix_to_quat
 from contrack.datasets.clip import Clip, ClipMeta, ObjectTrack
-from contrack.robot.spec import N_ARM, N_JOINTS, joint_limits
+from contrack.robot.kinematics import RobotKinematics
+from contrack.robot.spec import HAND_JOINT_SUFFIXES, N_ARM, N_ARM_HAND, joint_limits
 
 HOME_ARM = np.array([0.0, 0.0, 0.0, 0.22, 3.14, 1.33, 0.0])
 """The release's default arm pose: palm facing down, fingers along +x, palm about 0.17 m above the base."""
@@ -33,20 +34,16 @@ def make_toy_clip(seconds: float = 2.0, fps: float = 30.0, box_half: float = 0.0
         fps: raw frame rate.
         box_half: half-extent of the cube (m).
     """
-    from contrack.robot.kinematics import RobotKinematics
-
     T = int(round(seconds * fps))
     t = np.arange(T) / fps
     phase = 0.5 * (1.0 - np.cos(np.pi * t / seconds))  # 0 -> 1, smooth at both ends
-    qpos = np.zeros((T, 1, N_JOINTS))
+    qpos = np.zeros((T, 1, N_ARM_HAND))
     qpos[:, 0, :N_ARM] = HOME_ARM
     qpos[:, 0, 0] += 0.35 * np.sin(2.0 * np.pi * phase)  # sweep the base joint
     qpos[:, 0, 1] += 0.15 * np.sin(np.pi * phase)  # lift a little in the middle
     grasp = {"thumb_rota_joint1": 0.6, "thumb_rota_joint2": 0.3, "index_joint1": 0.5, "index_joint2": 0.4,
              "mid_joint1": 0.5, "mid_joint2": 0.4, "ring_joint1": 0.5, "ring_joint2": 0.4,
              "pinky_joint1": 0.5, "pinky_joint2": 0.4}  # fmt: skip
-    from contrack.robot.spec import HAND_JOINT_SUFFIXES
-
     for name, value in grasp.items():
         qpos[:, 0, N_ARM + HAND_JOINT_SUFFIXES.index(name)] = value
     lim = joint_limits("right")

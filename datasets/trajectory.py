@@ -26,7 +26,7 @@ import numpy as np
 from contrack import __version__
 from contrack.core.atomic import atomic_path
 from contrack.core.errors import field_error
-from contrack.robot.spec import N_JOINTS
+from contrack.robot.spec import N_ARM_HAND
 
 TRAJECTORY_KIND = "contrack-trajectory/1"
 
@@ -100,8 +100,8 @@ def read_trajectory(path: str | Path) -> Trajectory:
         raise field_error(path, "<file>", "not a trajectory file", f"an HDF5 file with attribute kind = '{TRAJECTORY_KIND}'")
     with h5py.File(path, "r") as f:
         q = f["q_target"][()]
-        if q.ndim != 3 or q.shape[2] != N_JOINTS:
-            raise field_error(path, "q_target", f"shape {q.shape}", f"(T, H, {N_JOINTS})")
+        if q.ndim != 3 or q.shape[2] != N_ARM_HAND:
+            raise field_error(path, "q_target", f"shape {q.shape}", f"(T, H, {N_ARM_HAND})")
         if not np.isfinite(q).all():
             raise field_error(path, "q_target", "non-finite values", "finite joint targets")
         opt = {k: f[k][()] for k in ("qpos", "object_pos", "object_quat_xyzw") if k in f}

@@ -19,7 +19,7 @@ import numpy as np
 
 from contrack.core.errors import ValidationError, Violation, exception_line
 from contrack.human.segments import SEGMENT_NAMES
-from contrack.robot.spec import CLIP_URDF_NAMES, N_JOINTS, joint_limits, side_of, urdf_joint_names
+from contrack.robot.spec import CLIP_URDF_NAMES, N_ARM_HAND, joint_limits, side_of, urdf_joint_names
 
 QUAT_NORM_TOL = 1e-3
 """Largest accepted | |q| - 1 | for stored quaternions (the release files hold float32 unit quaternions)."""
@@ -259,7 +259,7 @@ def _check_body(c: _Checker, f: h5py.File) -> None:
             c.add(key, "missing", "required key")
     qpos = c.read(f, "qpos") if "qpos" in f else None
     T = H = None
-    if qpos is not None and c.shape("qpos", qpos, (None, None, N_JOINTS), f"(T, H, {N_JOINTS})"):
+    if qpos is not None and c.shape("qpos", qpos, (None, None, N_ARM_HAND), f"(T, H, {N_ARM_HAND})"):
         T, H = qpos.shape[:2]
         if H not in (1, 2):
             c.add("qpos", f"{H} hands", "1 or 2 hands")

@@ -1,4 +1,4 @@
-"""Evaluation metrics of SPEC section 9 (paper Sec. 4.2-4.3) and a reusable episode evaluator.
+"""Evaluation metrics of SPEC section 9 (paper Sec. 4.2-4.3).
 
 Per episode (:func:`episode_metrics`, from an :class:`EpisodeRecord` of the frames 0, 1, ... it scored):
 
@@ -20,13 +20,12 @@ JSON keys of SPEC section 9: ``progress``, ``success_rate``, ``obj_pos_err_m``, 
 are left out of the mean and std, ``<key>_n`` says over how many episodes (clips) each was defined, and
 a metric defined nowhere is ``null``.
 
-:func:`rollout_episode` runs any policy ``obs -> actions`` from frame 0 (reference state) in an
-environment implementing :class:`contrack.sim.api.TrackingEnvAPI` and records what the metrics need.
+Pure computations on recorded arrays; the episodes they read come from the one episode runner,
+:func:`contrack.evaluation.episodes.run_episodes`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -208,95 +207,6 @@ def format_metric(value: float | None, std: float | None = None, defined: int | 
         return "n/a"
     text = f"{value:.4f}" + ("" if std is None or not np.isfinite(std) else f" ± {std:.4f}")
     return text + (f" ({defined} of {total})" if defined is not None and total is not None and defined < total else "")
-
-
-# ---- evaluator -------------------------------------------------------------------------------------
-
-
-def rollout_episode(
-    env,
-    policy_fn: Callable[[np.ndarray], np.ndarray],
-    env_ids: np.ndarray | None = None,
-    start_frame: int = 0,
-    max_steps: int | None = None,
-) -> list[EpisodeRecord]:
-    """Run ``policy_fn`` (obs (N, obs_dim) -> actions (N, action_dim)) from ``start_frame`` to the end.
-
-    Every env is reset to the reference state at ``start_frame`` (evaluation thresholds 0.10 / 1.00 via
-    ``env.set_eval_mode`` when the env has it); the policy acts on the whole batch each step until every
-    env's episode has ended (terminated or truncated) or ``max_steps`` steps; each env's steps up to its
-    end are recorded. Returns one :class:`EpisodeRecord` per env in ``env_ids`` (default all).
-    Each step's ``info`` must carry (as :class:`contrack.sim.env.TrackingEnv` does): ``obj_pos_err_o`` /
-    ``obj_rot_err_o`` (N, O) (or the per-env means ``obj_pos_err`` / ``obj_rot_err``), ``arm_err``,
-    ``finger_err`` (N,), ``contact_sim`` / ``contact_ref`` (N, O, H, L) and ``contact_points_sim`` /
-    ``contact_points_ref`` (N, O, H, L, 3).
-    """
-    n = env.num_envs
-    ids = np.arange(n) if env_ids is None else np.asarray(env_ids, dtype=np.int64)
-    had_eval = getattr(env, "eval_mode", None)
-    if hasattr(env, "set_eval_mode"):
-        env.set_eval_mode(True)
-    try:
-        obs = np.zeros((n, env.obs_dim), dtype=np.float32)
-        obs[ids] = env.reset_envs(ids, np.full(len(ids), start_frame, dtype=np.int64))
-        alive = np.zeros(n, dtype=bool)
-        alive[ids] = True
-        rows: dict[str, list] = {k: [] for k in ("frame", "pos", "rot", "arm", "fin", "cs", "cr", "ys", "yr", "alive")}
-        limit = env.num_frames - start_frame if max_steps is None else int(max_steps)
-        for _ in range(max(limit, 0)):
-            if not alive.any():
-                break
-            res = env.step(np.asarray(policy_fn(obs), dtype=np.float32))
-            info = res.info
-            rows["frame"].append(res.frame.copy())
-            rows["pos"].append(_per_object(info, "obj_pos_err_o", "obj_pos_err", "obj_pos_err_max"))
-            rows["rot"].append(_per_object(info, "obj_rot_err_o", "obj_rot_err", "obj_rot_err_max"))
-            rows["arm"].append(np.asarray(info["arm_err"]).copy())
-            rows["fin"].append(np.asarray(info["finger_err"]).copy())
-            rows["cs"].append(np.asarray(info["contact_sim"]).copy())
-            rows["cr"].append(np.asarray(info["contact_ref"]).copy())
-            rows["ys"].append(np.asarray(info["contact_points_sim"]).copy())
-            rows["yr"].append(np.asarray(info["contact_points_ref"]).copy())
-            rows["alive"].append(alive.copy())
-            alive &= ~(np.asarray(res.terminated) | np.asarray(res.truncated))
-            obs = np.asarray(res.obs)
-    finally:
-        if hasattr(env, "set_eval_mode"):
-            env.set_eval_mode(bool(had_eval))
-    if not rows["frame"]:
-        return []
-    arrays = {k: np.stack(v, axis=0) for k, v in rows.items()}  # (S, N, ...)
-    records = []
-    for i in ids:
-        keep = arrays["alive"][:, i]
-        records.append(
-            EpisodeRecord(
-                num_frames=env.num_frames,
-                frames=arrays["frame"][keep, i],
-                obj_pos_err=arrays["pos"][keep, i],
-                obj_rot_err=arrays["rot"][keep, i],
-                arm_err=arrays["arm"][keep, i],
-                finger_err=arrays["fin"][keep, i],
-                sim_contact=arrays["cs"][keep, i],
-                ref_contact=arrays["cr"][keep, i],
-                sim_points=arrays["ys"][keep, i],
-                ref_points=arrays["yr"][keep, i],
-            )
-        )
-    return records
-
-
-def _per_object(info: dict, per_object_key: str, mean_key: str, max_key: str) -> np.ndarray:
-    """(N, O) per-object errors from a step's info (a single column when only the mean is available)."""
-    if per_object_key in info:
-        return np.asarray(info[per_object_key]).copy()
-    return np.asarray(info[mean_key]).reshape(-1, 1).copy()
-
-
-def evaluate(env, policy_fn: Callable[[np.ndarray], np.ndarray], clip: str = "", method: str = "", **kwargs) -> dict:
-    """:func:`rollout_episode` + :func:`episode_metrics` + :func:`aggregate` in one call."""
-    records = rollout_episode(env, policy_fn, **kwargs)
-    return aggregate([episode_metrics(r) for r in records], clip=clip, method=method)
 
 
 def metrics_dict(m: EpisodeMetrics) -> dict:

@@ -7,7 +7,8 @@ episode), so spider trajectories, trainer presets and ConTrack runs print in one
 
 Protocol (deterministic, no learning, no guidance):
 
-1. one environment of the clip the trajectory names (:func:`make_replay_env`), virtual object gain 0,
+1. one environment of the clip the trajectory names (:func:`contrack.sim.factory.make_replay_env`),
+   virtual object gain 0,
    started from the reference frame-0 state (finite-difference velocities);
 2. step ``f = 0 .. T-1`` with the **absolute** joint targets ``q_target[f]``
    (:meth:`contrack.sim.env.TrackingEnv.step_targets`; float32 as stored, widened to float64), so a
@@ -17,8 +18,9 @@ Protocol (deterministic, no learning, no guidance):
    evaluation episode that stops there (the physics before ``tau`` is the same). A physics instability
    ends the record at its frame.
 
-The reference replay (``contrack replay``) is the special case ``q_target = q_ref`` (float64):
-``resimulate(env, env.reference.qpos)`` reproduces its metrics exactly.
+The reference replay (:func:`contrack.evaluation.replay.reference_replay`, ``contrack replay``) is the
+special case ``q_target = q_ref`` (float64): ``resimulate(env, env.reference.qpos)`` reproduces its
+metrics exactly.
 """
 
 from __future__ import annotations
@@ -30,7 +32,9 @@ import numpy as np
 
 from contrack.core.errors import field_error
 from contrack.datasets.trajectory import Trajectory, read_trajectory, resolve_clip_path
-from contrack.evaluation.metrics import EpisodeRecord, aggregate, episode_metrics
+from contrack.evaluation.episodes import run_episodes
+from contrack.evaluation.metrics import METRIC_KEYS, EpisodeRecord, aggregate, episode_metrics, format_metric
+from contrack.sim.factory import make_replay_env
 
 RATE_HZ = 60.0
 
@@ -56,85 +60,29 @@ class Resimulation:
     unstable: int
 
 
-def make_replay_env(clip, nthread: int = 1, scene=None, config=None):
-    """One-env :class:`~contrack.sim.env.TrackingEnv` for open-loop replays: no termination, no curriculum.
-
-    ``clip`` is a path or a :class:`~contrack.datasets.clip.Clip`; ``scene`` reuses a compiled scene.
-    ``config`` (an :class:`~contrack.sim.config.EnvConfig`) supplies scene / physics settings; its
-    ``num_envs``, threads and termination are replaced.
-    """
-    import dataclasses
-
-    from contrack.sim.config import EnvConfig, TerminationConfig
-    from contrack.sim.env import TrackingEnv
-
-    base = config or EnvConfig()
-    cfg = dataclasses.replace(
-        base,
-        num_envs=1,
-        sim=dataclasses.replace(base.sim, nthread=max(1, int(nthread))),
-        termination=TerminationConfig(pos_threshold=np.inf, rot_threshold=np.inf, curriculum=False),
-    )
-    return TrackingEnv(clip, cfg, scene=scene)
-
-
 def resimulate(env, q_target: np.ndarray, start_state: np.ndarray | None = None) -> Resimulation:
     """Replay ``q_target`` ((T, H, 19) or (T, 19 H)) open loop in env row 0 from frame 0 (see the module docstring).
 
-    ``env`` must have termination off (:func:`make_replay_env`); its virtual object gain is set to 0.
-    ``start_state`` defaults to the reference frame-0 state.
+    ``env`` must have termination off (:func:`contrack.sim.factory.make_replay_env`); its virtual object
+    gain is set to 0. ``start_state`` defaults to the reference frame-0 state. The episode runs through
+    :func:`contrack.evaluation.episodes.run_episodes`.
     """
     t_len = env.num_frames
     q = np.asarray(q_target, dtype=np.float64).reshape(len(q_target), -1)
     if q.shape != (t_len, env.action_dim):
         raise ValueError(f"q_target has shape {q.shape}, expected ({t_len}, {env.action_dim})")
-    n = env.num_envs
-    if hasattr(env, "set_virtual_gain"):
-        env.set_virtual_gain(0.0)
-    ids = np.arange(n)
-    states = None if start_state is None else np.tile(np.asarray(start_state, np.float64), (n, 1))
-    env.reset_envs(ids, np.zeros(n, dtype=np.int64), states)
+    run = run_episodes(env, q_target=q, start_state=start_state, trace=True)
+    after = run.trace.states[1:]  # the state after each recorded step
     h, o = env.num_hands, env.num_objects
     qpos = np.full((t_len, h, q.shape[1] // h), np.nan)
     obj_pos = np.full((t_len, o, 3), np.nan)
     obj_quat = np.full((t_len, o, 4), np.nan)
-    rows: dict[str, list] = {k: [] for k in ("frame", "pos", "rot", "arm", "fin", "cs", "cr", "ys", "yr")}
-    unstable0 = env.unstable_count
-    batch = np.empty((n, q.shape[1]))
-    for f in range(t_len):
-        batch[:] = q[f]
-        res = env.step_targets(batch)
-        info = res.info
-        rows["frame"].append(int(res.frame[0]))
-        rows["pos"].append(info["obj_pos_err_o"][0].copy())
-        rows["rot"].append(info["obj_rot_err_o"][0].copy())
-        rows["arm"].append(float(info["arm_err"][0]))
-        rows["fin"].append(float(info["finger_err"][0]))
-        rows["cs"].append(info["contact_sim"][0].copy())
-        rows["cr"].append(info["contact_ref"][0].copy())
-        rows["ys"].append(info["contact_points_sim"][0].copy())
-        rows["yr"].append(info["contact_points_ref"][0].copy())
-        state = env.capture_states(np.array([0]))
-        jq, _ = env.layout.joints(state)
-        p, qu = env.layout.object_poses(state)
-        qpos[f], obj_pos[f], obj_quat[f] = jq[0], p[0], qu[0]
-        if bool(res.terminated[0] or res.truncated[0]):
-            break
-    record = EpisodeRecord(
-        num_frames=t_len,
-        frames=np.asarray(rows["frame"], dtype=np.int64),
-        obj_pos_err=np.stack(rows["pos"]),
-        obj_rot_err=np.stack(rows["rot"]),
-        arm_err=np.asarray(rows["arm"]),
-        finger_err=np.asarray(rows["fin"]),
-        sim_contact=np.stack(rows["cs"]),
-        ref_contact=np.stack(rows["cr"]),
-        sim_points=np.stack(rows["ys"]),
-        ref_points=np.stack(rows["yr"]),
-    )
+    steps = len(after)
+    qpos[:steps], _ = env.layout.joints(after)
+    obj_pos[:steps], obj_quat[:steps] = env.layout.object_poses(after)
     return Resimulation(
-        record=record, qpos=qpos, object_pos=obj_pos, object_quat_xyzw=obj_quat,
-        final_state=env.capture_states(np.array([0]))[0], unstable=int(env.unstable_count - unstable0),
+        record=run.records[0], qpos=qpos, object_pos=obj_pos, object_quat_xyzw=obj_quat,
+        final_state=run.trace.states[-1], unstable=run.unstable,
     )  # fmt: skip
 
 
@@ -175,7 +123,7 @@ def evaluate_trajectory(
         path_or_traj: a trajectory file or a :class:`~contrack.datasets.trajectory.Trajectory`.
         clip: the clip (path or Clip); default the one the trajectory names.
         nthread: rollout threads (one env: 1 is enough).
-        env: a replay env of that clip (:func:`make_replay_env`) to reuse.
+        env: a replay env of that clip (:func:`contrack.sim.factory.make_replay_env`) to reuse.
         method: overrides the file's method name.
 
     Returns:
@@ -196,8 +144,6 @@ def evaluate_trajectory(
 
 def format_trajectory_metrics(m: dict) -> str:
     """A short aligned text table of one trajectory evaluation (the ``contrack eval`` text form)."""
-    from contrack.evaluation.metrics import METRIC_KEYS, format_metric
-
     lines = [f"clip      {m['clip']}", f"method    {m['method']}  (open-loop trajectory)", f"episodes  {m['episodes']}"]
     for key in METRIC_KEYS:
         lines.append(f"{key:<18}{format_metric(m.get(key))}")
@@ -234,7 +180,6 @@ __all__ = [
     "evaluate_trajectory",
     "format_trajectory_metrics",
     "load_trajectory",
-    "make_replay_env",
     "resimulate",
     "resimulation_metrics",
     "stored_pose_mismatch",

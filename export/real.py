@@ -28,6 +28,7 @@ import numpy as np
 
 from contrack.core.atomic import atomic_path, write_text_atomic
 from contrack.core.errors import UserError
+from contrack.robot.mjcf import robot_spec
 from contrack.robot.spec import Side, joint_limits, urdf_joint_names
 
 
@@ -102,9 +103,7 @@ def _pinocchio_model(side: Side) -> Any:
     """Pinocchio model of one arm + hand, loaded from our own MuJoCo model (same joints, clip order)."""
     import tempfile
 
-    import pinocchio as pin
-
-    from contrack.robot.mjcf import robot_spec
+    import pinocchio as pin  # heavy: loaded only when torques are checked
 
     with tempfile.NamedTemporaryFile("w", suffix=".xml", delete=True) as tmp:
         tmp.write(robot_spec(side).to_xml())

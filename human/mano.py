@@ -48,7 +48,7 @@ Side = Literal["left", "right"]
 
 N_VERTICES = 778
 N_FACES = 1538
-N_JOINTS = 16
+N_MANO_JOINTS = 16
 N_KEYPOINTS = 21
 N_BETAS = 10
 N_POSE = 45
@@ -88,11 +88,11 @@ MANO_FROM_OPENPOSE: tuple[int, ...] = tuple(int(i) for i in np.argsort(OPENPOSE_
 _REQUIRED_SHAPES: dict[str, tuple[int, ...]] = {
     "v_template": (N_VERTICES, 3),
     "f": (-1, 3),
-    "weights": (N_VERTICES, N_JOINTS),
-    "J_regressor": (N_JOINTS, N_VERTICES),
-    "kintree_table": (2, N_JOINTS),
+    "weights": (N_VERTICES, N_MANO_JOINTS),
+    "J_regressor": (N_MANO_JOINTS, N_VERTICES),
+    "kintree_table": (2, N_MANO_JOINTS),
     "shapedirs": (N_VERTICES, 3, -1),
-    "posedirs": (N_VERTICES, 3, 9 * (N_JOINTS - 1)),
+    "posedirs": (N_VERTICES, 3, 9 * (N_MANO_JOINTS - 1)),
     "hands_components": (-1, N_POSE),
     "hands_mean": (N_POSE,),
 }
@@ -429,7 +429,7 @@ def mano_forward(
         raise ValueError(f"inputs disagree on the number of frames: {sorted(sizes)}")
     T = sizes.pop() if sizes else 1
 
-    full = np.zeros((T, N_JOINTS, 3))
+    full = np.zeros((T, N_MANO_JOINTS, 3))
     if go is not None:
         full[:, 0] = go
     if hp is None:
@@ -494,30 +494,30 @@ def _forward_chunk(
     else:
         v_shaped = base
     if v_shaped.shape[0] == 1:
-        J = np.broadcast_to(model.J_regressor @ v_shaped[0], (T, N_JOINTS, 3))
+        J = np.broadcast_to(model.J_regressor @ v_shaped[0], (T, N_MANO_JOINTS, 3))
     else:
         J = np.matmul(model.J_regressor, v_shaped)  # (T,16,3)
 
-    R = Rotation.from_rotvec(full.reshape(-1, 3)).as_matrix().reshape(T, N_JOINTS, 3, 3)
+    R = Rotation.from_rotvec(full.reshape(-1, 3)).as_matrix().reshape(T, N_MANO_JOINTS, 3, 3)
     pose_feat = (R[:, 1:] - np.eye(3)).reshape(T, -1)  # (T,135), row-major per joint
     # Work in a (coordinate, vertex, frame) layout so every step below reads contiguous rows.
     offsets = np.asarray(P_op @ pose_feat.T).reshape(N_VERTICES, 3, T).transpose(1, 0, 2)
     v_posed = v_shaped.transpose(2, 1, 0) + offsets  # (3, 778, T)
 
     # Kinematic chain, vectorised over frames (one step per joint, parents come first).
-    G_R = np.empty((T, N_JOINTS, 3, 3))
-    G_t = np.empty((T, N_JOINTS, 3))
+    G_R = np.empty((T, N_MANO_JOINTS, 3, 3))
+    G_t = np.empty((T, N_MANO_JOINTS, 3))
     G_R[:, 0] = R[:, 0]
     G_t[:, 0] = J[:, 0]
-    for j in range(1, N_JOINTS):
+    for j in range(1, N_MANO_JOINTS):
         p = model.parents[j]
         G_R[:, j] = G_R[:, p] @ R[:, j]
         G_t[:, j] = G_t[:, p] + np.einsum("tab,tb->ta", G_R[:, p], J[:, j] - J[:, p])
     # Relative transforms A_j = G_j * [I | -J_j]: map rest-pose points to posed points.
     A_t = G_t - np.einsum("tjab,tjb->tja", G_R, J)
-    A = np.concatenate([G_R, A_t[..., None]], axis=-1).reshape(T, N_JOINTS, 12)
+    A = np.concatenate([G_R, A_t[..., None]], axis=-1).reshape(T, N_MANO_JOINTS, 12)
     # Blend the 16 transforms per vertex with one matrix product, then apply them component-wise.
-    Wv = np.asarray(W_op @ A.transpose(1, 2, 0).reshape(N_JOINTS, -1)).reshape(N_VERTICES, 12, T)
+    Wv = np.asarray(W_op @ A.transpose(1, 2, 0).reshape(N_MANO_JOINTS, -1)).reshape(N_VERTICES, 12, T)
     x, y, z = v_posed
     rows = [Wv[:, 4 * r] * x + Wv[:, 4 * r + 1] * y + Wv[:, 4 * r + 2] * z + Wv[:, 4 * r + 3] for r in range(3)]
     verts = np.ascontiguousarray(np.stack(rows, axis=-1).transpose(1, 0, 2))
@@ -539,7 +539,7 @@ __all__ = [
     "KEYPOINT_NAMES",
     "MANO_FROM_OPENPOSE",
     "N_FACES",
-    "N_JOINTS",
+    "N_MANO_JOINTS",
     "N_KEYPOINTS",
     "N_VERTICES",
     "OPENPOSE_FROM_MANO",

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from contrack.human.mano import N_JOINTS, ManoModel
+from contrack.human.mano import N_MANO_JOINTS, ManoModel
 
 FINGERS: tuple[str, ...] = ("index", "middle", "pinky", "ring", "thumb")
 PHALANGES: tuple[str, ...] = ("proximal", "middle", "distal")
@@ -27,7 +27,7 @@ NO_SEGMENT = -1
 JOINT_TO_SEGMENT: tuple[int, ...] = (NO_SEGMENT,) + tuple(range(N_SEGMENTS))
 """Segment driven by each MANO joint (the wrist drives none)."""
 
-SEGMENT_TO_JOINT: tuple[int, ...] = tuple(range(1, N_JOINTS))
+SEGMENT_TO_JOINT: tuple[int, ...] = tuple(range(1, N_MANO_JOINTS))
 """MANO joint driving each segment."""
 
 GRAB_PALM_LABEL = {"right": 22, "left": 21}

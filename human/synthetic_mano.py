@@ -41,7 +41,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import nnls
 
-from contrack.human.mano import N_FACES, N_JOINTS, N_POSE, N_VERTICES, PARENTS, TIP_VERTEX_IDS, ManoModel, Side, mano_model_from_dict
+from contrack.core.atomic import atomic_path
+from contrack.core.errors import field_error
+from contrack.human.mano import N_FACES, N_MANO_JOINTS, N_POSE, N_VERTICES, PARENTS, TIP_VERTEX_IDS, ManoModel, Side, mano_model_from_dict
 
 PAD_VERTEX_IDS: tuple[int, ...] = (766, 353, 467, 576, 695)
 """Finger-pad vertex of the generated model (thumb, index, middle, ring, pinky), on the palmar side of
@@ -131,7 +133,7 @@ def _pad_direction(f: _Finger) -> np.ndarray:
 
 def rest_joints_design() -> np.ndarray:
     """The designed rest joints (16, 3) of the right model (the regressor reproduces them)."""
-    J = np.zeros((N_JOINTS, 3))
+    J = np.zeros((N_MANO_JOINTS, 3))
     J[0] = _WRIST
     for f in _FINGERS:
         p = np.asarray(f.base, float)
@@ -328,12 +330,12 @@ def _build_mesh() -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
 
 def _skinning_weights(verts: np.ndarray, info: dict[str, Any]) -> np.ndarray:
     V = len(verts)
-    W = np.zeros((V, N_JOINTS))
+    W = np.zeros((V, N_MANO_JOINTS))
     kind, t = info["kind"], info["param"]
     W[kind == "wrist", 0] = 1.0
     # Owner weights along the top loop: finger base rings -> their first joint; chain -> index/thumb blend.
     top_ids, u_top = info["top_ids"], info["u_top"]
-    owner = np.zeros((len(top_ids), N_JOINTS))
+    owner = np.zeros((len(top_ids), N_MANO_JOINTS))
     for k, v in enumerate(top_ids):
         if kind[v] == "chain":
             owner[k, 1], owner[k, 13] = 1.0 - t[v], t[v]
@@ -349,7 +351,7 @@ def _skinning_weights(verts: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         d3 = 0.25 * min(L2, f.lengths[2])
         s2 = _smoothstep((tt - (L1 - d2)) / (2 * d2))
         s3 = _smoothstep((tt - (L1 + L2 - d3)) / (2 * d3))
-        w = np.zeros((sel.sum(), N_JOINTS))
+        w = np.zeros((sel.sum(), N_MANO_JOINTS))
         w[:, 0] = 1.0 - on_finger
         w[:, f.joints[0]] = on_finger * (1.0 - s2)
         w[:, f.joints[1]] = on_finger * (s2 - s3)
@@ -358,26 +360,26 @@ def _skinning_weights(verts: np.ndarray, info: dict[str, Any]) -> np.ndarray:
     sel = kind == "chain"
     for v in np.flatnonzero(sel):  # each chain vertex appears twice in the loop, with the same owner
         k = int(np.flatnonzero(top_ids == v)[0])
-        W[v] = 0.5 * np.eye(N_JOINTS)[0] + 0.5 * owner[k]
+        W[v] = 0.5 * np.eye(N_MANO_JOINTS)[0] + 0.5 * owner[k]
     sel = kind == "palm"
     s, u = info["param"][sel], info["param2"][sel]
     share = 0.5 * _smoothstep((s - 0.45) / 0.55)
     uu = np.append(u_top, 1.0)
     oo = np.vstack([owner, owner[:1]])
-    own = np.stack([np.interp(u, uu, oo[:, j]) for j in range(N_JOINTS)], axis=1)
+    own = np.stack([np.interp(u, uu, oo[:, j]) for j in range(N_MANO_JOINTS)], axis=1)
     own /= own.sum(axis=1, keepdims=True)
-    W[sel] = (1.0 - share)[:, None] * np.eye(N_JOINTS)[0] + share[:, None] * own
+    W[sel] = (1.0 - share)[:, None] * np.eye(N_MANO_JOINTS)[0] + share[:, None] * own
     W[W < 1e-6] = 0.0
     return W / W.sum(axis=1, keepdims=True)
 
 
 def _joint_regressor(verts: np.ndarray, info: dict[str, Any], J_design: np.ndarray) -> np.ndarray:
-    R = np.zeros((N_JOINTS, len(verts)))
+    R = np.zeros((N_MANO_JOINTS, len(verts)))
     R[0, info["wrist_ids"]] = 1.0 / _WRIST_N
     for name, g in info["fingers"].items():
         for j, ring in g["joint_rings"].items():
             R[j, ring] = 1.0 / len(ring)
-    for j in range(N_JOINTS):
+    for j in range(N_MANO_JOINTS):
         if R[j].sum() > 0:
             continue
         near = np.argsort(np.linalg.norm(verts - J_design[j], axis=1))[:40]
@@ -499,9 +501,9 @@ def _shapedirs(verts: np.ndarray, info: dict[str, Any], rng: np.random.Generator
 
 def _posedirs(verts: np.ndarray, W: np.ndarray, J: np.ndarray) -> np.ndarray:
     V = len(verts)
-    P = np.zeros((V, 3, 9 * (N_JOINTS - 1)))
+    P = np.zeros((V, 3, 9 * (N_MANO_JOINTS - 1)))
     kappa = 0.15
-    for j in range(1, N_JOINTS):
+    for j in range(1, N_MANO_JOINTS):
         bump = 4.0 * W[:, j] * W[:, PARENTS[j]]
         rel = verts - J[j]
         for row in range(3):
@@ -550,7 +552,7 @@ def generate_mano_dicts(seed: int = 0) -> dict[Side, dict[str, Any]]:
     verts, W, Jreg, shapedirs, posedirs = verts[order], W[order], Jreg[:, order], shapedirs[order], posedirs[order]
     faces = inv[faces]
 
-    kintree = np.vstack([np.array(PARENTS, dtype=np.int64), np.arange(N_JOINTS, dtype=np.int64)])
+    kintree = np.vstack([np.array(PARENTS, dtype=np.int64), np.arange(N_MANO_JOINTS, dtype=np.int64)])
     kintree[0, 0] = 4294967295  # as in the released files (uint32 -1)
     right = {
         "v_template": verts,
@@ -578,7 +580,7 @@ def mirror_model_dict(right: dict[str, Any]) -> dict[str, Any]:
     left["J"] = right["J"] * s
     left["f"] = right["f"][:, [0, 2, 1]].copy()
     left["shapedirs"] = right["shapedirs"].copy()  # not mirrored: reproduces the MANO_LEFT quirk
-    P = right["posedirs"].reshape(N_VERTICES, 3, N_JOINTS - 1, 3, 3)
+    P = right["posedirs"].reshape(N_VERTICES, 3, N_MANO_JOINTS - 1, 3, 3)
     sign = s[None, :, None, None, None] * s[None, None, None, :, None] * s[None, None, None, None, :]
     left["posedirs"] = (P * sign).reshape(N_VERTICES, 3, -1)
     left["hands_components"] = _mirror_pose(right["hands_components"])
@@ -605,9 +607,6 @@ def write_mano_model(folder: str | Path, seed: int = 0, *, overwrite: bool = Tru
     Each file is written atomically. With ``overwrite=False`` an existing model file (perhaps the user's
     licensed one) is an error.
     """
-    from contrack.core.atomic import atomic_path
-    from contrack.core.errors import field_error
-
     folder = Path(folder)
     targets = {side: folder / f"MANO_{side.upper()}.pkl" for side in ("right", "left")}
     if not overwrite:

@@ -6,7 +6,8 @@
 * :mod:`~contrack.retarget.placement`: arm bases (release defaults, shifted when out of reach);
 * :mod:`~contrack.retarget.ik`: per-frame differential IK with mink (:class:`MinkRetargeter`);
 * :mod:`~contrack.retarget.placo_ik`: the same with placo (:class:`PlacoRetargeter`), on
-  :mod:`~contrack.retarget.urdf` (a URDF generated from the model data);
+  :mod:`~contrack.retarget.urdf` (a URDF generated from the model data); :mod:`~contrack.retarget.solvers`
+  picks one by name (:func:`make_retargeter`);
 * :mod:`~contrack.retarget.smooth`: the whole-clip casadi / IPOPT program, on
   :mod:`~contrack.retarget.casadi_fk` (symbolic forward kinematics);
 * :mod:`~contrack.retarget.diagnostics`, :mod:`~contrack.retarget.penetration`: per-frame quality and

@@ -36,22 +36,19 @@ from typing import Any
 import numpy as np
 
 from contrack.core.errors import UserError
+from contrack.core.shared_data import shared_dir
 from contrack.core.versions import physics_versions
+from contrack.datasets.clip import read_clip
 from contrack.retarget.config import RetargetConfig
 from contrack.retarget.ik import ARM_NEUTRAL, HAND_NEUTRAL, MinkRetargeter
 from contrack.retarget.targets import HandTargets, targets_from_fk
+from contrack.robot.kinematics import RobotKinematics
 from contrack.robot.spec import FINGERS, N_ARM, PALM_LINK, TIP_LINKS, hand_joint_names, side_of
 
 DEFAULT_CLIP = "grab-s1_cubemedium_offhand_1"
 PEER_FTOLS = (1e-9, 1e-10, 1e-11, 1e-12, 1e-13, 1e-14, 1e-15)
 TARGET_TIP_ERR_MM = 0.5
 TARGET_BIMANUAL_SECONDS = 10.0
-
-
-def shared_dir() -> Path:
-    """``../shared`` beside the repository root (or ``$CONTRACK_SHARED``)."""
-    env = os.environ.get("CONTRACK_SHARED")
-    return Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared"
 
 
 def release_clip(name: str = DEFAULT_CLIP) -> Path:
@@ -108,9 +105,6 @@ class HandWorkload:
 
 
 def hand_workload(clip_name: str = DEFAULT_CLIP, side: str = "right") -> HandWorkload:
-    from contrack.datasets.clip import read_clip
-    from contrack.robot.kinematics import RobotKinematics
-
     path = release_clip(clip_name)
     clip = read_clip(path)
     if side not in clip.sides:
@@ -128,8 +122,6 @@ def _timed_fps(frame_seconds: np.ndarray) -> float:
 
 def run_ours(work: HandWorkload, config: RetargetConfig | None = None, repeats: int = 3) -> dict[str, Any]:
     """Our hand-only IK on the workload: median fps over repeats, tip errors (mm) over all frames."""
-    from contrack.robot.kinematics import RobotKinematics
-
     flag = [1 if work.side == "right" else 0]
     kin = RobotKinematics(flag, np.zeros((1, 3)))
     q_start = np.r_[ARM_NEUTRAL, HAND_NEUTRAL][None]
@@ -213,9 +205,6 @@ class Peer:
 
 def run_bimanual(clip_name: str = DEFAULT_CLIP, config: RetargetConfig | None = None) -> dict[str, Any]:
     """Arm + hand retargeting of a bimanual release clip from its FK targets; wall time of the whole solve."""
-    from contrack.datasets.clip import read_clip
-    from contrack.robot.kinematics import RobotKinematics
-
     path = release_clip(clip_name)
     clip = read_clip(path)
     kin = RobotKinematics(clip.is_rhand, clip.base_translation)

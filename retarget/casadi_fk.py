@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from contrack.robot import model_data as md
-from contrack.robot.spec import FINGERS, MOUNT_RPY, MOUNT_XYZ, N_ARM, N_JOINTS, Side
+from contrack.robot.spec import FINGERS, MOUNT_RPY, MOUNT_XYZ, N_ARM, N_ARM_HAND, Side
 
 
 def rpy_matrix(rpy: Sequence[float]) -> np.ndarray:
@@ -59,7 +59,7 @@ def hand_fk_function(side: Side, base: Sequence[float] = (0.0, 0.0, 0.0), name: 
     ``q`` is in clip order (7 arm joints, then the 12 hand joints); results are in the world frame with
     the arm base at ``base``.
     """
-    q = ca.SX.sym("q", N_JOINTS)
+    q = ca.SX.sym("q", N_ARM_HAND)
     frame = ca.SX.eye(4)
     frame[:3, 3] = ca.DM(np.asarray(base, dtype=np.float64))
     for i, jd in enumerate(md.ARM_JOINTS):
@@ -80,7 +80,7 @@ def hand_fk_function(side: Side, base: Sequence[float] = (0.0, 0.0, 0.0), name: 
 
 def evaluate_fk(fn: ca.Function, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Evaluate :func:`hand_fk_function` on (T, 19) postures: (T, 3), (T, 3, 3), (T, 5, 3)."""
-    q = np.asarray(qpos, dtype=np.float64).reshape(-1, N_JOINTS)
+    q = np.asarray(qpos, dtype=np.float64).reshape(-1, N_ARM_HAND)
     mapped = fn.map(len(q))
     pos, rot, tips = mapped(q.T)
     T = len(q)

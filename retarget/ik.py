@@ -43,7 +43,7 @@ from contrack.retarget.targets import HandTargets
 from contrack.retarget.tasks import SitePositionsTask
 from contrack.robot.mjcf import RobotModelConfig
 from contrack.robot.scene import BoundLayout, RobotLayout, build_robot_spec
-from contrack.robot.spec import N_ARM, N_JOINTS, joint_limits
+from contrack.robot.spec import N_ARM, N_ARM_HAND, joint_limits
 
 ARM_NEUTRAL = np.array([0.0, 0.3, 0.0, 0.6, np.pi, 1.5, 0.0])
 """Arm posture of the posture task: palm in front of the shoulder, fingers forward and slightly down,
@@ -96,7 +96,7 @@ def neutral_pose(
     """(H, 19) start pose: ``arm`` (default :data:`ARM_NEUTRAL`) with joint 1 turned toward the palm
     targets ``palm_pos`` (H, 3), and :data:`HAND_NEUTRAL`; clipped to the joint limits."""
     base = np.asarray(base_translation, float).reshape(-1, 3)
-    q = np.zeros((len(sides), N_JOINTS))
+    q = np.zeros((len(sides), N_ARM_HAND))
     q[:, :N_ARM] = arm
     q[:, N_ARM:] = HAND_NEUTRAL
     d = np.asarray(palm_pos, float).reshape(-1, 3) - base
@@ -106,7 +106,7 @@ def neutral_pose(
 
 def velocity_bounds(sides: Sequence[str], fps: float, scale: float, hand_only: bool) -> np.ndarray:
     """(H, 19) largest joint change per frame: ``scale * v_max / fps`` (inf if scale is 0; arm 0 if hand_only)."""
-    out = np.empty((len(sides), N_JOINTS))
+    out = np.empty((len(sides), N_ARM_HAND))
     for h, side in enumerate(sides):
         out[h] = scale * joint_limits(side).velocity / fps if scale > 0 else np.inf  # type: ignore[arg-type]
     if hand_only:
@@ -191,7 +191,7 @@ class FrameRetargeter(abc.ABC):
         palm_quat = palm_quat_wxyz(palm_rot)
         tips = np.asarray(targets.tips, float)
 
-        qpos = np.empty((T, H, N_JOINTS))
+        qpos = np.empty((T, H, N_ARM_HAND))
         iterations = np.zeros(T, dtype=np.int32)
         converged = np.zeros(T, dtype=bool)
         frame_seconds = np.zeros(T)
@@ -333,7 +333,7 @@ class MinkRetargeter(FrameRetargeter):
         self.configuration.update(self.full_q(qpos))
 
     def _get_q(self) -> np.ndarray:
-        return self.configuration.q[self._qadr].reshape(self.layout.n_hands, N_JOINTS)
+        return self.configuration.q[self._qadr].reshape(self.layout.n_hands, N_ARM_HAND)
 
     def _set_posture_target(self, qpos: np.ndarray) -> None:
         self.posture_task.set_target(self.full_q(qpos))
@@ -374,20 +374,5 @@ class MinkRetargeter(FrameRetargeter):
 def posture_costs(config: RetargetConfig, hand_only: bool) -> np.ndarray:
     """(19,) posture cost per joint, clip order (arm joints 0 when they are frozen)."""
     arm = 0.0 if hand_only else config.arm_posture_cost
-    return np.r_[np.full(N_ARM, arm), np.full(N_JOINTS - N_ARM, config.hand_posture_cost)]
+    return np.r_[np.full(N_ARM, arm), np.full(N_ARM_HAND - N_ARM, config.hand_posture_cost)]
 
-
-def make_retargeter(
-    is_rhand: Sequence[int],
-    base_translation: np.ndarray,
-    fps: float,
-    config: RetargetConfig | None = None,
-    hand_only: bool = False,
-) -> FrameRetargeter:
-    """The per-frame backend named by ``config.solver`` (``mink`` or ``placo``), same interface."""
-    cfg = config or RetargetConfig()
-    if cfg.solver == "placo":
-        from contrack.retarget.placo_ik import PlacoRetargeter
-
-        return PlacoRetargeter(is_rhand, base_translation, fps, cfg, hand_only=hand_only)
-    return MinkRetargeter(is_rhand, base_translation, fps, cfg, hand_only=hand_only)

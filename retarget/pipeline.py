@@ -25,12 +25,14 @@ import numpy as np
 from contrack.core.errors import UserError
 from contrack.datasets.clip import Clip, ClipMeta, ObjectTrack
 from contrack.datasets.human_motion import HumanMotion
+from contrack.human.segments import vertex_segments
 from contrack.retarget.config import RetargetConfig
 from contrack.retarget.diagnostics import RetargetDiagnostics, compute_diagnostics
 from contrack.retarget.human_map import check_human_hand, estimate_hand_scale, palm_alignment, targets_from_human
-from contrack.retarget.ik import IKSolution, clip_to_limits, make_retargeter
+from contrack.retarget.ik import IKSolution, clip_to_limits
 from contrack.retarget.placement import Placement, place_bases
 from contrack.retarget.smooth import SmoothConfig, SmoothResult, smooth_clip
+from contrack.retarget.solvers import make_retargeter
 from contrack.retarget.targets import HandTargets, check_targets
 from contrack.robot.spec import model_joint_names, side_of, urdf_joint_names
 
@@ -63,8 +65,6 @@ def _human_group(motion: HumanMotion) -> dict[str, np.ndarray]:
             out[f"{h}/mano/{key}"] = a.astype(np.uint8) if a.dtype == bool else a
     models = [hand.mano_model for hand in motion.hands if hand.mano_model is not None]
     if models:
-        from contrack.human.segments import vertex_segments
-
         out["vertex_segment"] = vertex_segments(models[-1]).astype(np.int8)
     return out
 

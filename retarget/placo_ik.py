@@ -26,7 +26,7 @@ from contrack.retarget.config import RetargetConfig
 from contrack.retarget.ik import FrameRetargeter, posture_costs
 from contrack.retarget.urdf import cached_scene_urdf, tip_frame_name
 from contrack.robot.scene import RobotLayout, sides_of
-from contrack.robot.spec import FINGERS, N_ARM, N_JOINTS, PALM_LINK, joint_limits, model_joint_names
+from contrack.robot.spec import FINGERS, N_ARM, N_ARM_HAND, PALM_LINK, joint_limits, model_joint_names
 
 
 class PlacoRetargeter(FrameRetargeter):
@@ -81,7 +81,7 @@ class PlacoRetargeter(FrameRetargeter):
                 self.tip_tasks.append(task)
         costs = posture_costs(cfg, hand_only)
         self._posture_groups = []
-        for lo, hi, name in ((0, N_ARM, "arm"), (N_ARM, N_JOINTS, "hand")):
+        for lo, hi, name in ((0, N_ARM, "arm"), (N_ARM, N_ARM_HAND, "hand")):
             weight = float(costs[lo]) ** 2
             if weight > 0:
                 task = self.solver.add_joints_task()

@@ -28,7 +28,7 @@ import numpy as np
 from contrack.retarget.casadi_fk import hand_fk_function
 from contrack.retarget.config import RetargetConfig
 from contrack.retarget.targets import HandTargets
-from contrack.robot.spec import N_JOINTS, joint_limits
+from contrack.robot.spec import N_ARM_HAND, joint_limits
 
 
 HESSIANS: tuple[str, ...] = ("gauss-newton", "exact", "limited-memory")
@@ -117,7 +117,7 @@ def smooth_clip(
     cfg, scfg = config or RetargetConfig(), smooth or SmoothConfig()
     q0 = np.asarray(qpos, dtype=np.float64)
     T, H, _ = q0.shape
-    n = H * N_JOINTS
+    n = H * N_ARM_HAND
     base = np.asarray(base_translation, dtype=np.float64).reshape(-1, 3)
     x = ca.MX.sym("q", n * T)
     Q = ca.reshape(x, n, T)  # column t = frame t, hands stacked
@@ -126,7 +126,7 @@ def smooth_clip(
     cp, co, ct = cfg.palm_position_cost, cfg.palm_orientation_cost / np.sqrt(2.0), cfg.tip_cost
     for h, side in enumerate(sides):
         fk = hand_fk_function(side, base[h]).map(T)  # type: ignore[arg-type]
-        pos, rot, tips = fk(Q[h * N_JOINTS : (h + 1) * N_JOINTS, :])
+        pos, rot, tips = fk(Q[h * N_ARM_HAND : (h + 1) * N_ARM_HAND, :])
         terms.append(cp * (pos - ca.DM(targets.palm_pos[:, h].T)))
         terms.append(co * (rot - ca.DM(np.concatenate(targets.palm_rot[:, h], axis=1))))
         terms.append(ct * (tips - ca.DM(targets.tips[:, h].reshape(T * 5, 3).T)))
@@ -170,7 +170,7 @@ def smooth_clip(
     sol = solver(**args)
     seconds = time.perf_counter() - tic
     stats = solver.stats()
-    q = np.asarray(sol["x"]).reshape(T, H, N_JOINTS)
-    q = np.clip(q, lower.reshape(H, N_JOINTS), upper.reshape(H, N_JOINTS))
+    q = np.asarray(sol["x"]).reshape(T, H, N_ARM_HAND)
+    q = np.clip(q, lower.reshape(H, N_ARM_HAND), upper.reshape(H, N_ARM_HAND))
     return SmoothResult(q, str(stats.get("return_status", "")), int(stats.get("iter_count", 0)),
                         f0, float(sol["f"]), seconds)

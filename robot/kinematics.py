@@ -18,7 +18,7 @@ import numpy as np
 
 from contrack.robot.mjcf import RobotModelConfig
 from contrack.robot.scene import BoundLayout, RobotLayout, build_robot_spec
-from contrack.robot.spec import N_JOINTS
+from contrack.robot.spec import N_ARM_HAND
 
 
 @dataclass(frozen=True)
@@ -59,8 +59,8 @@ class RobotKinematics:
         q = np.asarray(qpos, dtype=np.float64)
         if q.ndim == 2:
             q = q[None]
-        if q.ndim != 3 or q.shape[1:] != (self.n_hands, N_JOINTS):
-            raise ValueError(f"qpos shape {np.shape(qpos)}, expected (T, {self.n_hands}, {N_JOINTS})")
+        if q.ndim != 3 or q.shape[1:] != (self.n_hands, N_ARM_HAND):
+            raise ValueError(f"qpos shape {np.shape(qpos)}, expected (T, {self.n_hands}, {N_ARM_HAND})")
         m, d, ids = self.model, self.data, self.ids
         n_frames = q.shape[0]
         qfull = np.tile(m.qpos0, (n_frames, 1))

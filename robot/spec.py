@@ -44,9 +44,9 @@ HAND_JOINT_SUFFIXES: tuple[str, ...] = (
 
 N_ARM = len(ARM_JOINT_NAMES)
 N_HAND = len(HAND_JOINT_SUFFIXES)
-N_JOINTS = N_ARM + N_HAND  # 19 per side
+N_ARM_HAND = N_ARM + N_HAND  # 19: one arm and its hand, the joints of ``qpos[..., h, :]``
 ARM_SLICE = slice(0, N_ARM)
-HAND_SLICE = slice(N_ARM, N_JOINTS)
+HAND_SLICE = slice(N_ARM, N_ARM_HAND)
 
 # (lower, upper, effort N m, velocity rad/s), clip order.
 _ARM_LIMITS = (

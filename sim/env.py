@@ -48,7 +48,7 @@ import mujoco
 import numpy as np
 
 from contrack.datasets.clip import Clip, read_clip
-from contrack.robot.spec import N_ARM, N_JOINTS
+from contrack.robot.spec import N_ARM, N_ARM_HAND
 from contrack.sim.api import StepResult
 from contrack.sim.config import EnvConfig
 from contrack.sim.contacts import ContactReader
@@ -59,6 +59,7 @@ from contrack.sim.reference import Reference, finite_difference, reference_from_
 from contrack.sim.rewards import GROUPS, TERM_NAMES, reward_terms
 from contrack.sim.scene import TrackingScene, build_scene
 from contrack.sim.state import StateLayout
+from contrack.sim.virtual_object import VirtualObjectController
 
 
 class TrackingEnv:
@@ -92,7 +93,7 @@ class TrackingEnv:
         self.num_hands = self.scene.num_hands
         self.num_objects = self.scene.num_objects
         self.critic_obs_dim = self.obs_builder.dim
-        self.action_dim = N_JOINTS * self.num_hands
+        self.action_dim = N_ARM_HAND * self.num_hands
         self.state_dim = self.layout.nstate
         self.backend: PhysicsBackend = backend or MujocoRolloutBackend(
             self.model, self.num_envs, cfg.sim.decimation, cfg.sim.nthread, cfg.sim.chunk_size
@@ -104,7 +105,7 @@ class TrackingEnv:
         )
         self.obs_dim = self.actor_obs.dim_zv if self.actor_obs.compact else self.critic_obs_dim
 
-        scale = np.full(N_JOINTS, cfg.sim.finger_action_scale)
+        scale = np.full(N_ARM_HAND, cfg.sim.finger_action_scale)
         scale[:N_ARM] = cfg.sim.arm_action_scale
         self.action_scale = np.tile(scale, self.num_hands)  # (19 H,)
         act = self.scene.ids.actuator_id.reshape(-1)
@@ -112,8 +113,8 @@ class TrackingEnv:
         self._q_ref_flat = self.reference.qpos.reshape(self.num_frames, -1)
         self._joint_mean = np.zeros((self.action_dim, 2))  # |q - q_ref| (n, 19 H) @ -> arm, finger means
         for h in range(self.num_hands):
-            self._joint_mean[N_JOINTS * h : N_JOINTS * h + N_ARM, 0] = 1.0 / (N_ARM * self.num_hands)
-            self._joint_mean[N_JOINTS * h + N_ARM : N_JOINTS * (h + 1), 1] = 1.0 / ((N_JOINTS - N_ARM) * self.num_hands)
+            self._joint_mean[N_ARM_HAND * h : N_ARM_HAND * h + N_ARM, 0] = 1.0 / (N_ARM * self.num_hands)
+            self._joint_mean[N_ARM_HAND * h + N_ARM : N_ARM_HAND * (h + 1), 1] = 1.0 / ((N_ARM_HAND - N_ARM) * self.num_hands)
 
         self._ref_states = self._build_reference_states()
         # per-dof speed bounds for the instability check: joints, object linear / angular (hinges: joints)
@@ -128,7 +129,7 @@ class TrackingEnv:
         self.done = np.zeros(n, dtype=bool)
         self._ended_terminated = np.zeros(n, dtype=bool)
         self._ended_truncated = np.zeros(n, dtype=bool)
-        self._qd_prev = np.zeros((n, h, N_JOINTS))
+        self._qd_prev = np.zeros((n, h, N_ARM_HAND))
         self._lin_prev = np.zeros((n, o, 3))
         self._ang_prev = np.zeros((n, o, 3))
         self._obs = np.zeros((n, self.critic_obs_dim), dtype=np.float32)  # critic (= clean full) observation
@@ -317,8 +318,6 @@ class TrackingEnv:
         self._vgain, self._vdamp = g, d
         self._vgain_on = bool((g > 0).any() or (d is not None and (d > 0).any()))
         if self._vgain_on and self.virtual_object is None:
-            from contrack.sim.virtual_object import VirtualObjectController
-
             if not getattr(self.backend, "supports_xfrc", False):
                 raise ValueError("this physics backend does not support body wrenches (virtual object controller)")
             self.virtual_object = VirtualObjectController(

@@ -220,7 +220,7 @@ def test_user_errors_name_the_field(tmp_path):
 
 
 def test_bench_mesh_reports_exact_agreement_on_a_small_mesh():
-    from contrack.cli.contacts_cmd import bench_mesh
+    from contrack.contacts.bench import bench_mesh
 
     m = trimesh.creation.annulus(r_min=0.02, r_max=0.04, height=0.03, sections=8)
     r = bench_mesh(np.asarray(m.vertices), np.asarray(m.faces), frames=4, brute_frames=2, threshold=0.005)

@@ -8,7 +8,7 @@ import numpy as np
 from contrack.cli.main import main
 from contrack.datasets.clip import write_clip
 from contrack.datasets.toy import make_toy_clip
-from contrack.evaluation.recording import record_rollout
+from contrack.evaluation.episodes import run_episodes
 from contrack.export.render import RenderConfig, render_rollout
 from contrack.sim.config import EnvConfig
 from contrack.sim.env import TrackingEnv
@@ -31,7 +31,7 @@ def test_render_frame_count_and_content(tmp_path):
 
     clip = make_toy_clip(seconds=1.0, fps=30.0)
     env = TrackingEnv(clip, EnvConfig(num_envs=1))
-    rec = record_rollout(env, lambda obs: np.zeros((1, env.action_dim), np.float32))
+    rec = run_episodes(env, lambda obs: np.zeros((1, env.action_dim), np.float32), trace=True).recording()
     states, frames, targets = rec.states, rec.frames, rec.q_target
     assert len(states) == len(frames) == len(targets) and frames[0] == 0
     ref = env.reference

@@ -18,7 +18,7 @@ import pytest
 from contrack.datasets.clip import read_clip
 from contrack.retarget.config import RetargetConfig
 from contrack.retarget.diagnostics import rotation_angle
-from contrack.retarget.ik import make_retargeter
+from contrack.retarget.solvers import make_retargeter
 from contrack.retarget.targets import targets_from_fk
 from contrack.robot.kinematics import RobotKinematics
 from contrack.robot.spec import joint_limits

@@ -7,7 +7,8 @@ import pytest
 
 from contrack.retarget.casadi_fk import evaluate_fk, hand_fk_function
 from contrack.retarget.config import RetargetConfig
-from contrack.retarget.ik import MinkRetargeter, make_retargeter
+from contrack.retarget.ik import MinkRetargeter
+from contrack.retarget.solvers import make_retargeter
 from contrack.retarget.smooth import SmoothConfig, acceleration_norm, smooth_clip
 from contrack.retarget.targets import targets_from_fk
 from contrack.robot.kinematics import RobotKinematics

@@ -66,10 +66,10 @@ def robot_geom_ids(model: mujoco.MjModel) -> np.ndarray:
 def test_scene_compiles_with_expected_layout(name):
     model, _, layout, ids = compile_scene(name)
     n_hands = len(LAYOUTS[name][0])
-    assert model.nq == model.nv == model.nu == rs.N_JOINTS * n_hands
+    assert model.nq == model.nv == model.nu == rs.N_ARM_HAND * n_hands
     assert model.opt.timestep == pytest.approx(1.0 / 120.0)
     np.testing.assert_allclose(model.opt.gravity, [0.0, 0.0, -9.81])
-    assert ids.qpos_adr.shape == ids.dof_adr.shape == ids.actuator_id.shape == (n_hands, rs.N_JOINTS)
+    assert ids.qpos_adr.shape == ids.dof_adr.shape == ids.actuator_id.shape == (n_hands, rs.N_ARM_HAND)
     assert ids.tip_site.shape == (n_hands, 5) and ids.collision_geom.shape == (n_hands, 12)
     for h, side in enumerate(layout.sides):
         assert side == rs.side_of(LAYOUTS[name][0][h])
@@ -109,7 +109,7 @@ def test_masses_are_physical(side):
 def test_zero_pose_frames_match_notes(side):
     """Notes 1.10 (tips in the palm frame at q = 0) and 3 (palm in the base frame at q = 0)."""
     kin = RobotKinematics([int(side == "right")], np.zeros((1, 3)))
-    out = kin.fk(np.zeros((1, 1, rs.N_JOINTS)))
+    out = kin.fk(np.zeros((1, 1, rs.N_ARM_HAND)))
     np.testing.assert_allclose(out.palm_pos[0, 0], [0.206, 0.0, 0.1135], atol=1e-4)
     sign = 1.0 if side == "right" else -1.0
     tips_palm = (out.tips[0, 0] - out.palm_pos[0, 0]) @ out.palm_rot[0, 0]
@@ -163,7 +163,7 @@ def test_object_touches_hand_but_hand_never_touches_itself():
     model = spec.compile()
     data = mujoco.MjData(model)
     ids = layout.bind(model)
-    assert model.nq == 2 * rs.N_JOINTS + 7
+    assert model.nq == 2 * rs.N_ARM_HAND + 7
     data.qpos[ids.qpos_adr] = q
     mujoco.mj_forward(model, data)
     robot = set(ids.robot_geoms.tolist())
@@ -185,13 +185,13 @@ def test_actuators_are_position_servos_per_spec(side):
     kp = np.r_[[rs.ARM_KP] * rs.N_ARM, [rs.HAND_KP] * rs.N_HAND]
     kd = np.r_[[rs.ARM_KD] * rs.N_ARM, [rs.HAND_KD] * rs.N_HAND]
     effort = np.r_[[rs.ARM_EFFORT] * rs.N_ARM, [rs.HAND_EFFORT] * rs.N_HAND]
-    assert model.nu == rs.N_JOINTS
+    assert model.nu == rs.N_ARM_HAND
     np.testing.assert_allclose(model.actuator_gainprm[:, 0], kp)
-    np.testing.assert_allclose(model.actuator_biasprm[:, :3], np.c_[np.zeros(rs.N_JOINTS), -kp, -kd])
+    np.testing.assert_allclose(model.actuator_biasprm[:, :3], np.c_[np.zeros(rs.N_ARM_HAND), -kp, -kd])
     np.testing.assert_allclose(model.actuator_forcerange, np.c_[-effort, effort])
     np.testing.assert_allclose(model.actuator_ctrlrange, np.c_[lim.lower, lim.upper])
     assert model.actuator_forcelimited.all() and model.actuator_ctrllimited.all()
-    np.testing.assert_array_equal(model.actuator_trnid[:, 0], np.arange(rs.N_JOINTS))
+    np.testing.assert_array_equal(model.actuator_trnid[:, 0], np.arange(rs.N_ARM_HAND))
     cfg = RobotModelConfig()
     np.testing.assert_allclose(model.dof_armature, [cfg.arm_armature] * 7 + [cfg.hand_armature] * 12)
 
@@ -280,7 +280,7 @@ def test_cli_fk_json_matches_kinematics(tmp_path, capsys):
 
 
 def test_cli_fk_errors_name_file_field_expectation(tmp_path):
-    clip = _write_clip(tmp_path / "one.h5", np.zeros((3, 1, rs.N_JOINTS)), [1], np.zeros((1, 3)))
+    clip = _write_clip(tmp_path / "one.h5", np.zeros((3, 1, rs.N_ARM_HAND)), [1], np.zeros((1, 3)))
     with pytest.raises(UserError, match=r"one\.h5: qpos: frame 3 .*expected 0 <= frame < 3"):
         _run_cli(["robot", "fk", str(clip), "--frame", "3"])
     with pytest.raises(UserError, match="frame -1"):
@@ -294,7 +294,7 @@ def test_cli_fk_errors_name_file_field_expectation(tmp_path):
         _run_cli(["robot", "fk", str(bad)])
     missing = tmp_path / "missing.h5"
     with h5py.File(missing, "w") as h5:
-        h5["qpos"] = np.zeros((3, 1, rs.N_JOINTS))
+        h5["qpos"] = np.zeros((3, 1, rs.N_ARM_HAND))
     with pytest.raises(UserError, match=r"missing\.h5: is_rhand: missing"):
         _run_cli(["robot", "fk", str(missing)])
     with pytest.raises(UserError, match="no such file"):

@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 from contrack.cli import sim_cmd
+from contrack.evaluation.episodes import run_episodes
 from contrack.evaluation.metrics import (
     METRIC_KEYS,
     EpisodeRecord,
     aggregate,
     aggregate_results,
     episode_metrics,
-    rollout_episode,
 )
 
 T, O, H, L = 11, 1, 2, 10
@@ -117,7 +117,7 @@ def test_rollout_episode_replay_on_a_release_clip(dexter_path, tmp_path, monkeyp
         calls.append(obs.shape)
         return np.zeros((len(obs), env.action_dim), np.float32)
 
-    records = rollout_episode(env, policy)
+    records = run_episodes(env, policy).records
     assert len(records) == 2 and calls[0] == (2, env.obs_dim)
     a, b = records
     np.testing.assert_array_equal(a.frames, b.frames)  # deterministic: both envs did the same

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from contrack.baselines.spider import GuidanceSchedule
+from contrack.baselines.spider import WindowGuidanceSchedule
 from contrack.datasets.clip import ObjectTrack
 from contrack.datasets.toy import make_toy_clip
 from contrack.robot.spec import N_ARM
@@ -43,7 +43,7 @@ def _env(clip, n, **kw):
 
 
 def test_guidance_schedule_values():
-    s = GuidanceSchedule()  # g0 100, final ratio 0.1, half of the iterations guided
+    s = WindowGuidanceSchedule()  # g0 100, final ratio 0.1, half of the iterations guided
     g = s.gains(8)
     np.testing.assert_allclose(g[:4], [100.0, 100.0 * 0.1 ** (1 / 3), 100.0 * 0.1 ** (2 / 3), 10.0])
     np.testing.assert_allclose(g[:4], [100.0, 46.42, 21.54, 10.0], rtol=1e-3)
@@ -56,9 +56,9 @@ def test_guidance_schedule_values():
     # always at least one unguided iteration at the end, at least one guided when on
     assert s.num_guided(1) == 0 and s.gains(1).tolist() == [0.0]
     assert s.num_guided(2) == 1 and s.gains(2).tolist() == [100.0, 0.0]
-    assert GuidanceSchedule(guided_fraction=1.0).num_guided(16) == 15
-    assert GuidanceSchedule(gain=400.0, final_ratio=0.05, guided_fraction=0.25).gains(16)[3] == pytest.approx(20.0)
-    assert np.all(GuidanceSchedule(gain=0.0).gains(8) == 0.0)  # --no-guidance
+    assert WindowGuidanceSchedule(guided_fraction=1.0).num_guided(16) == 15
+    assert WindowGuidanceSchedule(gain=400.0, final_ratio=0.05, guided_fraction=0.25).gains(16)[3] == pytest.approx(20.0)
+    assert np.all(WindowGuidanceSchedule(gain=0.0).gains(8) == 0.0)  # --no-guidance
 
 
 def test_rotvec():

@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 
 from contrack.baselines.sampling import SamplingConfig
-from contrack.baselines.spider import GuidanceSchedule, SpiderConfig, interpolation_matrix, run_spider
+from contrack.baselines.spider import SpiderConfig, WindowGuidanceSchedule, interpolation_matrix, run_spider
 from contrack.datasets.clip import write_clip
 from contrack.datasets.toy import make_toy_clip
 from contrack.datasets.trajectory import is_trajectory_file, read_trajectory
+from contrack.sim.factory import make_replay_env
 from contrack.evaluation.metrics import METRIC_KEYS, aggregate
 from contrack.evaluation.trajectory_eval import (
     evaluate_trajectory,
-    make_replay_env,
     resimulate,
     resimulation_metrics,
     stored_pose_mismatch,
@@ -62,7 +62,7 @@ def test_spider_improves_on_replay(spider_run):
     # the schedule: guided iterations first (annealed), unguided last; the plan is committed unguided
     k_g = SMALL.guidance.num_guided(4)
     for w in result.windows:
-        assert w.gains[:k_g] == pytest.approx(GuidanceSchedule().gains(4)[:k_g].tolist())
+        assert w.gains[:k_g] == pytest.approx(WindowGuidanceSchedule().gains(4)[:k_g].tolist())
         assert all(g == 0.0 for g in w.gains[k_g:]) and w.iterations > k_g
         assert w.committed_cost <= w.warm_start_cost  # never worse than the warm start on its horizon
     assert sum(w.committed for w in result.windows) == result.trajectory.num_frames
@@ -88,10 +88,10 @@ def test_trajectory_file_replays_exactly(spider_run, toy_path):
         resim = resimulate(env, traj.q_target)
         assert stored_pose_mismatch(traj, resim) == 0.0
         # the reference replay is the q_target = q_ref special case (matches `contrack replay`)
-        from contrack.cli.sim_cmd import replay_metrics
+        from contrack.evaluation.replay import replay_clip
 
         replay = resimulation_metrics(resimulate(env, env.reference.qpos), "toy_box", "replay")
-        expected = replay_metrics(toy_path)
+        expected = replay_clip(toy_path)
         for key in METRIC_KEYS:
             assert replay[key] == expected[key], key
         assert replay == result.replay

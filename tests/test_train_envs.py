@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from contrack.train.config import EnvConfig, TrainConfig, with_overrides
+from contrack.train.config import TrainConfig, TrainEnvConfig, with_overrides
 from contrack.train.envs import make_env
 
 
@@ -19,11 +19,11 @@ def _contact_terms(env) -> dict[str, float]:
 
 
 def test_toy_contact_ablations():
-    full = _contact_terms(make_env("toy", EnvConfig(kind="toy"), 2, 0))
+    full = _contact_terms(make_env("toy", TrainEnvConfig(kind="toy"), 2, 0))
     assert full["contact_reward"] > 0 and full["contact_distance_reward"] > 0
-    no_c = _contact_terms(make_env("toy", EnvConfig(kind="toy", contact_reward=False), 2, 0))
+    no_c = _contact_terms(make_env("toy", TrainEnvConfig(kind="toy", contact_reward=False), 2, 0))
     assert no_c["contact_reward"] == 0 and no_c["contact_distance_reward"] == full["contact_distance_reward"]
-    no_d = _contact_terms(make_env("toy", EnvConfig(kind="toy", contact_distance_reward=False), 2, 0))
+    no_d = _contact_terms(make_env("toy", TrainEnvConfig(kind="toy", contact_distance_reward=False), 2, 0))
     assert no_d["contact_distance_reward"] == 0 and no_d["contact_reward"] == full["contact_reward"]
 
 
@@ -36,15 +36,15 @@ def cuboid(release_clips):
 
 
 def test_mujoco_contact_ablations_and_curriculum(cuboid):
-    full = make_env(cuboid, EnvConfig(), 2, 0)
+    full = make_env(cuboid, TrainEnvConfig(), 2, 0)
     assert full.config.termination.curriculum and full.config.reward.w_contact == 100.0
     sums = _contact_terms(full)
     assert sums["contact_reward"] > 0
-    env = make_env(cuboid, EnvConfig(contact_reward=False, contact_distance_reward=False), 2, 0)
+    env = make_env(cuboid, TrainEnvConfig(contact_reward=False, contact_distance_reward=False), 2, 0)
     assert env.config.reward.w_contact == 0.0 and env.config.reward.w_contact_distance == 0.0
     assert env.config.reward.w_obj_pos == full.config.reward.w_obj_pos
     assert _contact_terms(env) == {"contact_reward": 0.0, "contact_distance_reward": 0.0}
-    ev = make_env(cuboid, EnvConfig(), 1, 0, evaluation=True)
+    ev = make_env(cuboid, TrainEnvConfig(), 1, 0, evaluation=True)
     assert not ev.config.termination.curriculum and ev.thresholds == (0.10, 1.00)
 
 

@@ -167,7 +167,7 @@ def test_managed_run_folders_refuse_other_settings(tmp_path):
 
 
 def test_report_leaves_out_an_unfinished_run(tmp_path):
-    from contrack.evaluation.report import build_report
+    from contrack.experiments.report import build_report
     from contrack.train.config import TrainConfig, with_overrides
     from contrack.train.runner import Trainer
 

@@ -9,10 +9,10 @@ import torch
 from contrack.core.errors import UserError
 from contrack.datasets.clip import write_clip
 from contrack.datasets.toy import make_toy_clip
-from contrack.train.ablate import method_name
+from contrack.train.variants import method_name
 from contrack.train.config import GuidanceConfig, TrainConfig, preset_config, with_overrides
 from contrack.train.rollout_storage import channel_rewards, mix_advantages
-from contrack.train.runner import GuidanceSchedule, Trainer
+from contrack.train.runner import GuidanceGainDecay, Trainer
 
 
 def test_presets_and_explicit_flags():
@@ -35,12 +35,12 @@ def test_single_channel_is_the_fixed_weight_sum():
 
 
 def test_guidance_schedule():
-    g = GuidanceSchedule(GuidanceConfig(gain_init=400.0, decay=0.5, check_every=2, wait_updates=2,
+    g = GuidanceGainDecay(GuidanceConfig(gain_init=400.0, decay=0.5, check_every=2, wait_updates=2,
                                         progress_threshold=0.8, min_gain=60.0, zero_fraction=0.25), total_updates=20)  # fmt: skip
     gains = [g.step(u, p) for u, p in enumerate([0.9, 0.9, 0.9, 0.5, 0.95, 0.95, 0.95, 0.9, 0.9, 0.9], start=1)]
     # decays at updates 2 and 6 and 8 (window mean >= 0.8 on a check); 4 is blocked by the 0.5 in its window
     assert gains[:8] == [400.0, 200.0, 200.0, 200.0, 200.0, 100.0, 100.0, 0.0]  # 100 * 0.5 = 50 < 60 snaps to 0
-    g = GuidanceSchedule(GuidanceConfig(gain_init=400.0, zero_fraction=0.25), total_updates=8)
+    g = GuidanceGainDecay(GuidanceConfig(gain_init=400.0, zero_fraction=0.25), total_updates=8)
     assert [g.step(u, 0.0) for u in range(1, 9)][-3:] == [0.0, 0.0, 0.0]  # the last 25 % without guidance
 
 

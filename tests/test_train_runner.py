@@ -11,10 +11,10 @@ import pytest
 import torch
 
 from contrack.train.config import TrainConfig, with_overrides
-from contrack.train.evaluate import evaluate_policy
+from contrack.evaluation.episodes import evaluate_policy
 from contrack.train.logger import read_csv
 from contrack.train.runner import Trainer
-from contrack.train.testing import ToyTrackingEnv
+from contrack.sim.point_mass_env import PointMassTrackingEnv
 
 SMALL = {
     ("env", "kind"): "toy",
@@ -102,7 +102,7 @@ def test_learning_on_toy_env_beats_reference_replay():
     cfg = with_overrides(TrainConfig(), {("env", "kind"): "toy", ("env", "num_envs"): 16,
                                          ("ppo", "actor_hidden"): (64, 64), ("ppo", "critic_hidden"): (64, 64)})  # fmt: skip
     tr = Trainer("toy", cfg, None)
-    env = ToyTrackingEnv(4, curriculum=False, seed=99)
+    env = PointMassTrackingEnv(4, curriculum=False, seed=99)
     replay = evaluate_policy(env, lambda o: np.zeros((len(o), 4)))["progress"]
     before = evaluate_policy(env, tr.policy.policy_fn())["progress"]
     for _ in range(10):

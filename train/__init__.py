@@ -11,9 +11,11 @@ Modules (rsl_rl-style separation; each readable on its own):
 * :mod:`~contrack.train.dual`: the task/style dual controller (Algorithm 1);
 * :mod:`~contrack.train.reset_library`: the adaptive mid-trajectory reset library (Algorithm 2);
 * :mod:`~contrack.train.runner`: the training loop, logs, checkpoints and exact resume;
-* :mod:`~contrack.train.envs`, :mod:`~contrack.train.evaluate`, :mod:`~contrack.train.evaluate_run`:
-  building the MuJoCo / toy envs, evaluation from frame 0, run-folder helpers;
-* :mod:`~contrack.train.ablate`, :mod:`~contrack.train.plots`, :mod:`~contrack.train.logger`: the
-  ablation study, plots and CSV / TensorBoard logs;
-* :mod:`~contrack.train.testing`: a cheap analytic env implementing the env API, for tests.
+* :mod:`~contrack.train.envs`: the trainer's env settings as the simulator's config (envs are built by
+  :mod:`contrack.sim.factory`); :mod:`~contrack.train.evaluate_run`, :mod:`~contrack.train.rollout`:
+  run-folder helpers (train, load, evaluate from frame 0 with :mod:`contrack.evaluation.episodes`, record);
+* :mod:`~contrack.train.variants`: the named ablation variants and the method name of a config;
+* :mod:`~contrack.train.plots`, :mod:`~contrack.train.logger`: plots and CSV / TensorBoard logs.
+
+The ablation study that trains the variants is :mod:`contrack.experiments.ablation`.
 """

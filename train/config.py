@@ -130,7 +130,7 @@ class ResetConfig:
 
 
 @dataclass
-class EnvConfig:
+class TrainEnvConfig:
     """What the trainer asks of the environment."""
 
     kind: str = _f("mujoco", "environment: mujoco (the clip) or toy (analytic test env, clip is a label)",
@@ -194,7 +194,7 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     dual: DualConfig = field(default_factory=DualConfig)
     reset: ResetConfig = field(default_factory=ResetConfig)
-    env: EnvConfig = field(default_factory=EnvConfig)
+    env: TrainEnvConfig = field(default_factory=TrainEnvConfig)
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
     run: RunConfig = field(default_factory=RunConfig)
 

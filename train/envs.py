@@ -1,53 +1,36 @@
-"""Building the environments the trainer drives (the only place that knows the concrete env classes).
+"""The trainer's environments: its env settings (:class:`contrack.train.config.TrainEnvConfig`) as the
+simulator's :class:`contrack.sim.config.EnvConfig`, built by :func:`contrack.sim.factory.make_env`.
 
-* ``toy``: :class:`contrack.train.testing.ToyTrackingEnv` (tests, smoke runs); the clip is only a label.
-* ``mujoco``: the batched MuJoCo env of :mod:`contrack.sim.env` built from the clip, with the trainer's
-  ablations mapped onto its :class:`contrack.sim.config.RewardConfig` (contact weights set to 0) and its
-  threshold curriculum switched on for training (evaluation envs keep the fixed 0.10 m / 1.00 rad).
+* ``toy``: :class:`contrack.sim.point_mass_env.PointMassTrackingEnv`; the clip is only a label.
+* ``mujoco``: the batched MuJoCo env of :mod:`contrack.sim.env` built from the clip.
 
-Both satisfy :class:`contrack.sim.api.TrackingEnvAPI`; the trainer also uses, when present,
-``update_curriculum(success)``, ``state_dict()`` / ``load_state_dict()`` (env-level state such as the
-curriculum and RNGs) and ``thresholds`` (the current pose-break thresholds, for logging).
+The trainer's ablations become reward weights of 0 (contact terms), and the threshold curriculum is
+switched on for training only (evaluation envs keep the fixed 0.10 m / 1.00 rad). The trainer also uses,
+when present, ``update_curriculum(success)``, ``state_dict()`` / ``load_state_dict()`` (env-level state
+such as the curriculum and RNGs) and ``thresholds`` (the current pose-break thresholds, for logging).
 """
 
 from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Any
 
 from contrack.core.errors import UserError
 from contrack.sim.api import TrackingEnvAPI
-from contrack.train.config import EnvConfig
+from contrack.sim.config import EnvConfig
+from contrack.sim.factory import make_env as make_sim_env
+from contrack.train.config import TrainEnvConfig
 
 
-def check_clip(clip: str, cfg: EnvConfig) -> None:
+def check_clip(clip: str, cfg: TrainEnvConfig) -> None:
     """Raise :class:`UserError` when the clip file a MuJoCo run needs is missing."""
     if cfg.kind == "mujoco" and not Path(clip).is_file():
         raise UserError(f"{clip}: clip file not found (expected an .h5 clip)")
 
 
-def make_env(clip: str, cfg: EnvConfig, num_envs: int, seed: int, evaluation: bool = False) -> TrackingEnvAPI:
-    """The environment of ``clip`` with ``num_envs`` copies, seeded; ``evaluation`` fixes the thresholds."""
-    check_clip(clip, cfg)
-    if cfg.kind == "toy":
-        from contrack.train.testing import ToyTrackingEnv
-
-        weights = {}
-        if not cfg.contact_reward:
-            weights["contact_reward"] = 0.0
-        if not cfg.contact_distance_reward:
-            weights["contact_distance_reward"] = 0.0
-        return ToyTrackingEnv(num_envs, cfg.toy_frames, seed=seed, reward_weights=weights,
-                              curriculum=cfg.curriculum and not evaluation)  # fmt: skip
-    return _make_mujoco_env(clip, cfg, num_envs, seed, evaluation)
-
-
-def _make_mujoco_env(clip: str, cfg: EnvConfig, num_envs: int, seed: int, evaluation: bool) -> Any:
-    from contrack.sim import config as sim_config
-    from contrack.sim import env as sim_env
-
-    ecfg = sim_config.EnvConfig()
+def sim_env_config(cfg: TrainEnvConfig, num_envs: int, seed: int, evaluation: bool = False) -> EnvConfig:
+    """The simulator's configuration of the trainer's env settings (``evaluation``: no curriculum)."""
+    ecfg = EnvConfig()
     reward = ecfg.reward
     if not cfg.contact_reward:
         reward = dataclasses.replace(reward, w_contact=0.0)
@@ -55,29 +38,11 @@ def _make_mujoco_env(clip: str, cfg: EnvConfig, num_envs: int, seed: int, evalua
         reward = dataclasses.replace(reward, w_contact_distance=0.0)
     termination = dataclasses.replace(ecfg.termination, curriculum=cfg.curriculum and not evaluation)
     sim = ecfg.sim if cfg.env_threads <= 0 else dataclasses.replace(ecfg.sim, nthread=cfg.env_threads)
-    ecfg = dataclasses.replace(ecfg, num_envs=num_envs, seed=seed, reward=reward, termination=termination, sim=sim)
-    env = sim_env.TrackingEnv(clip, ecfg)
-    if evaluation and hasattr(env, "set_eval_mode"):
-        env.set_eval_mode(True)
-    return env
+    return dataclasses.replace(ecfg, num_envs=num_envs, seed=seed, reward=reward, termination=termination, sim=sim)
 
 
-def evaluate_clip(
-    clip: str,
-    cfg: EnvConfig,
-    policy_fn: Any,
-    episodes: int,
-    seed: int = 0,
-    env: TrackingEnvAPI | None = None,
-    method: str = "",
-) -> tuple[dict, TrackingEnvAPI]:
-    """SPEC-9 metrics of ``policy_fn`` on ``clip`` from frame 0 (fixed thresholds); returns ``(metrics, env)``.
-
-    The evaluation env (``episodes`` copies, no curriculum, reward ablations as in training) is returned
-    so a caller evaluating repeatedly can pass it back in.
-    """
-    from contrack.train.evaluate import evaluate_policy
-
-    if env is None:
-        env = make_env(clip, cfg, episodes, seed, evaluation=True)
-    return evaluate_policy(env, policy_fn, clip=Path(clip).stem, method=method), env
+def make_env(clip: str, cfg: TrainEnvConfig, num_envs: int, seed: int, evaluation: bool = False) -> TrackingEnvAPI:
+    """The environment of ``clip`` with ``num_envs`` copies, seeded; ``evaluation`` fixes the thresholds."""
+    check_clip(clip, cfg)
+    return make_sim_env(clip, sim_env_config(cfg, num_envs, seed, evaluation), kind=cfg.kind,
+                        toy_frames=cfg.toy_frames, evaluation=evaluation)  # fmt: skip

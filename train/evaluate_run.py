@@ -19,16 +19,18 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-
 from contrack.core.atomic import write_text_atomic
 from contrack.core.errors import UserError
-from contrack.train.config import TrainConfig, config_from_dict
+from contrack.evaluation.episodes import evaluate_policy
 from contrack.evaluation.metrics import METRIC_KEYS, format_metric
+from contrack.evaluation.replay import METHOD as REPLAY_METHOD
+from contrack.evaluation.replay import reference_replay
+from contrack.train.config import TrainConfig, config_from_dict
+from contrack.train.envs import make_env
 from contrack.train.networks import ActorCritic
 from contrack.train.run_folder import check_env_fits, clear_run, clip_identity, config_differences, read_run_meta, run_clip
-from contrack.train.runner import Trainer, build_policy, checkpoint_path, load_checkpoint
+from contrack.train.runner import EVAL_SEED_OFFSET, Trainer, build_policy, checkpoint_path, load_checkpoint
+from contrack.train.variants import method_name
 
 
 def check_run_dir(run_dir: str | Path) -> Path:
@@ -103,15 +105,12 @@ def evaluate_run(run_dir: str | Path, episodes: int = 1, write: bool = True, che
 
     ``clip`` (``--clip``) evaluates on another clip than the run's; the result is then not written.
     """
-    from contrack.train.ablate import method_name
-    from contrack.train.envs import evaluate_clip, make_env
-
     if episodes < 1:
         raise UserError("--episodes must be >= 1")
     policy, cfg, info = load_policy(run_dir, checkpoint, clip)
-    env = make_env(info["clip"], cfg.env, episodes, cfg.run.seed + 7919, evaluation=True)
+    env = make_env(info["clip"], cfg.env, episodes, cfg.run.seed + EVAL_SEED_OFFSET, evaluation=True)
     check_fits(run_dir, info, env)
-    metrics, _ = evaluate_clip(info["clip"], cfg.env, policy.policy_fn(), episodes, env=env, method=method_name(cfg))
+    metrics = evaluate_policy(env, policy.policy_fn(), clip=Path(info["clip"]).stem, method=method_name(cfg))
     out: dict[str, Any] = {"clip": Path(info["clip"]).stem, "method": method_name(cfg), "episodes": episodes}
     for key in METRIC_KEYS:
         out[key] = metrics.get(key)
@@ -138,21 +137,15 @@ def format_metrics(m: dict[str, Any]) -> str:
 
 
 
-def replay_metrics(clip: str, cfg: TrainConfig) -> dict[str, Any]:
-    """The reference replay (zero residual from frame 0) on the same evaluation env as the policy's."""
-    from contrack.train.envs import evaluate_clip, make_env
-
-    env = make_env(clip, cfg.env, 1, cfg.run.seed + 7919, evaluation=True)
-    zero = np.zeros((1, env.action_dim), dtype=np.float32)
-    metrics, _ = evaluate_clip(clip, cfg.env, lambda obs: np.broadcast_to(zero, (len(obs), zero.shape[1])), 1,
-                               env=env, method="replay")  # fmt: skip
-    return metrics
-
-
 def compare_with_replay(run_dir: str | Path, episodes: int = 1) -> tuple[dict[str, Any], dict[str, Any]]:
-    """``(policy metrics, reference-replay metrics)`` of a run's clip: the demo's closing table."""
+    """``(policy metrics, reference-replay metrics)`` of a run's clip: the demo's closing table.
+
+    The replay runs on the same evaluation env as the policy's (one copy).
+    """
     _, cfg, info = load_policy(run_dir)
-    return evaluate_run(run_dir, episodes), replay_metrics(info["clip"], cfg)
+    env = make_env(info["clip"], cfg.env, 1, cfg.run.seed + EVAL_SEED_OFFSET, evaluation=True)
+    replay = reference_replay(env).metrics(clip=Path(info["clip"]).stem, method=REPLAY_METHOD)
+    return evaluate_run(run_dir, episodes), replay
 
 
 def format_comparison(rows: list[dict[str, Any]]) -> str:

@@ -3,7 +3,7 @@
 ``contrack export-real RUN``, ``contrack stream RUN`` and ``contrack render RUN`` start here: one episode of
 the policy mean ``tanh(mu)`` from the reference frame-0 state over the **whole clip** (on an env whose
 termination is off, so the commands cover the clip's duration; where the simulated object first broke the
-evaluation thresholds is recorded), with :func:`contrack.evaluation.recording.record_rollout`.
+evaluation thresholds is recorded), with the episode runner :func:`contrack.evaluation.episodes.run_episodes`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,10 @@ from typing import Any
 import numpy as np
 
 from contrack.datasets.trajectory import Trajectory
-from contrack.evaluation.recording import Recording, record_rollout
+from contrack.evaluation.episodes import Recording, run_episodes
+from contrack.sim.factory import make_replay_env
+from contrack.train.evaluate_run import check_fits, load_policy
+from contrack.train.variants import method_name
 
 
 @dataclass
@@ -30,14 +33,10 @@ class PolicyRollout:
 def policy_rollout(run_dir: str | Path, checkpoint: str = "last", clip: str | Path | None = None) -> PolicyRollout:
     """Run the policy of ``run_dir`` (its ``last`` or ``best`` checkpoint) once from the reference frame-0 state over
     the whole clip (the run's, or ``clip`` when given: ``--clip``)."""
-    from contrack.evaluation.trajectory_eval import make_replay_env
-    from contrack.train.ablate import method_name
-    from contrack.train.evaluate_run import check_fits, load_policy
-
     policy, cfg, info = load_policy(run_dir, checkpoint, clip)
     env = make_replay_env(info["clip"])
     check_fits(run_dir, info, env)
-    recording = record_rollout(env, policy.policy_fn())
+    recording = run_episodes(env, policy.policy_fn(), trace=True).recording()
     return PolicyRollout(env, recording, str(info["clip"]), method_name(cfg), int(info["update"]))
 
 

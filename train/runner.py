@@ -40,23 +40,31 @@ import torch
 from contrack.core.atomic import atomic_path, write_text_atomic
 from contrack.core.errors import Interrupted, UserError
 from contrack.core.versions import physics_versions
+from contrack.evaluation.episodes import evaluate_policy
+from contrack.evaluation.metrics import METRIC_KEYS
+from contrack.evaluation.replay import METHOD as REPLAY_METHOD
+from contrack.evaluation.replay import reference_replay
 from contrack.sim.api import TrackingEnvAPI
 from contrack.train.checkpoint import CHECKPOINT_FORMAT, save_checkpoint
 from contrack.train.checkpoint import load_checkpoint as _read_checkpoint
 from contrack.train.config import GuidanceConfig, TrainConfig, config_from_dict, config_to_dict, flag_of, with_overrides
-from contrack.evaluation.metrics import METRIC_KEYS
 from contrack.train.dual import DualController
+from contrack.train.envs import make_env
 from contrack.train.logger import RunLogger
 from contrack.train.networks import ActorCritic
+from contrack.train.plots import make_plots
 from contrack.train.ppo import PPO
 from contrack.train.reset_library import ResetLibrary
 from contrack.train.rollout_storage import CHANNELS, RolloutStorage, bootstrap_timeouts, channel_rewards
 from contrack.train.run_folder import RESUME_OVERRIDABLE, clip_changed, clip_identity, env_meta, remove_temporaries
+from contrack.train.variants import method_name
 
 __all__ = ["CHECKPOINT_FORMAT", "RESUME_OVERRIDABLE", "Trainer", "TrainingInterrupted", "checkpoint_path", "load_checkpoint"]
 
 CHECKPOINT_NAME = "last.pt"
 PLOT_EVERY_S = 60.0
+EVAL_SEED_OFFSET = 7919
+"""Evaluation envs are seeded with the run's seed plus this (their own randomness, apart from training's)."""
 """Plots are redrawn at a checkpoint when this long has passed since the last drawing (always at the end)."""
 _CHECKPOINT_KEYS = ("clip", "clip_sha256", "config", "update", "env_steps", "wall_s", "policy", "ppo", "dual", "library",
                     "episodes", "rng")  # fmt: skip
@@ -116,8 +124,8 @@ class _StopSignals:
             pass
 
 
-class GuidanceSchedule:
-    """The decaying virtual-object gain of :class:`contrack.train.config.GuidanceConfig`."""
+class GuidanceGainDecay:
+    """The virtual-object gain over the training updates, decaying as tracking improves (:class:`contrack.train.config.GuidanceConfig`)."""
 
     def __init__(self, cfg: GuidanceConfig, total_updates: int):
         self.cfg = cfg
@@ -205,8 +213,6 @@ class Trainer:
         np.random.seed(seed % 2**32)
         torch.manual_seed(seed)
         if env is None:
-            from contrack.train.envs import make_env
-
             env = make_env(self.clip, cfg.env, cfg.env.num_envs, seed)
         self.env = env
         self.num_envs = env.num_envs
@@ -238,7 +244,7 @@ class Trainer:
         self._plotted_at = -math.inf
         self._hist_now = np.zeros(self.num_frames, dtype=np.int64)
         self._stats = self._new_stats()
-        self.guidance = GuidanceSchedule(cfg.guidance, cfg.run.updates)
+        self.guidance = GuidanceGainDecay(cfg.guidance, cfg.run.updates)
         self._apply_guidance()
 
         ids = np.arange(self.num_envs)
@@ -410,18 +416,17 @@ class Trainer:
         policy_fn = policy_fn or self.policy.policy_fn()
         if self._eval_fn is not None:
             return self._eval_fn(policy_fn)
-        from contrack.train.envs import evaluate_clip, make_env
+        return evaluate_policy(self._evaluation_env(episodes), policy_fn, clip=Path(self.clip).stem,
+                               method=method_name(self.cfg))  # fmt: skip
 
+    def _evaluation_env(self, episodes: int) -> TrackingEnvAPI:
+        """The evaluation env (``episodes`` copies, built once), in the state it had when built."""
         if self._eval_env is None:
-            self._eval_env = make_env(self.clip, self.cfg.env, episodes, self.cfg.run.seed + 7919, evaluation=True)
+            self._eval_env = make_env(self.clip, self.cfg.env, episodes, self.cfg.run.seed + EVAL_SEED_OFFSET, evaluation=True)
             self._eval_env_state = self._eval_env.state_dict() if hasattr(self._eval_env, "state_dict") else None
         if self._eval_env_state is not None:  # every evaluation sees the same env randomness
             self._eval_env.load_state_dict(self._eval_env_state)
-        from contrack.train.ablate import method_name
-
-        metrics, _ = evaluate_clip(self.clip, self.cfg.env, policy_fn, episodes, env=self._eval_env,
-                                   method=method_name(self.cfg))  # fmt: skip
-        return metrics
+        return self._eval_env
 
     # ------------------------------------------------------------------ loop
     def train(self, updates: int | None = None, progress: Callable[[dict], None] | None = None) -> list[dict[str, float]]:
@@ -484,8 +489,8 @@ class Trainer:
     def _eval_point(self) -> dict[str, float]:
         if self.replay is None and self._eval_fn is None:
             # the reference replay (zero residual) on the same evaluation env: the curve's baseline
-            self.replay = self.evaluate(policy_fn=lambda obs: np.zeros((len(obs), self.env.action_dim), np.float32))
-            self.replay["method"] = "replay"
+            run = reference_replay(self._evaluation_env(self.cfg.run.eval_episodes))
+            self.replay = run.metrics(clip=Path(self.clip).stem, method=REPLAY_METHOD)
         ev = self.evaluate()
         self.eval_curve.append({"update": self.update, **{k: (float("nan") if v is None else v) for k, v in ev.items()
                                                           if k in METRIC_KEYS or k.endswith("_std")}})
@@ -609,8 +614,6 @@ class Trainer:
         if not self.cfg.run.plots or not (final or time.monotonic() - self._plotted_at >= PLOT_EVERY_S):
             return path
         self._plotted_at = time.monotonic()
-        from contrack.train.plots import make_plots
-
         replay = None if self.replay is None else self.replay.get("progress")
         make_plots(self.run_dir, alpha=self.cfg.dual.alpha if self.cfg.dual.mode == "adaptive" else None,
                    replay_progress=replay)  # fmt: skip

@@ -1,19 +1,10 @@
-"""Ablation study: train each variant with the same budget on each clip and seed, evaluate, tabulate.
+"""Ablation study (``contrack ablate``): train each variant with the same budget on each clip and seed,
+evaluate, tabulate.
 
-Variants (SPEC section 8; paper Tables "Ablation for adaptive vs. fixed task-style mixing", "... reset
-library trick", "... contact prior reward"):
-
-==================  ===============================================
-``full``            ConTrack as configured (adaptive w, reset library, contact priors)
-``fixed_task``      w = 1
-``fixed_equal``     w = 0.5 (fixed 1:1)
-``fixed_w=X``       any fixed w
-``alpha=X``         adaptive w with target ratio X (the alpha sweep)
-``reset_start``     always reset at frame 0 with the reference state
-``reset_uniform``   uniform reset frame with the reference state
-``no_contact``      contact_reward weight 0
-``no_contact_dist`` contact_distance_reward weight 0
-==================  ===============================================
+The variants (``full``, ``fixed_task``, ``fixed_equal``, ``fixed_w=X``, ``alpha=X``, ``reset_start``,
+``reset_uniform``, ``no_contact``, ``no_contact_dist``) are config changes defined in
+:mod:`contrack.train.variants`; this module orchestrates the trainer (:mod:`contrack.train`) over them
+and writes the tables (:mod:`contrack.evaluation.tables`).
 
 The trade-off plot ``OUT/tradeoff.png`` places every variant in the plane of progress and contact F1
 (circles: adaptive, ``alpha=X``; squares: fixed weights), the paper's alpha-sweep figure.
@@ -34,20 +25,14 @@ from typing import Any
 
 import numpy as np
 
-from contrack.core.atomic import write_text_atomic
+from contrack.core.atomic import atomic_path, write_text_atomic
 from contrack.core.errors import UserError
 from contrack.evaluation.tables import aggregate, markdown_table
 from contrack.train.config import TrainConfig, with_overrides
+from contrack.train.evaluate_run import evaluate_run, train_run
+from contrack.train.run_folder import config_differences
+from contrack.train.variants import variant_config, variant_overrides
 
-VARIANTS: dict[str, dict[tuple[str, ...], Any]] = {
-    "full": {},
-    "fixed_task": {("dual", "mode"): "fixed", ("dual", "fixed_w"): 1.0},
-    "fixed_equal": {("dual", "mode"): "fixed", ("dual", "fixed_w"): 0.5},
-    "reset_start": {("reset", "reset_mode"): "start"},
-    "reset_uniform": {("reset", "reset_mode"): "uniform"},
-    "no_contact": {("env", "contact_reward"): False},
-    "no_contact_dist": {("env", "contact_distance_reward"): False},
-}
 LABELS = {
     "full": "Full (ours)", "fixed_task": "Fixed task", "fixed_equal": "Fixed 1:1",
     "reset_start": "Reset from start", "reset_uniform": "Reset uniform",
@@ -58,52 +43,6 @@ GROUPS = {
     "Reset library": ("full", "reset_start", "reset_uniform"),
     "Contact prior reward": ("full", "no_contact", "no_contact_dist"),
 }
-
-
-def variant_overrides(name: str) -> dict[tuple[str, ...], Any]:
-    """The config changes of a variant name (``fixed_w=X`` for any fixed weight)."""
-    if name in VARIANTS:
-        return VARIANTS[name]
-    if name.startswith("fixed_w="):
-        try:
-            w = float(name.split("=", 1)[1])
-        except ValueError:
-            w = float("nan")
-        if not 0.0 <= w <= 1.0:
-            raise UserError(f"variant {name}: the fixed weight must be a number in [0, 1]")
-        return {("dual", "mode"): "fixed", ("dual", "fixed_w"): w}
-    if name.startswith("alpha="):
-        try:
-            a = float(name.split("=", 1)[1])
-        except ValueError:
-            a = float("nan")
-        if not 0.0 < a <= 1.0:
-            raise UserError(f"variant {name}: alpha must be a number in (0, 1]")
-        return {("dual", "alpha"): a}
-    raise UserError(f"unknown variant {name!r} (expected one of {', '.join(VARIANTS)}, fixed_w=X or alpha=X)")
-
-
-def variant_config(base: TrainConfig, name: str) -> TrainConfig:
-    return with_overrides(base, variant_overrides(name))
-
-
-def method_name(cfg: TrainConfig) -> str:
-    """``contrack`` for the full method, the preset's name (``maniptrans``, ``dexmachina``), else the
-    ablation variant's name (``+``-joined if several)."""
-    if cfg.run.preset != "contrack":
-        return cfg.run.preset
-    parts = []
-    if cfg.dual.mode == "fixed":
-        parts.append({1.0: "fixed_task", 0.5: "fixed_equal"}.get(cfg.dual.fixed_w, f"fixed_w={cfg.dual.fixed_w:g}"))
-    elif cfg.dual.alpha != TrainConfig().dual.alpha:
-        parts.append(f"alpha={cfg.dual.alpha:g}")
-    if cfg.reset.reset_mode != "library":
-        parts.append(f"reset_{cfg.reset.reset_mode}")
-    if not cfg.env.contact_reward:
-        parts.append("no_contact")
-    if not cfg.env.contact_distance_reward:
-        parts.append("no_contact_dist")
-    return "+".join(parts) if parts else "contrack"
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -154,8 +93,6 @@ def run_ablation(
     trainer (:func:`contrack.train.evaluate_run.train_run`, with ``overwrite``) and
     :func:`contrack.train.evaluate_run.evaluate_run`.
     """
-    from contrack.train.evaluate_run import evaluate_run, train_run
-
     train_fn = train_fn or (lambda clip, cfg, run_dir: train_run(clip, cfg, run_dir, overwrite=overwrite))
     eval_fn = eval_fn or evaluate_run
     out_dir = Path(out_dir)
@@ -194,7 +131,7 @@ def plot_tradeoff(table: dict[str, dict[str, float]], path: Path) -> Path | None
     points = [(v, t) for v, t in table.items() if math.isfinite(t["progress"]) and math.isfinite(t["contact_f1"])]
     if not points:
         return None
-    import matplotlib
+    import matplotlib  # optional heavy dependency: only when a plot is drawn
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -210,8 +147,6 @@ def plot_tradeoff(table: dict[str, dict[str, float]], path: Path) -> Path | None
     ax.legend(fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    from contrack.core.atomic import atomic_path
-
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
@@ -220,8 +155,6 @@ def plot_tradeoff(table: dict[str, dict[str, float]], path: Path) -> Path | None
 
 def _finished(run_dir: Path, cfg: TrainConfig, episodes: int) -> bool:
     """Whether ``run_dir`` holds this run evaluated: its ``eval.json`` at ``cfg``'s updates and its settings."""
-    from contrack.train.run_folder import config_differences
-
     try:
         data = json.loads((run_dir / "eval.json").read_text())
         stored = json.loads((run_dir / "config.json").read_text())["config"]

@@ -1,4 +1,5 @@
-"""The benchmark report: the paper's main table (methods x metrics, mean +- std over clips).
+"""The benchmark report (``contrack bench report``): the paper's main table (methods x metrics, mean +- std
+over clips), orchestrating the trainer, the sampling baseline and the reference replay.
 
 Each (method, clip) result comes from disk when it is there, else it is computed now when the caller
 allows it (``run_missing``) with the given budget, and stored, so a report can be built up over several
@@ -16,14 +17,22 @@ A result that is neither on disk nor computed is reported as missing, plainly, a
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from contrack.baselines.spider import SpiderConfig, run_spider
 from contrack.core.atomic import write_text_atomic
 from contrack.core.errors import UserError
+from contrack.evaluation.replay import replay_clip
 from contrack.evaluation.tables import aggregate, markdown_table
+from contrack.evaluation.trajectory_eval import evaluate_trajectory
+from contrack.train.config import preset_config, with_overrides
+from contrack.train.evaluate_run import evaluate_run, train_run
+from contrack.train.runner import checkpoint_path, load_checkpoint
+from contrack.train.variants import variant_overrides
 
 TRAINED_METHODS = ("contrack", "maniptrans", "dexmachina")
 """Methods trained with ``contrack train`` (``--preset``); ablation variant names are accepted too."""
@@ -70,28 +79,16 @@ def _read_json(path: Path) -> dict[str, Any] | None:
 
 
 def _replay(clip: Path, out: Path) -> dict[str, Any]:
-    from contrack.sim.config import EnvConfig
-    from contrack.sim.env import TrackingEnv
-    from contrack.evaluation.metrics import evaluate
-    import numpy as np
-
     cached = _read_json(out)
     if cached is not None:
         return cached
-    env = TrackingEnv(clip, EnvConfig(num_envs=1))
-    try:
-        metrics = evaluate(env, lambda obs: np.zeros((len(obs), env.action_dim), np.float32), clip=clip.stem, method="replay")
-    finally:
-        env.close()
+    metrics = replay_clip(clip)
     write_text_atomic(out, json.dumps(metrics, indent=2) + "\n")
     return metrics
 
 
 def _trained(method: str, clip: Path, run: Path, budget: Budget, run_missing: bool, log: Callable[[str], None],
              overwrite: bool = False) -> tuple[dict | None, str]:  # fmt: skip
-    from contrack.train.evaluate_run import evaluate_run
-    from contrack.train.runner import checkpoint_path, load_checkpoint
-
     if checkpoint_path(run).is_file():
         state = load_checkpoint(checkpoint_path(run))
         if state["finished"]:
@@ -102,10 +99,6 @@ def _trained(method: str, clip: Path, run: Path, budget: Budget, run_missing: bo
             + ("" if run_missing else ": left out (--run-missing continues it)"))  # fmt: skip
     if not run_missing:
         return None, "missing"
-    from contrack.train.ablate import variant_overrides
-    from contrack.train.config import preset_config, with_overrides
-    from contrack.train.evaluate_run import train_run
-
     if method in TRAINED_METHODS:
         cfg = preset_config({("run", "preset"): method})
     else:  # an ablation variant of ConTrack, by name
@@ -118,8 +111,6 @@ def _trained(method: str, clip: Path, run: Path, budget: Budget, run_missing: bo
 
 
 def _spider(clip: Path, traj: Path, budget: Budget, run_missing: bool, log: Callable[[str], None]) -> tuple[dict | None, str]:
-    from contrack.evaluation.trajectory_eval import evaluate_trajectory
-
     metrics_path = traj.with_suffix("").with_suffix(".json")
     if traj.is_file():
         cached = _read_json(metrics_path)
@@ -129,10 +120,6 @@ def _spider(clip: Path, traj: Path, budget: Budget, run_missing: bool, log: Call
         return cached, "disk"
     if not run_missing:
         return None, "missing"
-    import dataclasses
-
-    from contrack.baselines.spider import SpiderConfig, run_spider
-
     log(f"report: sampling spider on {clip.stem} ({budget.spider_samples} samples x {budget.spider_iterations} iterations)")
     base = SpiderConfig()
     sampling = dataclasses.replace(base.sampling, num_samples=budget.spider_samples, max_iterations=budget.spider_iterations)

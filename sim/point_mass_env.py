@@ -1,5 +1,7 @@
-"""A small analytic environment implementing :class:`contrack.sim.api.TrackingEnvAPI`, for tests.
+"""The point-mass tracking env (``contrack train --env toy``): an analytic :class:`contrack.sim.api.TrackingEnvAPI`.
 
+A cheap stand-in for the MuJoCo env (smoke runs, the trainer's tests, ``contrack ablate --env toy``;
+built by :func:`contrack.sim.factory.make_env` with ``kind="toy"``, the clip argument is only a label).
 "Point-mass object tracking": a 2-D "hand" (2 arm joints = its position) and 2 "finger" joints (grip)
 carry a point-mass object along a reference path. The object is pulled to the hand by a spring-damper
 while the grip is closed and falls otherwise. The reference hand path carries a kinematic mismatch: it is
@@ -45,7 +47,7 @@ GROUPS = {
 NUM_FUTURE = 3
 
 
-class ToyTrackingEnv:
+class PointMassTrackingEnv:
     """See the module docstring. State per env: ``[q (4), qd (4), p (2), v (2)]``."""
 
     action_dim = 4
