@@ -21,8 +21,8 @@ from contrack.core.outputs import check_output
 from contrack.evaluation.metrics import METRIC_KEYS
 
 def config_from_args(args: argparse.Namespace):
-    """The :class:`~contrack.baselines.spider.SpiderConfig` the flags ask for."""
-    from contrack.baselines.spider import SpiderConfig, WindowGuidanceSchedule
+    """The :class:`~contrack.baselines.config.SpiderConfig` the flags ask for."""
+    from contrack.baselines.config import SpiderConfig, WindowGuidanceSchedule
 
     base = SpiderConfig()
     if args.samples < 2 or args.iterations < 1:
@@ -70,7 +70,7 @@ def _spider(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from contrack.baselines.spider import SpiderConfig
+    from contrack.baselines.config import SpiderConfig
 
     d = SpiderConfig()
     p = sub.add_parser(

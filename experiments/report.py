@@ -23,7 +23,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from contrack.baselines.spider import SpiderConfig, run_spider
+from contrack.baselines.config import SpiderConfig
+from contrack.baselines.spider import run_spider
 from contrack.core.atomic import write_text_atomic
 from contrack.core.errors import UserError
 from contrack.evaluation.replay import replay_clip

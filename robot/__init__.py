@@ -4,7 +4,8 @@
 * :mod:`contrack.robot.model_data`: kinematic / inertial / collision tables of the model;
 * :mod:`contrack.robot.mjcf`: the MuJoCo model builder (``MjSpec``) and the contact bit scheme;
 * :mod:`contrack.robot.scene`: the clip scene (one arm per hand + ground) and its index layout;
-* :mod:`contrack.robot.kinematics`: forward kinematics of palm and fingertips.
+* :mod:`contrack.robot.kinematics`: forward kinematics of palm and fingertips;
+* :mod:`contrack.robot.fk_report`: palm and fingertip positions at one frame of a clip file (``contrack robot fk``).
 
 The MuJoCo-backed names below are imported lazily, so ``import contrack.robot.spec`` stays light.
 """
