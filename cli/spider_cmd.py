@@ -34,7 +34,7 @@ def config_from_args(args: argparse.Namespace):
     return dataclasses.replace(
         base, sampling=sampling, threads=args.threads, seed=args.seed,
         guidance=WindowGuidanceSchedule(gain=gain, final_ratio=base.guidance.final_ratio,
-                                  guided_fraction=base.guidance.guided_fraction),
+                                        guided_fraction=base.guidance.guided_fraction),
     )  # fmt: skip
 
 

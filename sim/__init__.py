@@ -4,6 +4,8 @@
 * :mod:`contrack.sim.config`: ``EnvConfig`` = ``SceneConfig`` + ``SimConfig`` + ``RewardConfig`` +
   ``TerminationConfig`` + ``ObsConfig``, with the spec / release defaults;
 * :mod:`contrack.sim.env`: ``TrackingEnv``, N environments of one clip;
+* :mod:`contrack.sim.factory`: the one place envs are built (``make_env`` by kind, ``make_replay_env``);
+* :mod:`contrack.sim.point_mass_env`: ``PointMassTrackingEnv``, the analytic env of ``--env toy``;
 * :mod:`contrack.sim.scene`: the clip's MuJoCo model (robot, object hulls, ARCTIC hinge, contact sensors),
   with :mod:`contrack.sim.hulls` (coacd, cached) and :mod:`contrack.sim.hinge` (joint fit);
 * :mod:`contrack.sim.physics`: the physics seam (``PhysicsBackend``; ``MujocoRolloutBackend`` on CPU);
