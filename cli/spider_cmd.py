@@ -21,8 +21,8 @@ from contrack.core.outputs import check_output
 from contrack.evaluation.metrics import METRIC_KEYS
 
 def config_from_args(args: argparse.Namespace):
-    """The :class:`~contrack.baselines.spider.SpiderConfig` the flags ask for."""
-    from contrack.baselines.spider import GuidanceSchedule, SpiderConfig
+    """The :class:`~contrack.baselines.config.SpiderConfig` the flags ask for."""
+    from contrack.baselines.config import SpiderConfig, WindowGuidanceSchedule
 
     base = SpiderConfig()
     if args.samples < 2 or args.iterations < 1:
@@ -33,8 +33,8 @@ def config_from_args(args: argparse.Namespace):
     gain = 0.0 if args.no_guidance else args.guidance_gain
     return dataclasses.replace(
         base, sampling=sampling, threads=args.threads, seed=args.seed,
-        guidance=GuidanceSchedule(gain=gain, final_ratio=base.guidance.final_ratio,
-                                  guided_fraction=base.guidance.guided_fraction),
+        guidance=WindowGuidanceSchedule(gain=gain, final_ratio=base.guidance.final_ratio,
+                                        guided_fraction=base.guidance.guided_fraction),
     )  # fmt: skip
 
 
@@ -70,7 +70,7 @@ def _spider(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from contrack.baselines.spider import SpiderConfig
+    from contrack.baselines.config import SpiderConfig
 
     d = SpiderConfig()
     p = sub.add_parser(
