@@ -5,7 +5,7 @@ guidance annealed to zero), writes the trajectory file (method ``spider``, or ``
 ``--no-guidance``) and prints its SPEC-9 metrics next to the reference replay's (both re-simulated from
 the reference frame-0 state with gain 0; the trajectory's are what ``contrack eval TRAJ`` reports).
 
-Every field of :class:`~contrack.baselines.spider.SpiderConfig` is reachable with ``--set PATH=VALUE``
+Every field of :class:`~contrack.baselines.config.SpiderConfig` is reachable with ``--set PATH=VALUE``
 (:mod:`contrack.core.config_tree`, e.g. ``--set sampling.temperature=0.2``, ``--set cost.obj_rot=0.5``);
 the common ones have flags (:data:`SPIDER_FLAGS`). The whole config is recorded in the trajectory's
 ``params["config"]``.
@@ -18,6 +18,7 @@ import json
 import sys
 from pathlib import Path
 
+from contrack.baselines.config import SpiderConfig
 from contrack.cli.sim_cmd import format_value
 from contrack.core import config_tree
 from contrack.core.argtypes import NON_NEGATIVE_FLOAT
@@ -34,13 +35,11 @@ SPIDER_FLAGS: dict[config_tree.Path, Flag] = {
                                type=NON_NEGATIVE_FLOAT),
     ("seed",): Flag("seed", "random seed"),
 }  # fmt: skip
-"""Named flags of :class:`~contrack.baselines.spider.SpiderConfig` fields (the rest: ``--set``)."""
+"""Named flags of :class:`~contrack.baselines.config.SpiderConfig` fields (the rest: ``--set``)."""
 
 
 def config_from_args(args: argparse.Namespace):
-    """The :class:`~contrack.baselines.spider.SpiderConfig` the flags and ``--set`` ask for."""
-    from contrack.baselines.spider import SpiderConfig
-
+    """The :class:`~contrack.baselines.config.SpiderConfig` the flags and ``--set`` ask for."""
     overrides = config_tree.given(args, SpiderConfig, SPIDER_FLAGS)
     if args.no_guidance:
         overrides[("guidance", "gain")] = 0.0
@@ -86,8 +85,6 @@ def _spider(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from contrack.baselines.spider import SpiderConfig
-
     p = sub.add_parser(
         "spider",
         help="SPIDER-like sampling baseline: optimise joint targets in physics, write a trajectory file",

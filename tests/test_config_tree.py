@@ -171,11 +171,11 @@ def test_compact_actor_without_contact_reward_runs_records_and_resumes(toy_clip,
 
 
 def test_toy_env_takes_the_table_weights_and_refuses_what_it_lacks(tmp_path, capfd):
-    from contrack.train.testing import DEFAULT_WEIGHTS, toy_weights
+    from contrack.sim.point_mass_env import DEFAULT_WEIGHTS, point_mass_weights
 
     cfg = TrainConfig().env
-    assert toy_weights(cfg) == DEFAULT_WEIGHTS  # obj pos carries pos + rot: 500 + 500
-    assert toy_weights(with_overrides(cfg, {("rewards", "tracking_obj_rot"): 0.0}))["tracking_obj_pos"] == 500.0
+    assert point_mass_weights(cfg) == DEFAULT_WEIGHTS  # obj pos carries pos + rot: 500 + 500
+    assert point_mass_weights(with_overrides(cfg, {("rewards", "tracking_obj_rot"): 0.0}))["tracking_obj_pos"] == 500.0
     toy = ["train", "toy", "--env", "toy", "--out", str(tmp_path / "r"), "--updates", "1", *SMALL]
     for extra, needle in [(["--actor", "compact"], "env.obs.actor"),
                           (["--set", "env.rewards.qvel_penalty_finger=-2"], "env.rewards.qvel_penalty_finger"),

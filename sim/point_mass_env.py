@@ -1,5 +1,7 @@
-"""A small analytic environment implementing :class:`contrack.sim.api.TrackingEnvAPI`, for tests.
+"""The point-mass tracking env (``contrack train --env toy``): an analytic :class:`contrack.sim.api.TrackingEnvAPI`.
 
+A cheap stand-in for the MuJoCo env (smoke runs, the trainer's tests, ``contrack ablate --env toy``;
+built by :func:`contrack.sim.factory.make_env` with ``kind="toy"``, the clip argument is only a label).
 "Point-mass object tracking": a 2-D "hand" (2 arm joints = its position) and 2 "finger" joints (grip)
 carry a point-mass object along a reference path. The object is pulled to the hand by a spring-damper
 while the grip is closed and falls otherwise. The reference hand path carries a kinematic mismatch: it is
@@ -9,8 +11,9 @@ a policy must learn the phase-dependent correction (task) against the joint and 
 terms (style), which pull back to the biased reference - the task/style conflict in miniature.
 
 Everything the trainer relies on is here: rg / rs / rp groups and named terms (seven terms of the reward
-table :data:`contrack.sim.rewards.TERMS`, under its names and groups, with its default kernel widths; weights overridable
-with ``reward_weights``, from a run's reward settings with :func:`toy_weights`), every term x 1/60,
+table :data:`contrack.sim.rewards.TERMS`, under its names and groups, with its default kernel widths;
+weights overridable with ``reward_weights``, from a run's reward settings with :func:`point_mass_weights`),
+every term x 1/60,
 termination and time-out, the threshold curriculum (:meth:`update_curriculum`), full state capture and
 restore, a seeded process-noise RNG and :meth:`state_dict` / :meth:`load_state_dict` for the rest.
 ``info`` carries the per-step quantities :mod:`contrack.evaluation.metrics` reads (the keys of
@@ -42,7 +45,7 @@ GROUPS = {name: TERM_BY_NAME[name].group for name in DEFAULT_WEIGHTS}
 NUM_FUTURE = 3
 
 
-def toy_weights(settings: EnvSettings) -> dict[str, float]:
+def point_mass_weights(settings: EnvSettings) -> dict[str, float]:
     """The toy's reward weights from a run's env settings; :class:`UserError` for a setting the toy lacks.
 
     Each toy term takes its table weight (``env.rewards.<term>``), except that the point-mass object has no
@@ -64,7 +67,7 @@ def toy_weights(settings: EnvSettings) -> dict[str, float]:
     return weights
 
 
-class ToyTrackingEnv:
+class PointMassTrackingEnv:
     """See the module docstring. State per env: ``[q (4), qd (4), p (2), v (2)]``."""
 
     action_dim = 4
