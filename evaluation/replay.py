@@ -10,12 +10,13 @@ frame breaking 0.10 m / 1.00 rad either way.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 
 from contrack.evaluation.episodes import EpisodeRun, run_episodes
-from contrack.sim.config import EnvConfig, SimConfig
+from contrack.sim.config import EnvSettings
 from contrack.sim.factory import make_env
 
 METHOD = "replay"
@@ -28,10 +29,11 @@ def reference_replay(env, trace: bool = False) -> EpisodeRun:
     return run_episodes(env, lambda obs: zero, trace=trace)
 
 
-def replay_clip(clip_path: str | Path, nthread: int = 1) -> dict:
-    """The reference replay of one clip in a one-env MuJoCo env with the default settings: its SPEC-9 JSON
-    object (``method`` ``replay``) and ``unstable``, the physics instabilities it met."""
-    env = make_env(clip_path, EnvConfig(num_envs=1, sim=SimConfig(nthread=max(1, nthread))))
+def replay_clip(clip_path: str | Path, nthread: int = 1, settings: EnvSettings | None = None) -> dict:
+    """The reference replay of one clip in a one-env MuJoCo env with the env ``settings`` (default: the
+    defaults): its SPEC-9 JSON object (``method`` ``replay``) and ``unstable``, the physics instabilities it met."""
+    base = settings or EnvSettings()
+    env = make_env(clip_path, dataclasses.replace(base.env_config(1, 0), sim=dataclasses.replace(base.sim, nthread=max(1, nthread))))
     try:
         run = reference_replay(env)
     finally:

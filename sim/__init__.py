@@ -1,8 +1,9 @@
 """contrack.sim: the batched MuJoCo tracking environment (SPEC section 7).
 
 * :mod:`contrack.sim.api`: the backend-agnostic contract (``TrackingEnvAPI``, ``StepResult``);
-* :mod:`contrack.sim.config`: ``EnvConfig`` = ``SceneConfig`` + ``SimConfig`` + ``RewardConfig`` +
-  ``TerminationConfig`` + ``ObsConfig``, with the spec / release defaults;
+* :mod:`contrack.sim.config`: ``EnvSettings`` = ``SceneConfig`` + ``SimConfig`` + ``RewardConfig`` +
+  ``TerminationConfig`` + ``ObsConfig`` + ``VirtualObjectConfig``, with the spec / release defaults, and
+  ``EnvConfig`` = those + ``num_envs`` and ``seed``;
 * :mod:`contrack.sim.env`: ``TrackingEnv``, N environments of one clip;
 * :mod:`contrack.sim.factory`: the one place envs are built (``make_env`` by kind, ``make_replay_env``);
 * :mod:`contrack.sim.point_mass_env`: ``PointMassTrackingEnv``, the analytic env of ``--env toy``;
@@ -11,7 +12,8 @@
 * :mod:`contrack.sim.physics`: the physics seam (``PhysicsBackend``; ``MujocoRolloutBackend`` on CPU);
 * :mod:`contrack.sim.state`: the state-vector layout; :mod:`contrack.sim.reference`: the 60 Hz reference;
 * :mod:`contrack.sim.rewards`, :mod:`contrack.sim.observations`, :mod:`contrack.sim.contacts`: the
-  vectorised reward terms, observations and simulated link-group contacts;
+  reward table (``TERMS``, ``RewardConfig`` keyed by term name) and its vectorised computation,
+  observations and simulated link-group contacts;
 * :mod:`contrack.sim.bench`: ``contrack bench sim``.
 
 Import the submodules directly (``from contrack.sim.env import TrackingEnv``); importing this package

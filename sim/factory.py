@@ -21,7 +21,7 @@ from contrack.datasets.clip import Clip
 from contrack.sim.api import TrackingEnvAPI
 from contrack.sim.config import EnvConfig, TerminationConfig
 from contrack.sim.env import TrackingEnv
-from contrack.sim.point_mass_env import PointMassTrackingEnv
+from contrack.sim.point_mass_env import PointMassTrackingEnv, point_mass_weights
 from contrack.sim.scene import TrackingScene
 
 ENV_KINDS = ("mujoco", "toy")
@@ -37,15 +37,14 @@ def make_env(
     """``config.num_envs`` environments of ``clip`` (seeded with ``config.seed``).
 
     ``evaluation`` puts the env in evaluation mode (thresholds 0.10 m / 1.00 rad, the curriculum ignored).
-    The toy env takes from ``config`` its size, seed, curriculum switch and which contact terms are off
-    (weight 0); its ``toy_frames`` is the clip length T.
+    The toy env takes from ``config`` its size, seed, curriculum switch and the weights of its reward terms
+    (:func:`~contrack.sim.point_mass_env.point_mass_weights`, which refuses settings the toy does not model);
+    its ``toy_frames`` is the clip length T.
     """
     cfg = config or EnvConfig()
     if kind == "toy":
-        r = cfg.reward
-        off = {"contact_reward": r.w_contact == 0.0, "contact_distance_reward": r.w_contact_distance == 0.0}
         env: TrackingEnvAPI = PointMassTrackingEnv(
-            cfg.num_envs, toy_frames, seed=cfg.seed, reward_weights={k: 0.0 for k, v in off.items() if v},
+            cfg.num_envs, toy_frames, seed=cfg.seed, reward_weights=point_mass_weights(cfg),
             curriculum=cfg.termination.curriculum,
         )  # fmt: skip
     elif kind == "mujoco":

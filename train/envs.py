@@ -1,11 +1,13 @@
 """The trainer's environments: its env settings (:class:`contrack.train.config.TrainEnvConfig`) as the
 simulator's :class:`contrack.sim.config.EnvConfig`, built by :func:`contrack.sim.factory.make_env`.
 
-* ``toy``: :class:`contrack.sim.point_mass_env.PointMassTrackingEnv`; the clip is only a label.
-* ``mujoco``: the batched MuJoCo env of :mod:`contrack.sim.env` built from the clip.
+* ``toy``: :class:`contrack.sim.point_mass_env.PointMassTrackingEnv`; the clip is only a label. It takes
+  the weights of its reward terms from the run's reward table and refuses env settings it does not model
+  (:func:`contrack.sim.point_mass_env.point_mass_weights`).
+* ``mujoco``: the batched MuJoCo env of :mod:`contrack.sim.env` built from the clip with the run's env settings.
 
-The trainer's ablations become reward weights of 0 (contact terms), and the threshold curriculum is
-switched on for training only (evaluation envs keep the fixed 0.10 m / 1.00 rad). The trainer also uses,
+The threshold curriculum (``termination.curriculum``) is on for training only (evaluation envs keep the
+fixed 0.10 m / 1.00 rad). The trainer also uses,
 when present, ``update_curriculum(success)``, ``state_dict()`` / ``load_state_dict()`` (env-level state
 such as the curriculum and RNGs) and ``thresholds`` (the current pose-break thresholds, for logging).
 """
@@ -30,15 +32,9 @@ def check_clip(clip: str, cfg: TrainEnvConfig) -> None:
 
 def sim_env_config(cfg: TrainEnvConfig, num_envs: int, seed: int, evaluation: bool = False) -> EnvConfig:
     """The simulator's configuration of the trainer's env settings (``evaluation``: no curriculum)."""
-    ecfg = EnvConfig()
-    reward = ecfg.reward
-    if not cfg.contact_reward:
-        reward = dataclasses.replace(reward, w_contact=0.0)
-    if not cfg.contact_distance_reward:
-        reward = dataclasses.replace(reward, w_contact_distance=0.0)
-    termination = dataclasses.replace(ecfg.termination, curriculum=cfg.curriculum and not evaluation)
-    sim = ecfg.sim if cfg.env_threads <= 0 else dataclasses.replace(ecfg.sim, nthread=cfg.env_threads)
-    return dataclasses.replace(ecfg, num_envs=num_envs, seed=seed, reward=reward, termination=termination, sim=sim)
+    ecfg = cfg.env_config(num_envs, seed)
+    termination = dataclasses.replace(ecfg.termination, curriculum=ecfg.termination.curriculum and not evaluation)
+    return dataclasses.replace(ecfg, termination=termination)
 
 
 def make_env(clip: str, cfg: TrainEnvConfig, num_envs: int, seed: int, evaluation: bool = False) -> TrackingEnvAPI:
