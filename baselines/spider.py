@@ -224,7 +224,7 @@ class SpiderPlanner:
                 + w.finger * info["finger_err"]
             )
             if gain > 0 and w.assist > 0:
-                c = c + w.assist * env.virtual_object.assistance(env.virtual_wrench).mean(axis=1)
+                c = c + w.assist * env.virtual_assistance().mean(axis=1)
             self.evaluated_steps += int(alive.sum())
             total += np.where(alive, c, w.fail)
             alive &= ~(res.terminated | res.truncated)

@@ -26,7 +26,7 @@ def _report(args: argparse.Namespace) -> int:
     results = check_output(args.results, args.clips, flag="--results", kind="folder")
     for name in ("report.json", "report.md"):
         check_output(results / name, args.clips, flag="--results")
-    from contrack.train.runner import TrainingInterrupted
+    from contrack.train.interrupt import TrainingInterrupted
 
     try:
         report = build_report([Path(c) for c in args.clips], methods, results, budget, args.run_missing,

@@ -44,7 +44,9 @@ def _progress_bar(total: int, initial: int, enabled: bool):
 
 def _train(args: argparse.Namespace) -> int:
     from contrack.train.run_folder import clip_identity, prepare_run_dir
-    from contrack.train.runner import Trainer, TrainingInterrupted, checkpoint_path, load_checkpoint
+    from contrack.train.checkpointing import checkpoint_path, load_checkpoint
+    from contrack.train.interrupt import TrainingInterrupted
+    from contrack.train.runner import Trainer
 
     out = check_output(args.out, [args.clip], kind="folder", may_hold_inputs=False)
     prepare_run_dir(out, args.resume, args.overwrite, checkpoint_path(out))
@@ -57,7 +59,7 @@ def _train(args: argparse.Namespace) -> int:
         cfg = preset_config(given_overrides(args)).validate()
         trainer = Trainer(args.clip, cfg, out)
     cfg = trainer.cfg
-    print(f"training {Path(args.clip).name}: {trainer.num_envs} envs, T = {trainer.num_frames}, "
+    print(f"training {Path(args.clip).name}: {trainer.env.num_envs} envs, T = {trainer.env.num_frames}, "
           f"update {trainer.update} -> {cfg.run.updates}, run folder {out}", file=sys.stderr)  # fmt: skip
     bar, on_row = _progress_bar(cfg.run.updates, trainer.update, cfg.run.progress_bar and sys.stderr.isatty() or args.bar)
     try:
@@ -105,7 +107,7 @@ def _ablate(args: argparse.Namespace) -> int:
     base = config_from_args(TrainConfig(), args).validate()
     for clip in args.clips:
         check_clip(clip, base.env)
-    from contrack.train.runner import TrainingInterrupted
+    from contrack.train.interrupt import TrainingInterrupted
 
     try:
         payload = run_ablation(args.clips, variants, parse_seeds(args.seeds), base, args.out, episodes=args.episodes,

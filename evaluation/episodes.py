@@ -29,6 +29,7 @@ import numpy as np
 
 from contrack.evaluation.metrics import EpisodeRecord, aggregate, episode_metrics, first_break
 from contrack.robot.spec import N_ARM_HAND
+from contrack.sim.api import GuidedEnvAPI, TrackingEnvAPI
 
 PolicyFn = Callable[[np.ndarray], np.ndarray]
 """obs (N, obs_dim) -> residual actions (N, action_dim)."""
@@ -77,8 +78,7 @@ class EpisodeRun:
     Attributes:
         records: one :class:`EpisodeRecord` per recorded env (``env_ids`` order); empty when no step ran.
         trace: the first recorded env's states and targets (``trace=True``), else None.
-        unstable: physics instabilities during the run (the env's ``unstable_count`` difference; 0 when
-            the env does not count them).
+        unstable: physics instabilities during the run (the env's ``unstable_count`` difference).
     """
 
     records: list[EpisodeRecord]
@@ -105,7 +105,7 @@ class EpisodeRun:
 
 
 def run_episodes(
-    env,
+    env: TrackingEnvAPI,
     policy_fn: PolicyFn | None = None,
     q_target: np.ndarray | None = None,
     *,
@@ -118,8 +118,8 @@ def run_episodes(
     """Run one episode in each env of ``env_ids`` (default all) with a policy or open-loop targets.
 
     Args:
-        env: a :class:`~contrack.sim.api.TrackingEnvAPI` env (``q_target`` needs ``step_targets``; ``trace``
-            with a policy needs the env's ``reference`` and ``action_scale``).
+        env: a :class:`~contrack.sim.api.TrackingEnvAPI` env (a :class:`~contrack.sim.api.GuidedEnvAPI` one
+            runs with its virtual object gain set to 0).
         policy_fn: obs (N, obs_dim) -> residual actions (N, action_dim); give this or ``q_target``.
         q_target: (S, H, 19) or (S, 19 H) absolute joint targets, row k applied at step k to every env.
         env_ids: the envs reset (to ``start_frame``) and recorded; the others are stepped as they are.
@@ -129,10 +129,7 @@ def run_episodes(
         max_steps: at most this many steps (default ``T - start_frame``, and the rows of ``q_target``).
         trace: also keep the first recorded env's states and joint targets (:class:`Trace`).
 
-    Each step's ``info`` must carry (as :class:`contrack.sim.env.TrackingEnv` does): ``obj_pos_err_o`` /
-    ``obj_rot_err_o`` (N, O) (or the per-env means ``obj_pos_err`` / ``obj_rot_err``), ``arm_err``,
-    ``finger_err`` (N,), ``contact_sim`` / ``contact_ref`` (N, O, H, L) and ``contact_points_sim`` /
-    ``contact_points_ref`` (N, O, H, L, 3).
+    The rows come from each step's ``info`` (the keys :data:`contrack.sim.api.EPISODE_INFO`).
     """
     if (policy_fn is None) == (q_target is None):
         raise ValueError("run_episodes: give exactly one of policy_fn and q_target")
@@ -145,12 +142,11 @@ def run_episodes(
         if q.shape[1] != env.action_dim:
             raise ValueError(f"q_target has {q.shape[1]} joints per row, the env {env.action_dim}")
         limit = min(limit, len(q))
-    had_eval = getattr(env, "eval_mode", None)
-    if hasattr(env, "set_eval_mode"):
-        env.set_eval_mode(True)
-    if hasattr(env, "set_virtual_gain"):
+    had_eval = env.eval_mode
+    env.set_eval_mode(True)
+    if isinstance(env, GuidedEnvAPI):
         env.set_virtual_gain(0.0)
-    unstable0 = getattr(env, "unstable_count", 0)
+    unstable0 = env.unstable_count
     i0 = ids[:1]  # the traced env
     try:
         states = None if start_state is None else np.tile(np.asarray(start_state, np.float64), (len(ids), 1))
@@ -171,8 +167,8 @@ def run_episodes(
                 res = env.step_targets(np.tile(q[k], (n, 1)))
             info = res.info
             rows["frame"].append(res.frame.copy())
-            rows["pos"].append(_per_object(info, "obj_pos_err_o", "obj_pos_err"))
-            rows["rot"].append(_per_object(info, "obj_rot_err_o", "obj_rot_err"))
+            rows["pos"].append(np.asarray(info["obj_pos_err_o"]).copy())
+            rows["rot"].append(np.asarray(info["obj_rot_err_o"]).copy())
             rows["arm"].append(np.asarray(info["arm_err"]).copy())
             rows["fin"].append(np.asarray(info["finger_err"]).copy())
             rows["cs"].append(np.asarray(info["contact_sim"]).copy())
@@ -183,7 +179,7 @@ def run_episodes(
             if trace and alive[i0[0]]:
                 f = int(res.frame[i0[0]])
                 if q is None:  # the residual on top of the reference, as the env applied it
-                    tr_targets.append(env.reference.qpos[f].reshape(-1) + actions[i0[0]] * env.action_scale)
+                    tr_targets.append(env.q_ref[f] + actions[i0[0]] * env.action_scale)
                 else:
                     tr_targets.append(q[k])
                 tr_states.append(env.capture_states(i0)[0])
@@ -191,11 +187,10 @@ def run_episodes(
             alive &= ~(np.asarray(res.terminated) | np.asarray(res.truncated))
             obs = np.asarray(res.obs)
     finally:
-        if hasattr(env, "set_eval_mode"):
-            env.set_eval_mode(bool(had_eval))
+        env.set_eval_mode(had_eval)
     records = _records(env.num_frames, rows, ids) if rows["frame"] else []
     run_trace = Trace(np.stack(tr_states), np.asarray(tr_frames), np.stack(tr_targets)) if trace and tr_targets else None
-    return EpisodeRun(records, run_trace, int(getattr(env, "unstable_count", 0) - unstable0))
+    return EpisodeRun(records, run_trace, int(env.unstable_count - unstable0))
 
 
 def _records(num_frames: int, rows: dict[str, list], ids: np.ndarray) -> list[EpisodeRecord]:
@@ -221,13 +216,6 @@ def _records(num_frames: int, rows: dict[str, list], ids: np.ndarray) -> list[Ep
     return records
 
 
-def _per_object(info: dict, per_object_key: str, mean_key: str) -> np.ndarray:
-    """(N, O) per-object errors from a step's info (a single column when only the mean is available)."""
-    if per_object_key in info:
-        return np.asarray(info[per_object_key]).copy()
-    return np.asarray(info[mean_key]).reshape(-1, 1).copy()
-
-
-def evaluate_policy(env, policy_fn: PolicyFn, clip: str = "", method: str = "") -> dict:
+def evaluate_policy(env: TrackingEnvAPI, policy_fn: PolicyFn, clip: str = "", method: str = "") -> dict:
     """One episode per env of ``env`` from frame 0 with ``policy_fn``: the SPEC-9 JSON object."""
     return run_episodes(env, policy_fn).metrics(clip=clip, method=method)

@@ -16,13 +16,14 @@ from pathlib import Path
 import numpy as np
 
 from contrack.evaluation.episodes import EpisodeRun, run_episodes
+from contrack.sim.api import TrackingEnvAPI
 from contrack.sim.config import EnvSettings
 from contrack.sim.factory import make_env
 
 METHOD = "replay"
 
 
-def reference_replay(env, trace: bool = False) -> EpisodeRun:
+def reference_replay(env: TrackingEnvAPI, trace: bool = False) -> EpisodeRun:
     """Every env of ``env`` from the reference frame-0 state with zero residual actions, to the end of its
     episode (``trace``: keep env 0's states for a recording, :meth:`EpisodeRun.recording`)."""
     zero = np.zeros((env.num_envs, env.action_dim), dtype=np.float32)

@@ -34,6 +34,7 @@ from contrack.core.errors import field_error
 from contrack.datasets.trajectory import Trajectory, read_trajectory, resolve_clip_path
 from contrack.evaluation.episodes import run_episodes
 from contrack.evaluation.metrics import METRIC_KEYS, EpisodeRecord, aggregate, episode_metrics, format_metric
+from contrack.sim.env import TrackingEnv
 from contrack.sim.factory import make_replay_env
 
 RATE_HZ = 60.0
@@ -60,7 +61,7 @@ class Resimulation:
     unstable: int
 
 
-def resimulate(env, q_target: np.ndarray, start_state: np.ndarray | None = None) -> Resimulation:
+def resimulate(env: TrackingEnv, q_target: np.ndarray, start_state: np.ndarray | None = None) -> Resimulation:
     """Replay ``q_target`` ((T, H, 19) or (T, 19 H)) open loop in env row 0 from frame 0 (see the module docstring).
 
     ``env`` must have termination off (:func:`contrack.sim.factory.make_replay_env`); its virtual object
@@ -104,7 +105,7 @@ def load_trajectory(path_or_traj: str | Path | Trajectory, clip=None) -> tuple[T
     return traj, (clip if clip is not None else resolve_clip_path(traj, path_or_traj))
 
 
-def check_trajectory(traj: Trajectory, env, where: str = "<trajectory>") -> None:
+def check_trajectory(traj: Trajectory, env: TrackingEnv, where: str = "<trajectory>") -> None:
     """Refuse a trajectory whose rate, hands or length do not fit ``env`` (the clip it names)."""
     if abs(float(traj.rate_hz) - RATE_HZ) > 1e-6:
         raise field_error(where, "rate_hz", f"{traj.rate_hz}", f"{RATE_HZ:g} (the action rate)")
@@ -115,7 +116,7 @@ def check_trajectory(traj: Trajectory, env, where: str = "<trajectory>") -> None
 
 
 def evaluate_trajectory(
-    path_or_traj: str | Path | Trajectory, clip=None, nthread: int = 1, env=None, method: str | None = None
+    path_or_traj: str | Path | Trajectory, clip=None, nthread: int = 1, env: TrackingEnv | None = None, method: str | None = None
 ) -> dict:
     """SPEC-9 metrics of a trajectory replayed open loop (see the module docstring).
 

@@ -32,7 +32,7 @@ from contrack.evaluation.tables import aggregate, markdown_table
 from contrack.evaluation.trajectory_eval import evaluate_trajectory
 from contrack.train.config import preset_config, with_overrides
 from contrack.train.evaluate_run import evaluate_run, train_run
-from contrack.train.runner import checkpoint_path, load_checkpoint
+from contrack.train.checkpointing import checkpoint_path, load_checkpoint
 from contrack.train.variants import variant_overrides
 
 TRAINED_METHODS = ("contrack", "maniptrans", "dexmachina")

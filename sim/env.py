@@ -1,34 +1,36 @@
-"""The batched MuJoCo tracking environment (:class:`TrackingEnv`, implements :class:`contrack.sim.api.TrackingEnvAPI`).
+"""The batched MuJoCo tracking environment (:class:`TrackingEnv`, implements :class:`contrack.sim.api.GuidedEnvAPI`).
 
-One step, for every env (release order, ``official_contrack.md`` 2.2 and 6.1):
+One step, for every env (release order, docs/simulation.md#episode-flow):
 
 1. ``f = min(frame, T - 1)``; ``q_tar = q_ref[f] + clip(a, -1, 1) * scale`` (arm 0.01 rad, fingers
    0.25 rad) is the position-servo target, held for ``decimation`` = 2 physics steps of 1/120 s, stepped
    in C for all envs at once (:class:`contrack.sim.physics.MujocoRolloutBackend`);
-2. the post-step state is scored against the reference at the same ``f`` (:mod:`contrack.sim.rewards`),
-   with the sim contacts of the last physics sub-step (:mod:`contrack.sim.contacts`);
-3. ``terminated``: some object is more than ``pos_threshold`` / ``rot_threshold`` from its reference;
+2. the post-step state is scored against the reference at the same ``f`` (:meth:`TrackingEnv._score`:
+   object errors, joint errors, contacts, rewards, terminations; :mod:`contrack.sim.rewards`), with the
+   sim contacts of the last physics sub-step (:mod:`contrack.sim.contacts`);
+3. ``terminated``: some object is more than ``pos_threshold`` / ``rot_threshold`` from its reference
+   (the thresholds and their curriculum: :mod:`contrack.sim.curriculum`);
    ``truncated``: ``f == T - 1`` (the time-out, bootstrap) and not terminated;
 4. the previous velocities (for the acceleration penalties) become this step's velocities and ``frame``
    advances by one; the observation is built at the new frame.
 
 An env whose episode ended stays ended (frozen: not stepped, zero rewards, the same ending flags, info
-``frozen``) until :meth:`TrackingEnv.reset_envs` restarts it.
+``frozen``) until :meth:`TrackingEnv.reset_envs` restarts it. The step ``info`` has the layout
+:data:`contrack.sim.api.STEP_INFO`.
 
 State capture / restore: a state is MuJoCo's full physics state (:mod:`contrack.sim.state`); the env's
 own bookkeeping is the frame index (given to :meth:`~TrackingEnv.reset_envs`) and the previous velocities,
-which are the velocities in the state itself (release 6.4). The solver warm start is not carried between
-steps, so ``reset_envs(ids, frames, capture_states(ids))`` followed by the same actions reproduces the
-same states and rewards exactly.
+which are the velocities in the state itself. The solver warm start is not carried between steps, so
+``reset_envs(ids, frames, capture_states(ids))`` followed by the same actions reproduces the same states
+and rewards exactly.
 
 Observations: :mod:`contrack.sim.observations` (release layout; actor = critic unless
-:class:`~contrack.sim.config.ObsConfig` asks for the compact actor, delay or noise). Step ``info`` keys are
-listed in :mod:`contrack.sim.api`. Threshold curriculum: :meth:`TrackingEnv.update_curriculum` (the
-trainer calls it with the ending episodes' success); :meth:`TrackingEnv.set_eval_mode` pins 0.10 / 1.00.
+:class:`~contrack.sim.config.ObsConfig` asks for the compact actor, delay or noise).
 
 Virtual object controller (guidance): :meth:`TrackingEnv.set_virtual_gain` sets per-env gains of a PD
-wrench pulling each object toward its reference pose (:mod:`contrack.sim.virtual_object`), applied as
-``xfrc_applied`` computed from the pre-step state and held over the physics sub-steps; gain 0 (the
+wrench pulling each object toward its reference pose (:mod:`contrack.sim.virtual_object`, whose
+:class:`~contrack.sim.virtual_object.VirtualObjectGuidance` keeps the env's gains and wrenches), applied
+as ``xfrc_applied`` computed from the pre-step state and held over the physics sub-steps; gain 0 (the
 default) steps exactly as without it. :meth:`TrackingEnv.step_targets` steps with absolute joint targets
 instead of residual actions (open-loop trajectories replay through it exactly).
 
@@ -43,23 +45,36 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
 
 from contrack.datasets.clip import Clip, read_clip
 from contrack.robot.spec import N_ARM, N_ARM_HAND
-from contrack.sim.api import StepResult
+from contrack.sim.api import STEP_INFO, StepResult
 from contrack.sim.config import EnvConfig
 from contrack.sim.contacts import ContactReader
+from contrack.sim.curriculum import ThresholdCurriculum
 from contrack.sim.hinge import hinge_angles
 from contrack.sim.observations import ActorCorruption, ObservationBuilder
-from contrack.sim.physics import FULLPHYSICS, MujocoRolloutBackend, PhysicsBackend
+from contrack.sim.physics import FULLPHYSICS, MujocoRolloutBackend, PhysicsBackend, StepOutput
 from contrack.sim.reference import Reference, finite_difference, reference_from_clip
 from contrack.sim.rewards import GROUPS, TERM_NAMES, reward_terms
 from contrack.sim.scene import TrackingScene, build_scene
 from contrack.sim.state import StateLayout
-from contrack.sim.virtual_object import VirtualObjectController
+from contrack.sim.virtual_object import VirtualObjectGuidance
+
+
+class _ObjectErrors(NamedTuple):
+    """The object pose errors of one step: per object (n, O) and reduced over objects (n,)."""
+
+    pos: np.ndarray
+    rot: np.ndarray
+    pos_mean: np.ndarray
+    rot_mean: np.ndarray
+    pos_max: np.ndarray
+    rot_max: np.ndarray
 
 
 class TrackingEnv:
@@ -92,6 +107,7 @@ class TrackingEnv:
         self.num_frames = self.reference.num_frames
         self.num_hands = self.scene.num_hands
         self.num_objects = self.scene.num_objects
+        self.hands = tuple("right" if bool(r) else "left" for r in self.clip.is_rhand)
         self.critic_obs_dim = self.obs_builder.dim
         self.action_dim = N_ARM_HAND * self.num_hands
         self.state_dim = self.layout.nstate
@@ -108,13 +124,14 @@ class TrackingEnv:
         scale = np.full(N_ARM_HAND, cfg.sim.finger_action_scale)
         scale[:N_ARM] = cfg.sim.arm_action_scale
         self.action_scale = np.tile(scale, self.num_hands)  # (19 H,)
+        self.q_ref = self.reference.qpos.reshape(self.num_frames, -1)  # (T, 19 H)
         act = self.scene.ids.actuator_id.reshape(-1)
         self._ctrl_index = None if np.array_equal(act, np.arange(self.model.nu)) else act
-        self._q_ref_flat = self.reference.qpos.reshape(self.num_frames, -1)
         self._joint_mean = np.zeros((self.action_dim, 2))  # |q - q_ref| (n, 19 H) @ -> arm, finger means
         for h in range(self.num_hands):
             self._joint_mean[N_ARM_HAND * h : N_ARM_HAND * h + N_ARM, 0] = 1.0 / (N_ARM * self.num_hands)
             self._joint_mean[N_ARM_HAND * h + N_ARM : N_ARM_HAND * (h + 1), 1] = 1.0 / ((N_ARM_HAND - N_ARM) * self.num_hands)
+        self._info_sizes = {"O": self.num_objects, "H": self.num_hands, "L": len(self.reference.link_names)}
 
         self._ref_states = self._build_reference_states()
         # per-dof speed bounds for the instability check: joints, object linear / angular (hinges: joints)
@@ -136,16 +153,10 @@ class TrackingEnv:
         self._actor = np.zeros((n, self.obs_dim), dtype=np.float32)
         self.unstable_count = 0
         self.timing = {"physics": 0.0, "rewards_obs": 0.0, "steps": 0}  # seconds spent, accumulated
-        self.eval_mode = False
-        self.success_ema = 0.0
-        self.pos_threshold = cfg.termination.pos_threshold
-        self.rot_threshold = cfg.termination.rot_threshold
-        self.virtual_object = None  # VirtualObjectController, built on the first non-zero gain
-        self._vgain = np.zeros(n)
-        self._vdamp: np.ndarray | None = None
-        self._vgain_on = False
-        self._vwrench = np.zeros((n, self.num_objects, 6))
-        self._vwrench_set = False
+        self.curriculum = ThresholdCurriculum(cfg.termination)
+        self.guidance = VirtualObjectGuidance(
+            self.scene, self.layout, self.reference, cfg.virtual_object, n, self.backend.supports_xfrc
+        )
         self.reset_envs(np.arange(n), np.zeros(n, dtype=np.int64))
 
     # ---- reference -------------------------------------------------------------------------------
@@ -174,49 +185,34 @@ class TrackingEnv:
         """(T, state_dim): the reference as physics states with finite-difference velocities."""
         return self._ref_states.copy()
 
-    # ---- curriculum -------------------------------------------------------------------------------
-    def update_curriculum(self, success: np.ndarray | float) -> None:
-        """Feed the success (bool per ending episode, or a rate) of the episodes that just ended.
-
-        With ``TerminationConfig.curriculum`` on (and not in eval mode) the success EMA and the thresholds
-        are updated as the release does; otherwise this is a no-op.
-        """
-        tc = self.config.termination
-        s = np.asarray(success, dtype=np.float64).reshape(-1)
-        if not tc.curriculum or self.eval_mode or s.size == 0:
-            return
-        self.success_ema = (1.0 - tc.ema_alpha) * self.success_ema + tc.ema_alpha * float(s.mean())
-        w = float(np.clip((self.success_ema - tc.sr_low) / (tc.sr_high - tc.sr_low), 0.0, 1.0))
-        self.pos_threshold = (1.0 - w) * tc.pos_threshold + w * tc.final_pos_threshold
-        self.rot_threshold = (1.0 - w) * tc.rot_threshold + w * tc.final_rot_threshold
-
-    def state_dict(self) -> dict:
-        """Env-level state a checkpoint needs: the curriculum, the RNG, the unstable counter."""
-        return {
-            "success_ema": self.success_ema, "pos_threshold": self.pos_threshold,
-            "rot_threshold": self.rot_threshold, "unstable_count": self.unstable_count,
-            "rng": self.rng.bit_generator.state,
-        }  # fmt: skip
-
-    def load_state_dict(self, state: dict) -> None:
-        self.success_ema = float(state["success_ema"])
-        self.pos_threshold = float(state["pos_threshold"])
-        self.rot_threshold = float(state["rot_threshold"])
-        self.unstable_count = int(state.get("unstable_count", 0))
-        if "rng" in state:
-            self.rng.bit_generator.state = state["rng"]
-
-    def set_eval_mode(self, on: bool = True) -> None:
-        """Evaluation thresholds (0.10 m / 1.00 rad, never tightened) while on."""
-        self.eval_mode = bool(on)
-
+    # ---- thresholds, curriculum, env-level state -------------------------------------------------
     @property
     def thresholds(self) -> tuple[float, float]:
         """The current pose-break thresholds (m, rad)."""
-        tc = self.config.termination
-        if self.eval_mode:
-            return tc.pos_threshold, tc.rot_threshold
-        return self.pos_threshold, self.rot_threshold
+        return self.curriculum.thresholds
+
+    @property
+    def eval_mode(self) -> bool:
+        return self.curriculum.eval_mode
+
+    def set_eval_mode(self, on: bool = True) -> None:
+        """Evaluation thresholds (0.10 m / 1.00 rad, never tightened) while on."""
+        self.curriculum.eval_mode = bool(on)
+
+    def update_curriculum(self, success: np.ndarray | float) -> None:
+        """Feed the success (bool per ending episode, or a rate) of the episodes that just ended
+        (:meth:`contrack.sim.curriculum.ThresholdCurriculum.update`)."""
+        self.curriculum.update(success)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Env-level state a checkpoint needs: the curriculum, the RNG, the unstable counter."""
+        return {**self.curriculum.state_dict(), "unstable_count": self.unstable_count, "rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.curriculum.load_state_dict(state)
+        self.unstable_count = int(state.get("unstable_count", 0))
+        if "rng" in state:
+            self.rng.bit_generator.state = state["rng"]
 
     # ---- resets, capture --------------------------------------------------------------------------
     def reset_envs(self, env_ids: np.ndarray, start_frames: np.ndarray, states: np.ndarray | None = None) -> np.ndarray:
@@ -272,7 +268,7 @@ class TrackingEnv:
         if ids is not None:
             a = a[ids]
         a = np.clip(np.nan_to_num(a, nan=0.0, posinf=1.0, neginf=-1.0), -1.0, 1.0)
-        q_tar = self._q_ref_flat[f] + a * self.action_scale
+        q_tar = self.q_ref[f] + a * self.action_scale
         return self._advance(q_tar, f, ids)
 
     def step_targets(self, q_target: np.ndarray) -> StepResult:
@@ -294,6 +290,14 @@ class TrackingEnv:
             raise ValueError("step_targets: non-finite joint targets")
         return self._advance(np.array(q_tar, dtype=np.float64), f, ids)
 
+    def controls(self, q_target: np.ndarray) -> np.ndarray:
+        """(..., nu) the actuator controls of joint targets (..., 19 H) in clip joint order."""
+        if self._ctrl_index is None:
+            return q_target
+        ctrl = np.empty((*q_target.shape[:-1], self.model.nu))
+        ctrl[..., self._ctrl_index] = q_target
+        return ctrl
+
     # ---- virtual object controller ----------------------------------------------------------------
     def set_virtual_gain(self, gains: np.ndarray | float, damping: np.ndarray | float | None = None) -> None:
         """Per-env gains of the virtual object controller (:mod:`contrack.sim.virtual_object`).
@@ -306,66 +310,33 @@ class TrackingEnv:
         The gains hold until changed (resets do not clear them). While every stepped env has gain and
         damping 0 the step is exactly the step without the controller (no wrench, no cost).
         """
-        g = np.broadcast_to(np.asarray(gains, dtype=np.float64), (self.num_envs,)).copy()
-        if not np.isfinite(g).all() or (g < 0).any():
-            raise ValueError("virtual object gains must be finite and >= 0")
-        if damping is None:
-            d = None
-        else:
-            d = np.broadcast_to(np.asarray(damping, dtype=np.float64), (self.num_envs,)).copy()
-            if not np.isfinite(d).all() or (d < 0).any():
-                raise ValueError("virtual object damping must be finite and >= 0")
-        self._vgain, self._vdamp = g, d
-        self._vgain_on = bool((g > 0).any() or (d is not None and (d > 0).any()))
-        if self._vgain_on and self.virtual_object is None:
-            if not getattr(self.backend, "supports_xfrc", False):
-                raise ValueError("this physics backend does not support body wrenches (virtual object controller)")
-            self.virtual_object = VirtualObjectController(
-                self.scene, self.layout, self.reference, self.config.virtual_object
-            )
+        self.guidance.set_gain(gains, damping)
 
     @property
     def virtual_gain(self) -> np.ndarray:
         """(N,) the current virtual object gains ``k_p`` (1/s^2)."""
-        return self._vgain.copy()
+        return self.guidance.gains.copy()
 
     @property
     def virtual_wrench(self) -> np.ndarray:
         """(N, O, 6) the virtual object wrench ``[force (N), torque (N m)]`` (world frame, at the centre of mass)
         each env received in the last step (zeros for envs not stepped or without gain)."""
-        return self._vwrench.copy()
+        return self.guidance.wrench
 
-    def _virtual_xfrc(self, f: np.ndarray, ids: np.ndarray | None) -> np.ndarray | None:
-        """``xfrc_applied`` rows for the stepped envs, or None when none of them has a gain."""
-        if self._vwrench_set:
-            self._vwrench.fill(0.0)
-            self._vwrench_set = False
-        if not self._vgain_on:
-            return None
-        sel = slice(None) if ids is None else ids
-        g = self._vgain[sel]
-        d = None if self._vdamp is None else self._vdamp[sel]
-        on = (g > 0) if d is None else ((g > 0) | (d > 0))
-        if not on.any():
-            return None
-        states = self.backend.states[sel]
-        wrench = self.virtual_object.wrench(states, f, g, d)
-        wrench[~on] = 0.0
-        self._vwrench[sel] = wrench
-        self._vwrench_set = True
-        return self.virtual_object.xfrc(wrench)
+    def virtual_assistance(self) -> np.ndarray:
+        """(N, O) the last step's virtual wrench in units of each object's weight
+        (:meth:`contrack.sim.virtual_object.VirtualObjectController.assistance`)."""
+        return self.guidance.assistance()
 
+    # ---- one step: physics, then the score of the post-step state ---------------------------------
     def _advance(self, q_tar: np.ndarray, f: np.ndarray, ids: np.ndarray | None) -> StepResult:
         """Step the active envs (``ids``, None = all) with joint targets ``q_tar`` (n, 19 H) at frames ``f``."""
-        if self._ctrl_index is not None:
-            ctrl = np.empty((len(f), self.model.nu))
-            ctrl[:, self._ctrl_index] = q_tar
-            q_tar = ctrl
+        ctrl = self.controls(q_tar)
         t0 = time.perf_counter()
-        xfrc = self._virtual_xfrc(f, ids)
-        out = self.backend.step(q_tar, ids) if xfrc is None else self.backend.step(q_tar, ids, xfrc=xfrc)
+        xfrc = self.guidance.xfrc(self.backend.states, f, ids)
+        out = self.backend.step(ctrl, ids) if xfrc is None else self.backend.step(ctrl, ids, xfrc=xfrc)
         t1 = time.perf_counter()
-        res = self._score(out.states, out.prev_states, out.sensordata, out.diverged, f, ids)
+        res = self._score(out, f, ids)
         t2 = time.perf_counter()
         self.timing["physics"] += t1 - t0
         self.timing["rewards_obs"] += t2 - t1
@@ -374,49 +345,99 @@ class TrackingEnv:
             return res
         return self._expand(res, ids)
 
-    def _score(self, states, prev_states, sensordata, diverged, f, ids):
-        lay, ref, sim = self.layout, self.reference, self.config.sim
+    def _score(self, out: StepOutput, f: np.ndarray, ids: np.ndarray | None) -> StepResult:
+        """Score the stepped envs' post-step states against the reference at ``f``, end their episodes
+        where they broke or timed out, and observe them at the next frame."""
         sel = slice(None) if ids is None else ids
-        q, qd = lay.joints(states)
-        pos, quat, lin, ang = lay.object_state(states)
-        unstable = self._unstable(diverged, states)
-        any_unstable = bool(unstable.any())
-        if any_unstable:
+        states, prev_states, sensordata, unstable = self._replace_unstable(out, f, ids)
+        q, qd = self.layout.joints(states)
+        pos, quat, lin, ang = self.layout.object_state(states)
+        c_sim, y_sim = self.contacts.read(sensordata, *self.layout.object_poses(prev_states))
+        c_ref, y_ref = self.reference.contact[f], self.reference.contact_points[f]
+        aux: dict[str, np.ndarray] = {}
+        terms, groups = self._rewards(f, sel, q, qd, pos, quat, lin, ang, (c_sim, y_sim, c_ref, y_ref), aux)
+        err = _object_errors(aux, self.num_objects)
+        terminated, truncated = self._terminations(err, unstable, f)
+        if unstable.any():
+            for v in (*terms.values(), *groups.values()):
+                v[unstable] = 0.0
+        new_frame = self._end_step(f, ids, (qd, lin, ang), terminated, truncated)
+        obs, critic = self._observe(sel, new_frame, (q, qd, pos, quat, lin, ang), c_sim)
+        joint = np.abs(aux["joint_err"]) @ self._joint_mean  # (n, 2): arm, finger mean |q - q_ref|
+        info = {  # the layout of contrack.sim.api.STEP_INFO
+            "obj_pos_err": err.pos_mean,
+            "obj_rot_err": err.rot_mean,
+            "obj_pos_err_o": err.pos,
+            "obj_rot_err_o": err.rot,
+            "obj_pos_err_max": err.pos_max,
+            "obj_rot_err_max": err.rot_max,
+            "arm_err": joint[:, 0],
+            "finger_err": joint[:, 1],
+            "contact_sim": c_sim,
+            "contact_ref": c_ref,
+            "contact_points_sim": y_sim,
+            "contact_points_ref": y_ref,
+            "contact_pt_err": np.sqrt(aux["contact_sq_dist"]),
+            "unstable": unstable,
+            "frozen": np.zeros(len(f), dtype=bool),
+        }
+        return StepResult(
+            obs=obs, critic_obs=critic, rewards=groups, terms=terms, terminated=terminated, truncated=truncated,
+            frame=f.copy(), info=info,
+        )
+
+    def _replace_unstable(
+        self, out: StepOutput, f: np.ndarray, ids: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(states, prev_states, sensordata, unstable)``: the step's output with every unstable env's
+        states replaced by the reference state of its frame (in the backend too) and its sensors zeroed."""
+        states, prev_states, sensordata = out.states, out.prev_states, out.sensordata
+        unstable = self._unstable(out.diverged, states)
+        if unstable.any():
             states, prev_states, sensordata = states.copy(), prev_states.copy(), sensordata.copy()
             bad = np.flatnonzero(unstable)
             safe = self._ref_states[f[bad]]
             states[bad], prev_states[bad], sensordata[bad] = safe, safe, 0.0
             self.backend.set_states(bad if ids is None else ids[bad], safe)
-            q, qd = lay.joints(states)
-            pos, quat, lin, ang = lay.object_state(states)
             self.unstable_count += int(bad.size)
+        return states, prev_states, sensordata, unstable
 
-        mid_pos, mid_quat = lay.object_poses(prev_states)
-        c_sim, y_sim = self.contacts.read(sensordata, mid_pos, mid_quat)
-        c_ref, y_ref = ref.contact[f], ref.contact_points[f]
-        q_ref = ref.qpos[f]
-        aux: dict = {}
-        terms, groups = reward_terms(
-            self.config.rewards, q=q, q_ref=q_ref, qd=qd, qd_prev=self._qd_prev[sel],
+    def _unstable(self, diverged: np.ndarray, states: np.ndarray) -> np.ndarray:
+        """Diverged physics, or some velocity component beyond its bound (NaN counts as unstable)."""
+        ok = np.abs(states[:, self._qvel_span]) <= self._qvel_bound  # False for NaN too
+        if ok.all():  # the common case: no per-row reduction
+            return diverged.copy()
+        return diverged | ~ok.all(axis=1)
+
+    def _rewards(
+        self, f: np.ndarray, sel: slice | np.ndarray, q: np.ndarray, qd: np.ndarray, pos: np.ndarray, quat: np.ndarray,
+        lin: np.ndarray, ang: np.ndarray, contacts: tuple[np.ndarray, ...], aux: dict[str, np.ndarray],
+    ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:  # fmt: skip
+        """The named reward terms and their groups at reference frame ``f`` (``contacts``: ``c_sim, y_sim,
+        c_ref, y_ref``; ``aux`` receives the object, joint and contact-point errors)."""
+        ref = self.reference
+        c_sim, y_sim, c_ref, y_ref = contacts
+        return reward_terms(
+            self.config.rewards, q=q, q_ref=ref.qpos[f], qd=qd, qd_prev=self._qd_prev[sel],
             obj_pos=pos, obj_pos_ref=ref.obj_pos[f], obj_quat=quat, obj_quat_ref=ref.obj_quat[f],
             obj_linvel=lin, obj_linvel_prev=self._lin_prev[sel], obj_angvel=ang, obj_angvel_prev=self._ang_prev[sel],
             c_sim=c_sim, y_sim=y_sim, c_ref=c_ref, y_ref=y_ref, aux=aux,
-        )
-        pos_err, rot_err = aux["obj_pos_err"], aux["obj_rot_err"]  # (n, O)
-        if self.num_objects == 1:
-            pos_max = pos_mean = pos_err[:, 0]
-            rot_max = rot_mean = rot_err[:, 0]
-        else:
-            pos_max, rot_max = pos_err.max(axis=1), rot_err.max(axis=1)
-            pos_mean, rot_mean = pos_err.mean(axis=1), rot_err.mean(axis=1)
-        thr_pos, thr_rot = self.thresholds
-        terminated = (pos_max > thr_pos) | (rot_max > thr_rot) | unstable
-        truncated = (f >= self.num_frames - 1) & ~terminated
-        if any_unstable:
-            for v in (*terms.values(), *groups.values()):
-                v[unstable] = 0.0
+        )  # fmt: skip
 
-        # bookkeeping: previous velocities (updated every step), frame, ended flags
+    def _terminations(self, err: _ObjectErrors, unstable: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(terminated, truncated)``: some object broke a threshold or the physics was unstable; the time-out."""
+        thr_pos, thr_rot = self.thresholds
+        terminated = (err.pos_max > thr_pos) | (err.rot_max > thr_rot) | unstable
+        truncated = (f >= self.num_frames - 1) & ~terminated
+        return terminated, truncated
+
+    def _end_step(
+        self, f: np.ndarray, ids: np.ndarray | None, velocities: tuple[np.ndarray, np.ndarray, np.ndarray],
+        terminated: np.ndarray, truncated: np.ndarray,
+    ) -> np.ndarray:  # fmt: skip
+        """Bookkeeping after the score: the previous velocities ``(qd, lin, ang)``, ended flags, frames;
+        returns the stepped envs' new frames (``f + 1``, or ``f`` where the episode ended)."""
+        qd, lin, ang = velocities
         if ids is None:  # copies: qd may be a view into the backend's rollout buffer
             np.copyto(self._qd_prev, qd)
             np.copyto(self._lin_prev, lin)
@@ -432,43 +453,28 @@ class TrackingEnv:
             self.done[rows] = True
             self._ended_terminated[rows] = terminated[ended]
             self._ended_truncated[rows] = truncated[ended]
-        self.frame[sel] = new_frame
-        critic = self.obs_builder.build(new_frame, q, qd, pos, quat, lin, ang, c_sim)
+        self.frame[slice(None) if ids is None else ids] = new_frame
+        return new_frame
+
+    def _observe(
+        self, sel: slice | np.ndarray, frames: np.ndarray, state: tuple[np.ndarray, ...], c_sim: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(actor obs, critic obs)`` of the stepped envs at ``frames`` from ``state`` = ``(q, qd, pos, quat,
+        lin, ang)`` and the sim contacts, stored as the envs' current ones."""
+        critic = self.obs_builder.build(frames, *state, c_sim)
         self._obs[sel] = critic
         self.actor_obs.push(sel, critic)
         obs = self.actor_obs.actor(sel, critic)
         if obs is critic:
             critic = critic.copy()
         self._actor[sel] = obs
-        joint_abs = np.abs(aux["joint_err"]) @ self._joint_mean  # (n, 2): arm, finger
-        info = {
-            "obj_pos_err": pos_mean,
-            "obj_rot_err": rot_mean,
-            "obj_pos_err_o": pos_err,
-            "obj_rot_err_o": rot_err,
-            "obj_pos_err_max": pos_max,
-            "obj_rot_err_max": rot_max,
-            "arm_err": joint_abs[:, 0],
-            "finger_err": joint_abs[:, 1],
-            "contact_sim": c_sim,
-            "contact_ref": c_ref,
-            "contact_points_sim": y_sim,
-            "contact_points_ref": y_ref,
-            "contact_pt_err": np.sqrt(aux["contact_sq_dist"]),
-            "unstable": unstable,
-            "frozen": np.zeros(len(f), dtype=bool),
-        }
-        return StepResult(
-            obs=obs, critic_obs=critic, rewards=groups, terms=terms, terminated=terminated, truncated=truncated,
-            frame=f.copy(), info=info,
-        )
+        return obs, critic
 
-    def _unstable(self, diverged: np.ndarray, states: np.ndarray) -> np.ndarray:
-        """Diverged physics, or some velocity component beyond its bound (NaN counts as unstable)."""
-        ok = np.abs(states[:, self._qvel_span]) <= self._qvel_bound  # False for NaN too
-        if ok.all():  # the common case: no per-row reduction
-            return diverged.copy()
-        return diverged | ~ok.all(axis=1)
+    # ---- envs that were not stepped ---------------------------------------------------------------
+    def _info_fill(self, name: str) -> np.ndarray:
+        """The :data:`~contrack.sim.api.STEP_INFO` entry ``name`` of N envs none of which was stepped."""
+        spec = STEP_INFO[name]
+        return np.full(spec.shape(self.num_envs, self._info_sizes), spec.fill, dtype=spec.dtype)
 
     def _expand(self, res: StepResult, ids: np.ndarray) -> StepResult:
         """Full-batch result from the stepped subset; frozen envs repeat their ending flags, zero rewards."""
@@ -476,7 +482,7 @@ class TrackingEnv:
         frozen = np.ones(n, dtype=bool)
         frozen[ids] = False
 
-        def full(x: np.ndarray, fill=0) -> np.ndarray:
+        def full(x: np.ndarray, fill: float | bool = 0) -> np.ndarray:
             outv = np.full((n, *x.shape[1:]), fill, dtype=x.dtype)
             outv[ids] = x
             return outv
@@ -487,38 +493,31 @@ class TrackingEnv:
         truncated[frozen] = self._ended_truncated[frozen]
         frame = full(res.frame)
         frame[frozen] = np.minimum(self.frame[frozen], self.num_frames - 1)
-        info = {k: full(v) for k, v in res.info.items()}
-        info["frozen"] = frozen
         return StepResult(
             obs=self._actor.copy(), critic_obs=self._obs.copy(), rewards={k: full(v) for k, v in res.rewards.items()},
             terms={k: full(v) for k, v in res.terms.items()}, terminated=terminated, truncated=truncated,
-            frame=frame, info=info,
+            frame=frame, info={k: full(v, STEP_INFO[k].fill) for k, v in res.info.items()},
         )
 
     def _all_frozen(self) -> StepResult:
-        n, o, h = self.num_envs, self.num_objects, self.num_hands
-        links = len(self.reference.link_names)
-        zeros = np.zeros(n, dtype=np.float32)
-        f = np.minimum(self.frame, self.num_frames - 1)
-        info = {
-            **{k: np.zeros(n) for k in ("obj_pos_err", "obj_rot_err", "obj_pos_err_max", "obj_rot_err_max",
-                                        "arm_err", "finger_err")},  # fmt: skip
-            "obj_pos_err_o": np.zeros((n, o)), "obj_rot_err_o": np.zeros((n, o)),
-            "contact_sim": np.zeros((n, o, h, links), bool), "contact_ref": np.zeros((n, o, h, links), bool),
-            "contact_points_sim": np.zeros((n, o, h, links, 3)), "contact_points_ref": np.zeros((n, o, h, links, 3)),
-            "contact_pt_err": np.zeros((n, o, h, links)),
-            "unstable": np.zeros(n, bool), "frozen": np.ones(n, bool),
-        }  # fmt: skip
+        zeros = np.zeros(self.num_envs, dtype=np.float32)
         return StepResult(
             obs=self._actor.copy(), critic_obs=self._obs.copy(), rewards={g: zeros.copy() for g in GROUPS},
             terms={k: zeros.copy() for k in TERM_NAMES}, terminated=self._ended_terminated.copy(),
-            truncated=self._ended_truncated.copy(), frame=f, info=info,
+            truncated=self._ended_truncated.copy(), frame=np.minimum(self.frame, self.num_frames - 1),
+            info={k: self._info_fill(k) for k in STEP_INFO},
         )
 
     def close(self) -> None:
-        close = getattr(self.backend, "close", None)
-        if close is not None:
-            close()
+        self.backend.close()
+
+
+def _object_errors(aux: dict[str, np.ndarray], num_objects: int) -> _ObjectErrors:
+    """The per-object errors the reward computation left in ``aux``, with their means and maxima over objects."""
+    pos, rot = aux["obj_pos_err"], aux["obj_rot_err"]  # (n, O)
+    if num_objects == 1:
+        return _ObjectErrors(pos, rot, pos[:, 0], rot[:, 0], pos[:, 0], rot[:, 0])
+    return _ObjectErrors(pos, rot, pos.mean(axis=1), rot.mean(axis=1), pos.max(axis=1), rot.max(axis=1))
 
 
 def _quat_matrix(q_xyzw: np.ndarray) -> np.ndarray:

@@ -56,27 +56,37 @@ class StepOutput:
 
 
 class PhysicsBackend(Protocol):
-    """A batch of N physics states stepped together."""
+    """A batch of N physics states stepped together (what :class:`contrack.sim.env.TrackingEnv` calls)."""
 
     num_envs: int
     nstate: int
     nsensordata: int
     nu: int
     substeps: int
+    nthread: int  # worker threads
     states: np.ndarray  # (N, nstate), the current states (read-only for callers)
+
+    @property
+    def supports_xfrc(self) -> bool:
+        """Whether :meth:`step` accepts body wrenches (``xfrc=``)."""
+        ...
 
     def set_states(self, env_ids: np.ndarray, states: np.ndarray) -> None: ...
 
-    def step(self, ctrl: np.ndarray, env_ids: np.ndarray | None = None) -> StepOutput:
+    def step(self, ctrl: np.ndarray, env_ids: np.ndarray | None = None, xfrc: np.ndarray | None = None) -> StepOutput:
         """Hold ``ctrl`` (n, nu) for ``substeps`` physics steps on ``env_ids`` (default all).
 
-        A backend with ``supports_xfrc = True`` also accepts ``xfrc=`` (n, nbody * 6): body wrenches
-        (MuJoCo ``xfrc_applied``, world frame, at the centre of mass) held over the same sub-steps.
+        ``xfrc`` (n, nbody * 6), on a backend with ``supports_xfrc``: body wrenches (MuJoCo ``xfrc_applied``,
+        world frame, at the centre of mass) held over the same sub-steps.
         """
         ...
 
     def sensors_at(self, states: np.ndarray) -> np.ndarray:
         """(n, nsensordata): sensor values (contacts included) evaluated at ``states`` without stepping."""
+        ...
+
+    def close(self) -> None:
+        """Release the backend's threads; it is not stepped afterwards."""
         ...
 
 

@@ -16,11 +16,14 @@ weights overridable with ``reward_weights``, from a run's reward settings with :
 every term x 1/60,
 termination and time-out, the threshold curriculum (:meth:`update_curriculum`), full state capture and
 restore, a seeded process-noise RNG and :meth:`state_dict` / :meth:`load_state_dict` for the rest.
-``info`` carries the per-step quantities :mod:`contrack.evaluation.metrics` reads (the keys of
-:class:`contrack.sim.env.TrackingEnv`, one object, one hand, two contact links). Cheap: thousands of env steps per millisecond.
+``info`` carries the per-step quantities :mod:`contrack.evaluation.metrics` reads (the keys
+:data:`contrack.sim.api.EPISODE_INFO`, one object, one hand, two contact links); :meth:`step_targets` takes
+absolute joint targets. Cheap: thousands of env steps per millisecond.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -72,6 +75,8 @@ class PointMassTrackingEnv:
 
     action_dim = 4
     state_dim = 12
+    hands: tuple[str, ...] = ()  # a point, not a robot hand
+    unstable_count = 0  # the analytic dynamics cannot diverge
 
     def __init__(
         self,
@@ -93,7 +98,7 @@ class PointMassTrackingEnv:
             self.weights[name] = float(value)
         self.curriculum = curriculum
         self.noise_std = float(noise_std)
-        self.scale = np.array([action_scale[0]] * 2 + [action_scale[1]] * 2)
+        self.action_scale = np.array([action_scale[0]] * 2 + [action_scale[1]] * 2)
         self.rng = np.random.default_rng(seed)
         self.success_ema = 0.0
         self.thr_pos = 0.10
@@ -155,8 +160,17 @@ class PointMassTrackingEnv:
 
     def step(self, actions: np.ndarray) -> StepResult:
         a = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
+        return self._advance(self.q_ref[self.frame] + a * self.action_scale)
+
+    def step_targets(self, q_target: np.ndarray) -> StepResult:
+        """Like :meth:`step` with absolute joint targets ``q_target`` (N, 4) instead of residual actions."""
+        q_tar = np.array(q_target, dtype=np.float64).reshape(self.num_envs, self.action_dim)
+        if not np.isfinite(q_tar).all():
+            raise ValueError("step_targets: non-finite joint targets")
+        return self._advance(q_tar)
+
+    def _advance(self, q_tar: np.ndarray) -> StepResult:
         f = self.frame.copy()
-        q_tar = self.q_ref[f] + a * self.scale
         qd_prev = self.qd.copy()
         q_old = self.q.copy()
         noise = self.rng.normal(0.0, self.noise_std, size=(self.num_envs, 2))
@@ -194,9 +208,12 @@ class PointMassTrackingEnv:
         done = terminated | truncated
         self.frame = np.where(done, f, np.minimum(f + 1, self.num_frames - 1))
         obs, critic_obs = self.observations()
-        info = {
-            "obj_pos_err": err.astype(np.float32),
-            "obj_rot_err": np.zeros(self.num_envs, dtype=np.float32),
+        err32, rot32 = err.astype(np.float32), np.zeros(self.num_envs, dtype=np.float32)
+        info = {  # contrack.sim.api.EPISODE_INFO
+            "obj_pos_err": err32,
+            "obj_rot_err": rot32,
+            "obj_pos_err_o": err32[:, None],  # (N, O = 1)
+            "obj_rot_err_o": rot32[:, None],
             "arm_err": np.abs(self.q[:, :2] - self.q_ref[f, :2]).mean(-1).astype(np.float32),
             "finger_err": np.abs(self.q[:, 2:] - self.q_ref[f, 2:]).mean(-1).astype(np.float32),
             "contact_sim": c_sim[:, None, None, :],  # (N, O = 1, H = 1, L = 2)
@@ -225,10 +242,13 @@ class PointMassTrackingEnv:
     def thresholds(self) -> tuple[float, float]:
         return (0.10 if self.eval_mode else self.thr_pos), 1.0
 
-    def state_dict(self) -> dict:
+    def state_dict(self) -> dict[str, Any]:
         return {"rng": self.rng.bit_generator.state, "success_ema": self.success_ema, "thr_pos": self.thr_pos}
 
-    def load_state_dict(self, state: dict) -> None:
+    def load_state_dict(self, state: dict[str, Any]) -> None:
         self.rng.bit_generator.state = state["rng"]
         self.success_ema = float(state["success_ema"])
         self.thr_pos = float(state["thr_pos"])
+
+    def close(self) -> None:
+        """Nothing to release (no threads, no files)."""

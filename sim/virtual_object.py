@@ -149,4 +149,83 @@ class VirtualObjectController:
         return out.reshape(len(wrench), -1)
 
 
-__all__ = ["DEFAULT_GAIN", "VirtualObjectConfig", "VirtualObjectController", "quat_to_rotvec"]  # config re-exported
+class VirtualObjectGuidance:
+    """The env's guidance bookkeeping: per-env gains, the wrench of the last step, the controller built on
+    the first non-zero gain (so an env never guided pays nothing).
+
+    Args:
+        scene, layout, reference, config: what :class:`VirtualObjectController` is built from.
+        num_envs: N.
+        supported: whether the physics backend applies body wrenches (``xfrc_applied``).
+    """
+
+    def __init__(
+        self,
+        scene: TrackingScene,
+        layout: StateLayout,
+        reference: Reference,
+        config: VirtualObjectConfig,
+        num_envs: int,
+        supported: bool,
+    ):
+        self._build = (scene, layout, reference, config)
+        self.supported = supported
+        self.controller: VirtualObjectController | None = None
+        self.gains = np.zeros(num_envs)
+        self.damping: np.ndarray | None = None
+        self.on = False  # some env has a non-zero gain or damping
+        self._wrench = np.zeros((num_envs, scene.num_objects, 6))
+        self._wrench_set = False
+
+    def set_gain(self, gains: np.ndarray | float, damping: np.ndarray | float | None = None) -> None:
+        """See :meth:`contrack.sim.env.TrackingEnv.set_virtual_gain`."""
+        n = len(self.gains)
+        g = np.broadcast_to(np.asarray(gains, dtype=np.float64), (n,)).copy()
+        if not np.isfinite(g).all() or (g < 0).any():
+            raise ValueError("virtual object gains must be finite and >= 0")
+        if damping is None:
+            d = None
+        else:
+            d = np.broadcast_to(np.asarray(damping, dtype=np.float64), (n,)).copy()
+            if not np.isfinite(d).all() or (d < 0).any():
+                raise ValueError("virtual object damping must be finite and >= 0")
+        on = bool((g > 0).any() or (d is not None and (d > 0).any()))
+        if on and self.controller is None:
+            if not self.supported:
+                raise ValueError("this physics backend does not support body wrenches (virtual object controller)")
+            self.controller = VirtualObjectController(*self._build)
+        self.gains, self.damping, self.on = g, d, on
+
+    @property
+    def wrench(self) -> np.ndarray:
+        """(N, O, 6) the wrench each env received in the last step (zeros for envs not stepped or without gain)."""
+        return self._wrench.copy()
+
+    def assistance(self) -> np.ndarray:
+        """(N, O) :meth:`VirtualObjectController.assistance` of the last step's wrench (zeros, never guided)."""
+        if self.controller is None:
+            return np.zeros(self._wrench.shape[:2])
+        return self.controller.assistance(self._wrench)
+
+    def xfrc(self, states: np.ndarray, frames: np.ndarray, ids: np.ndarray | None) -> np.ndarray | None:
+        """``xfrc_applied`` rows for the envs about to step (``ids``, None = all; ``states`` of all N envs,
+        before the step; ``frames`` theirs), or None when none of them has a gain. Records the wrench."""
+        if self._wrench_set:
+            self._wrench.fill(0.0)
+            self._wrench_set = False
+        if not self.on or self.controller is None:
+            return None
+        sel = slice(None) if ids is None else ids
+        g = self.gains[sel]
+        d = None if self.damping is None else self.damping[sel]
+        active = (g > 0) if d is None else ((g > 0) | (d > 0))
+        if not active.any():
+            return None
+        wrench = self.controller.wrench(states[sel], frames, g, d)
+        wrench[~active] = 0.0
+        self._wrench[sel] = wrench
+        self._wrench_set = True
+        return self.controller.xfrc(wrench)
+
+
+__all__ = ["DEFAULT_GAIN", "VirtualObjectConfig", "VirtualObjectController", "VirtualObjectGuidance", "quat_to_rotvec"]  # config re-exported

@@ -20,7 +20,8 @@ from contrack.datasets.toy import make_toy_clip
 from contrack.train.config import (
     FLAGS, TrainConfig, add_config_arguments, config_from_dict, config_to_dict, flag_of, given_overrides, with_overrides,
 )  # fmt: skip
-from contrack.train.runner import Trainer, checkpoint_path, load_checkpoint
+from contrack.train.checkpointing import checkpoint_path, load_checkpoint
+from contrack.train.runner import Trainer
 
 SMALL = ["--envs", "4", "--steps-per-env", "4", "--num-epochs", "1", "--num-minibatches", "1", "--actor-hidden", "16",
          "--critic-hidden", "16", "--no-plots", "--no-progress-bar", "--seed", "2"]  # fmt: skip

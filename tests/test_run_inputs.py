@@ -18,7 +18,8 @@ from contrack.datasets.clip import write_clip
 from contrack.datasets.toy import make_toy_clip
 from contrack.robot.spec import joint_limits
 from contrack.train.config import TrainConfig, with_overrides
-from contrack.train.runner import Trainer, checkpoint_path
+from contrack.train.checkpointing import checkpoint_path
+from contrack.train.runner import Trainer
 
 SMALL = {("env", "num_envs"): 2, ("ppo", "steps_per_env"): 4, ("ppo", "num_epochs"): 1, ("ppo", "num_minibatches"): 1,
          ("ppo", "actor_hidden"): (16,), ("ppo", "critic_hidden"): (16,), ("run", "updates"): 1, ("run", "plots"): False,

@@ -203,25 +203,25 @@ def test_threshold_curriculum(env_factory, dexter_path):
     env = env_factory(dexter_path, n=1, termination=TerminationConfig(curriculum=True))
     assert env.thresholds == (0.10, 1.00)
     env.update_curriculum(np.array([True, True]))
-    assert env.success_ema == pytest.approx(0.05)
+    assert env.curriculum.success_ema == pytest.approx(0.05)
     assert env.thresholds == (0.10, 1.00)  # EMA still below 0.9
     for _ in range(400):
         env.update_curriculum(np.ones(4, bool))
     pos, rot = env.thresholds
     assert pos == pytest.approx(0.05) and rot == pytest.approx(0.5)
-    env.success_ema = 0.9495  # halfway between 0.9 and 0.999
+    env.curriculum.success_ema = 0.9495  # halfway between 0.9 and 0.999
     env.update_curriculum(np.array([0.9495]))
     assert env.thresholds[0] == pytest.approx(0.075, abs=1e-6)
     env.set_eval_mode(True)
     assert env.thresholds == (0.10, 1.00)
     state = env.state_dict()
     env.load_state_dict({**state, "success_ema": 0.0, "pos_threshold": 0.1})
-    assert env.success_ema == 0.0
+    assert env.curriculum.success_ema == 0.0
     env.load_state_dict(state)
-    assert env.success_ema == state["success_ema"]
+    assert env.curriculum.success_ema == state["success_ema"]
     off = env_factory(dexter_path, n=1, termination=TerminationConfig(curriculum=False))
     off.update_curriculum(np.ones(3, bool))
-    assert off.success_ema == 0.0 and off.thresholds == (0.10, 1.00)
+    assert off.curriculum.success_ema == 0.0 and off.thresholds == (0.10, 1.00)
 
 
 def _touching_state(env):

@@ -83,7 +83,7 @@ def test_gain_zero_is_bit_identical(toy_clip):
             np.testing.assert_array_equal(plain.capture_states(), guided.capture_states())
             for k in r0.terms:
                 np.testing.assert_array_equal(r0.terms[k], r1.terms[k])
-        assert guided.virtual_object is None  # never built: no cost
+        assert guided.guidance.controller is None  # never built: no cost
         guided.set_virtual_gain(np.array([0.0, 800.0, 0.0]))  # mixed batch: rows 0 and 2 unaffected
         for a in actions[10:20]:
             plain.step(a), guided.step(a)
@@ -139,7 +139,7 @@ def test_wrench_law_units(toy_clip):
     env = _env(toy_clip, 1)
     try:
         env.set_virtual_gain(100.0, damping=0.0)
-        ctl = env.virtual_object
+        ctl = env.guidance.controller
         state = env.reference_states()[5:6].copy()
         lay = env.layout
         state[:, lay.free_pos[0]] += np.array([0.01, -0.02, 0.005])

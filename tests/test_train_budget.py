@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from contrack.train.config import TrainConfig, with_overrides
-from contrack.train.runner import Trainer, checkpoint_path
+from contrack.train.checkpointing import checkpoint_path
+from contrack.train.runner import Trainer
 
 
 def test_max_minutes_stops_training_with_a_checkpoint(tmp_path):
@@ -19,17 +20,17 @@ def test_max_minutes_stops_training_with_a_checkpoint(tmp_path):
 
 def test_best_checkpoint_is_the_best_periodic_evaluation(tmp_path):
     from contrack.cli.main import main
-    from contrack.train.runner import load_checkpoint
+    from contrack.train.checkpointing import load_checkpoint
 
     cfg = with_overrides(TrainConfig(), {("env", "kind"): "toy", ("env", "num_envs"): 8, ("ppo", "num_minibatches"): 2,
                                          ("run", "updates"): 12, ("run", "eval_every"): 3,
                                          ("run", "progress_bar"): False, ("run", "plots"): False})  # fmt: skip
     trainer = Trainer("toy", cfg, tmp_path / "run")
     trainer.train()
-    curve = trainer.eval_curve
+    curve = trainer.evaluator.curve
     best = max(curve, key=lambda r: (r["progress"], r["contact_f1"]))  # max keeps the first of equal scores, as the trainer
-    assert trainer.best["update"] == best["update"] and len(curve) == 5
+    assert trainer.evaluator.best["update"] == best["update"] and len(curve) == 5
     state = load_checkpoint(checkpoint_path(tmp_path / "run", "best"))
-    assert state["update"] == trainer.best["update"]
+    assert state["update"] == trainer.evaluator.best["update"]
     assert main(["eval", str(tmp_path / "run"), "--checkpoint", "best", "--json"]) == 0
     assert (tmp_path / "run" / "eval_best.json").is_file()

@@ -18,7 +18,7 @@ import torch
 
 from _cli_checks import one_line_error
 from contrack.cli.main import main
-from contrack.train.runner import checkpoint_path, load_checkpoint
+from contrack.train.checkpointing import checkpoint_path, load_checkpoint
 
 # The toy env with small networks and one minibatch step per update (about 20 ms), so a run of 80 updates
 # is still going when the signals come; the checkpoint interval and timer and the signals are the defaults.

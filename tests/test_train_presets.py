@@ -12,7 +12,8 @@ from contrack.datasets.toy import make_toy_clip
 from contrack.train.variants import method_name
 from contrack.train.config import GuidanceConfig, TrainConfig, preset_config, with_overrides
 from contrack.train.rollout_storage import channel_rewards, mix_advantages
-from contrack.train.runner import GuidanceGainDecay, Trainer
+from contrack.train.guidance import GuidanceGainDecay
+from contrack.train.runner import Trainer
 
 
 def test_presets_and_explicit_flags():
@@ -51,12 +52,12 @@ def test_dexmachina_preset_trains_with_guidance_on_the_mujoco_env(tmp_path):
                                ("ppo", "num_minibatches"): 1, ("run", "updates"): 2, ("run", "progress_bar"): False,
                                ("run", "plots"): False})  # fmt: skip
     trainer = Trainer(str(clip), cfg, None)
-    assert float(trainer.env._vgain.max()) == 400.0  # the training env got the virtual-object gain
+    assert float(trainer.env.virtual_gain.max()) == 400.0  # the training env got the virtual-object gain
     rows = trainer.train()
     assert [r["guidance_gain"] for r in rows] == [400.0, 400.0]
     evaluation = trainer.evaluate()
     assert evaluation["method"] == "dexmachina"
-    assert float(trainer._eval_env._vgain.max()) == 0.0  # evaluation without guidance
+    assert float(trainer.evaluator.env.virtual_gain.max()) == 0.0  # evaluation without guidance
 
 
 def test_guidance_needs_an_env_with_virtual_objects():

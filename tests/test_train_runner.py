@@ -120,7 +120,7 @@ def test_time_out_bootstrap_uses_value(monkeypatch):
     tr = Trainer("toy", cfg, None)
     tr.env.thr_pos = 10.0  # never terminates: every episode is a time-out after 4 steps
     for _ in range(4):
-        tr._rollout_step()
+        tr.collector.step()
     st = tr.storage
     assert st.dones[:4].tolist() == [[False, False]] * 3 + [[True, True]]
     assert not st.dones[:3].any()

@@ -73,8 +73,9 @@ def save_checkpoint(state: dict[str, Any], path: str | Path) -> Path:
     return Path(path)
 
 
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Read a checkpoint written by :func:`save_checkpoint`; refuse anything else in one line."""
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Read a checkpoint written by :func:`save_checkpoint`; refuse anything else in one line
+    (:func:`contrack.train.checkpointing.load_checkpoint` also checks it is a whole training checkpoint)."""
     path = Path(path)
     if not path.is_file():
         raise UserError(f"{path}: no checkpoint (train first, or check the run folder)")

@@ -27,9 +27,11 @@ from contrack.evaluation.replay import METHOD as REPLAY_METHOD
 from contrack.evaluation.replay import reference_replay
 from contrack.train.config import TrainConfig, config_from_dict
 from contrack.train.envs import make_env
-from contrack.train.networks import ActorCritic
 from contrack.train.run_folder import check_env_fits, clear_run, clip_identity, config_differences, read_run_meta, run_clip
-from contrack.train.runner import EVAL_SEED_OFFSET, Trainer, build_policy, checkpoint_path, load_checkpoint
+from contrack.train.checkpointing import checkpoint_path, load_checkpoint
+from contrack.train.evaluator import EVAL_SEED_OFFSET
+from contrack.train.networks import ActorCritic, build_policy
+from contrack.train.runner import Trainer
 from contrack.train.variants import method_name
 
 

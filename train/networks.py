@@ -19,7 +19,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from contrack.train.config import TrainConfig
 from contrack.train.normalizer import RunningNormalizer
+from contrack.train.rollout_storage import CHANNELS
 
 
 def mlp(in_dim: int, hidden: Sequence[int], out_dim: int | None = None) -> nn.Sequential:
@@ -121,3 +123,13 @@ class ActorCritic(nn.Module):
             return out[0] if squeeze else out
 
         return fn
+
+
+def build_policy(cfg: TrainConfig, obs_dim: int, critic_obs_dim: int, action_dim: int) -> ActorCritic:
+    """The actor-critic of a training configuration (one critic head per advantage channel)."""
+    p = cfg.ppo
+    return ActorCritic(
+        obs_dim, critic_obs_dim, action_dim, num_channels=len(CHANNELS[p.advantage_mode]),
+        actor_hidden=p.actor_hidden, critic_hidden=p.critic_hidden, init_std=p.init_std, min_std=p.min_std,
+        obs_normalization=p.obs_normalization, normalizer_eps=p.normalizer_eps,
+    )  # fmt: skip

@@ -10,12 +10,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from contrack.datasets.trajectory import Trajectory
 from contrack.evaluation.episodes import Recording, run_episodes
+from contrack.sim.env import TrackingEnv
 from contrack.sim.factory import make_replay_env
 from contrack.train.evaluate_run import check_fits, load_policy
 from contrack.train.variants import method_name
@@ -23,7 +23,7 @@ from contrack.train.variants import method_name
 
 @dataclass
 class PolicyRollout:
-    env: Any  # the single-env replay environment the policy ran in
+    env: TrackingEnv  # the single-env replay environment the policy ran in
     recording: Recording  # states, frames, joint targets, where the object broke the thresholds
     clip: str
     method: str

@@ -18,8 +18,11 @@ from pathlib import Path
 from typing import Any
 
 from contrack.core import config_tree
+from contrack.core.atomic import write_text_atomic
 from contrack.core.errors import UserError, field_error
-from contrack.train.config import TrainConfig, config_from_dict, flag_of
+from contrack.core.versions import physics_versions
+from contrack.sim.api import TrackingEnvAPI
+from contrack.train.config import TrainConfig, config_from_dict, config_to_dict, flag_of
 
 RUN_FILES = ("config.json", "log.csv", "reset_hist.npy", "reset_library.npz", "eval_curve.csv", "replay.json",
              "eval.json", "eval_best.json")  # fmt: skip
@@ -99,6 +102,14 @@ def prepare_run_dir(run_dir: str | Path, resume: bool, overwrite: bool, checkpoi
 
 
 # ---------------------------------------------------------------------------------------------- config.json
+
+
+def write_run_config(run_dir: Path, clip: str, clip_sha256: str | None, cfg: TrainConfig, env: TrackingEnvAPI) -> None:
+    """Write ``RUN/config.json``: the clip and the sha256 of its bytes, the whole configuration, the physics
+    versions and the env's sizes (:func:`env_meta`)."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    meta = {"clip": clip, "clip_sha256": clip_sha256, "config": config_to_dict(cfg), **physics_versions(), "env": env_meta(env)}
+    write_text_atomic(run_dir / "config.json", json.dumps(meta, indent=2) + "\n")
 
 
 def read_run_meta(run_dir: str | Path) -> dict[str, Any]:
@@ -184,26 +195,19 @@ def run_clip(run_dir: str | Path, clip: str, sha256: str | None, override: str |
     return clip
 
 
-def env_meta(env: Any) -> dict[str, Any]:
+def env_meta(env: TrackingEnvAPI) -> dict[str, Any]:
     """What ``config.json`` records of the training env (the policy's input and output sizes, the hands)."""
-    meta = {"num_frames": int(env.num_frames), "obs_dim": int(env.obs_dim), "critic_obs_dim": int(env.critic_obs_dim),
-            "action_dim": int(env.action_dim)}  # fmt: skip
-    sides = _sides(env)
-    if sides is not None:
-        meta["hands"] = sides
+    meta: dict[str, Any] = {"num_frames": int(env.num_frames), "obs_dim": int(env.obs_dim),
+                            "critic_obs_dim": int(env.critic_obs_dim), "action_dim": int(env.action_dim)}  # fmt: skip
+    if env.hands:
+        meta["hands"] = list(env.hands)
     return meta
 
 
-def _sides(env: Any) -> list[str] | None:
-    clip = getattr(env, "clip", None)
-    is_rhand = getattr(clip, "is_rhand", None)
-    return None if is_rhand is None else ["right" if bool(r) else "left" for r in is_rhand]
-
-
-def check_env_fits(run_dir: str | Path, meta_env: dict[str, Any], env: Any, clip: str) -> None:
+def check_env_fits(run_dir: str | Path, meta_env: dict[str, Any], env: TrackingEnvAPI, clip: str) -> None:
     """Refuse an env (built from ``clip``) whose hands or observation / action sizes differ from the run's."""
-    hands, now = meta_env.get("hands"), _sides(env)
-    if hands is not None and now is not None and hands != now:
+    hands, now = meta_env.get("hands"), list(env.hands)
+    if hands is not None and now and hands != now:
         raise UserError(f"{clip}: hands {'+'.join(now)}, but the policy of {run_dir} was trained on {'+'.join(hands)} "
                         "(give a clip with the same hands and objects)")  # fmt: skip
     if (env.obs_dim, env.action_dim) != (meta_env["obs_dim"], meta_env["action_dim"]):
