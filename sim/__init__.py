@@ -1,10 +1,12 @@
 """contrack.sim: the batched MuJoCo tracking environment (SPEC section 7).
 
-* :mod:`contrack.sim.api`: the backend-agnostic contract (``TrackingEnvAPI``, ``StepResult``);
+* :mod:`contrack.sim.api`: the backend-agnostic contract (``TrackingEnvAPI``, ``GuidedEnvAPI``,
+  ``StepResult`` and its info layout ``STEP_INFO``);
 * :mod:`contrack.sim.config`: ``EnvSettings`` = ``SceneConfig`` + ``SimConfig`` + ``RewardConfig`` +
   ``TerminationConfig`` + ``ObsConfig`` + ``VirtualObjectConfig``, with the spec / release defaults, and
   ``EnvConfig`` = those + ``num_envs`` and ``seed``;
-* :mod:`contrack.sim.env`: ``TrackingEnv``, N environments of one clip;
+* :mod:`contrack.sim.env`: ``TrackingEnv``, N environments of one clip, with :mod:`contrack.sim.curriculum`
+  (pose-break thresholds and their curriculum) and :mod:`contrack.sim.virtual_object` (guidance wrenches);
 * :mod:`contrack.sim.factory`: the one place envs are built (``make_env`` by kind, ``make_replay_env``);
 * :mod:`contrack.sim.point_mass_env`: ``PointMassTrackingEnv``, the analytic env of ``--env toy``;
 * :mod:`contrack.sim.scene`: the clip's MuJoCo model (robot, object hulls, ARCTIC hinge, contact sensors),

@@ -29,6 +29,7 @@ from contrack.core.versions import physics_versions
 from contrack.datasets.clip import Clip
 from contrack.sim.config import EnvConfig, TerminationConfig
 from contrack.sim.env import TrackingEnv
+from contrack.sim.physics import MujocoRolloutBackend
 
 
 def bench_sim(
@@ -42,6 +43,8 @@ def bench_sim(
         termination=TerminationConfig(pos_threshold=np.inf, rot_threshold=np.inf, curriculum=False),
     )
     env = TrackingEnv(clip, cfg)
+    backend = env.backend
+    assert isinstance(backend, MujocoRolloutBackend)  # the raw side steps the same rollout pool
     t_last = env.num_frames - 1
     steps = int(max(1, min(steps, t_last)))
     starts = np.linspace(0, max(t_last - steps, 0), num_envs).astype(np.int64)
@@ -49,11 +52,7 @@ def bench_sim(
     actions = np.zeros((num_envs, env.action_dim))
     decim = env.config.sim.decimation
     init = env.reference_states()[starts]
-    ctrl = np.stack([env.reference.qpos[np.minimum(starts + k, t_last)].reshape(num_envs, -1) for k in range(steps)], 1)
-    if env._ctrl_index is not None:  # noqa: SLF001 - same module family
-        full = np.empty((num_envs, steps, env.model.nu))
-        full[..., env._ctrl_index] = ctrl  # noqa: SLF001
-        ctrl = full
+    ctrl = env.controls(np.stack([env.q_ref[np.minimum(starts + k, t_last)] for k in range(steps)], 1))
     raw_ctrl = np.ascontiguousarray(np.repeat(ctrl, decim, axis=1))
 
     env_t, raw_t, splits, max_diff = [], [], [], 0.0
@@ -70,7 +69,7 @@ def bench_sim(
         env_final = env.capture_states()
 
         t0 = time.perf_counter()
-        raw_final = env.backend.raw_rollout(init, raw_ctrl)
+        raw_final = backend.raw_rollout(init, raw_ctrl)
         raw_t.append(time.perf_counter() - t0)
         max_diff = max(max_diff, float(np.abs(raw_final[:, 1:] - env_final[:, 1:]).max()))
     env.close()
@@ -93,7 +92,7 @@ def bench_sim(
         "ratio_paired_median": round(float(np.median(paired)), 4),
         "raw_physics_steps_per_s": round(best_raw * decim, 1),
         "split": {k: round(v, 4) for k, v in split.items()},
-        "nthread": getattr(env.backend, "nthread", None),
+        "nthread": backend.nthread,
         "max_state_diff_env_vs_raw": max_diff,
         **physics_versions(),
     }

@@ -218,8 +218,8 @@ class PointMassTrackingEnv:
             "finger_err": np.abs(self.q[:, 2:] - self.q_ref[f, 2:]).mean(-1).astype(np.float32),
             "contact_sim": c_sim[:, None, None, :],  # (N, O = 1, H = 1, L = 2)
             "contact_ref": np.broadcast_to(self.c_ref[f], c_sim.shape).copy()[:, None, None, :],
-            "contact_points_sim": np.repeat(y_sim[:, None, None, None, :], 2, axis=3),
-            "contact_points_ref": np.repeat(self.y_ref[f][:, None, None, None, :], 2, axis=3),
+            "contact_points_sim": np.repeat(_in_space(y_sim)[:, None, None, None, :], 2, axis=3),
+            "contact_points_ref": np.repeat(_in_space(self.y_ref[f])[:, None, None, None, :], 2, axis=3),
             "contact_pt_err": np.repeat(np.sqrt(d2)[:, None, None, None], 2, axis=3),
         }
         return StepResult(obs, critic_obs, rewards, terms, terminated, truncated, f, info)
@@ -252,3 +252,8 @@ class PointMassTrackingEnv:
 
     def close(self) -> None:
         """Nothing to release (no threads, no files)."""
+
+
+def _in_space(points: np.ndarray) -> np.ndarray:
+    """(N, 3) the planar points (N, 2) in 3-D (z = 0), the layout of ``contact_points_*``."""
+    return np.concatenate([points, np.zeros((len(points), 1))], axis=-1)

@@ -10,7 +10,13 @@ Modules (rsl_rl-style separation; each readable on its own):
 * :mod:`~contrack.train.ppo`: the clipped PPO update with the adaptive-KL learning rate;
 * :mod:`~contrack.train.dual`: the task/style dual controller (Algorithm 1);
 * :mod:`~contrack.train.reset_library`: the adaptive mid-trajectory reset library (Algorithm 2);
-* :mod:`~contrack.train.runner`: the training loop, logs, checkpoints and exact resume;
+* :mod:`~contrack.train.runner`: the training loop (one update read top to bottom) and exact resume, over
+  :mod:`~contrack.train.collector` (rollout collection under the reset library),
+  :mod:`~contrack.train.episode_stats` (an update's statistics, its ``log.csv`` columns),
+  :mod:`~contrack.train.evaluator` (periodic evaluation, best tracking), :mod:`~contrack.train.checkpointing`
+  (checkpoint schedule, run files, resume checks; file format :mod:`~contrack.train.checkpoint`),
+  :mod:`~contrack.train.guidance` (the guidance gain schedule) and :mod:`~contrack.train.interrupt`
+  (SIGINT / SIGTERM);
 * :mod:`~contrack.train.envs`: the trainer's env settings as the simulator's config (envs are built by
   :mod:`contrack.sim.factory`); :mod:`~contrack.train.evaluate_run`, :mod:`~contrack.train.rollout`:
   run-folder helpers (train, load, evaluate from frame 0 with :mod:`contrack.evaluation.episodes`, record);

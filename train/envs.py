@@ -7,9 +7,7 @@ simulator's :class:`contrack.sim.config.EnvConfig`, built by :func:`contrack.sim
 * ``mujoco``: the batched MuJoCo env of :mod:`contrack.sim.env` built from the clip with the run's env settings.
 
 The threshold curriculum (``termination.curriculum``) is on for training only (evaluation envs keep the
-fixed 0.10 m / 1.00 rad). The trainer also uses,
-when present, ``update_curriculum(success)``, ``state_dict()`` / ``load_state_dict()`` (env-level state
-such as the curriculum and RNGs) and ``thresholds`` (the current pose-break thresholds, for logging).
+fixed 0.10 m / 1.00 rad). Both kinds satisfy :class:`contrack.sim.api.TrackingEnvAPI`, all the trainer uses.
 """
 
 from __future__ import annotations
