@@ -161,6 +161,7 @@ def run_episodes(
             if not alive.any():
                 break
             if q is None:
+                assert policy_fn is not None  # exactly one of the two, checked above
                 actions = np.clip(np.asarray(policy_fn(obs), dtype=np.float32), -1.0, 1.0)
                 res = env.step(actions)
             else:
@@ -189,7 +190,9 @@ def run_episodes(
     finally:
         env.set_eval_mode(had_eval)
     records = _records(env.num_frames, rows, ids) if rows["frame"] else []
-    run_trace = Trace(np.stack(tr_states), np.asarray(tr_frames), np.stack(tr_targets)) if trace and tr_targets else None
+    run_trace = (
+        Trace(np.stack(tr_states), np.asarray(tr_frames), np.stack(tr_targets)) if trace and tr_targets else None
+    )
     return EpisodeRun(records, run_trace, int(env.unstable_count - unstable0))
 
 

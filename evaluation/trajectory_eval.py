@@ -82,9 +82,13 @@ def resimulate(env: TrackingEnv, q_target: np.ndarray, start_state: np.ndarray |
     qpos[:steps], _ = env.layout.joints(after)
     obj_pos[:steps], obj_quat[:steps] = env.layout.object_poses(after)
     return Resimulation(
-        record=run.records[0], qpos=qpos, object_pos=obj_pos, object_quat_xyzw=obj_quat,
-        final_state=run.trace.states[-1], unstable=run.unstable,
-    )  # fmt: skip
+        record=run.records[0],
+        qpos=qpos,
+        object_pos=obj_pos,
+        object_quat_xyzw=obj_quat,
+        final_state=run.trace.states[-1],
+        unstable=run.unstable,
+    )
 
 
 def resimulation_metrics(resim: Resimulation, clip: str, method: str) -> dict:
@@ -116,7 +120,11 @@ def check_trajectory(traj: Trajectory, env: TrackingEnv, where: str = "<trajecto
 
 
 def evaluate_trajectory(
-    path_or_traj: str | Path | Trajectory, clip=None, nthread: int = 1, env: TrackingEnv | None = None, method: str | None = None
+    path_or_traj: str | Path | Trajectory,
+    clip=None,
+    nthread: int = 1,
+    env: TrackingEnv | None = None,
+    method: str | None = None,
 ) -> dict:
     """SPEC-9 metrics of a trajectory replayed open loop (see the module docstring).
 
@@ -132,7 +140,7 @@ def evaluate_trajectory(
     """
     traj, clip_src = load_trajectory(path_or_traj, clip)
     own = env is None
-    if own:
+    if env is None:
         env = make_replay_env(clip_src, nthread=nthread)
     try:
         check_trajectory(traj, env, str(path_or_traj) if not isinstance(path_or_traj, Trajectory) else "<trajectory>")
@@ -157,8 +165,10 @@ def stored_pose_mismatch(traj: Trajectory, resim: Resimulation) -> float:
     0.0 when the file's ``qpos`` / object poses are exactly what the replay produced; inf when it stores none.
     """
     pairs = [
-        (traj.qpos, resim.qpos), (traj.object_pos, resim.object_pos), (traj.object_quat_xyzw, resim.object_quat_xyzw),
-    ]  # fmt: skip
+        (traj.qpos, resim.qpos),
+        (traj.object_pos, resim.object_pos),
+        (traj.object_quat_xyzw, resim.object_quat_xyzw),
+    ]
     if any(stored is None for stored, _ in pairs):
         return float("inf")
     worst = 0.0

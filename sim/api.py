@@ -73,15 +73,26 @@ STEP_INFO: dict[str, InfoField] = {
     "contact_points_sim": InfoField(("O", "H", "L", 3), _F, 0.0, "simulated contact point y_sim (object frame, m)"),
     "contact_points_ref": InfoField(("O", "H", "L", 3), _F, 0.0, "reference contact point y_ref (object frame, m)"),
     "contact_pt_err": InfoField(("O", "H", "L"), _F, 0.0, "|y_sim - y_ref| (m)"),
-    "unstable": InfoField((), _B, False, "physics diverged: terminated, zero rewards, state replaced by the reference state of its frame"),
+    "unstable": InfoField(
+        (), _B, False, "physics diverged: terminated, zero rewards, state replaced by the reference state of its frame"
+    ),
     "frozen": InfoField((), _B, True, "not stepped: the episode had already ended (flags repeated, zero rewards)"),
-}  # fmt: skip
+}
 """The step ``info`` of :class:`~contrack.sim.env.TrackingEnv`, in this order."""
 
 EPISODE_INFO = (
-    "obj_pos_err", "obj_rot_err", "obj_pos_err_o", "obj_rot_err_o", "arm_err", "finger_err", "contact_sim",
-    "contact_ref", "contact_points_sim", "contact_points_ref", "contact_pt_err",
-)  # fmt: skip
+    "obj_pos_err",
+    "obj_rot_err",
+    "obj_pos_err_o",
+    "obj_rot_err_o",
+    "arm_err",
+    "finger_err",
+    "contact_sim",
+    "contact_ref",
+    "contact_points_sim",
+    "contact_points_ref",
+    "contact_pt_err",
+)
 """The :data:`STEP_INFO` keys every env provides: what the episode runner and the metrics read."""
 
 

@@ -47,7 +47,11 @@ class ThresholdCurriculum:
         self.rot_threshold = (1.0 - w) * tc.rot_threshold + w * tc.final_rot_threshold
 
     def state_dict(self) -> dict[str, Any]:
-        return {"success_ema": self.success_ema, "pos_threshold": self.pos_threshold, "rot_threshold": self.rot_threshold}
+        return {
+            "success_ema": self.success_ema,
+            "pos_threshold": self.pos_threshold,
+            "rot_threshold": self.rot_threshold,
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.success_ema = float(state["success_ema"])

@@ -116,9 +116,7 @@ class TrackingEnv:
         )
         self.rng = np.random.default_rng(cfg.seed)
         slices = self.obs_builder.slices
-        self.actor_obs = ActorCorruption(
-            self.num_envs, (slices["all_qpos"], slices["all_qvel"]), cfg.obs, self.rng
-        )
+        self.actor_obs = ActorCorruption(self.num_envs, (slices["all_qpos"], slices["all_qvel"]), cfg.obs, self.rng)
         self.obs_dim = self.actor_obs.dim_zv if self.actor_obs.compact else self.critic_obs_dim
 
         scale = np.full(N_ARM_HAND, cfg.sim.finger_action_scale)
@@ -130,7 +128,9 @@ class TrackingEnv:
         self._joint_mean = np.zeros((self.action_dim, 2))  # |q - q_ref| (n, 19 H) @ -> arm, finger means
         for h in range(self.num_hands):
             self._joint_mean[N_ARM_HAND * h : N_ARM_HAND * h + N_ARM, 0] = 1.0 / (N_ARM * self.num_hands)
-            self._joint_mean[N_ARM_HAND * h + N_ARM : N_ARM_HAND * (h + 1), 1] = 1.0 / ((N_ARM_HAND - N_ARM) * self.num_hands)
+            self._joint_mean[N_ARM_HAND * h + N_ARM : N_ARM_HAND * (h + 1), 1] = 1.0 / (
+                (N_ARM_HAND - N_ARM) * self.num_hands
+            )
         self._info_sizes = {"O": self.num_objects, "H": self.num_hands, "L": len(self.reference.link_names)}
 
         self._ref_states = self._build_reference_states()
@@ -177,8 +177,16 @@ class TrackingEnv:
             angles[c], rates[c] = theta, finite_difference(theta, dt)
         t = np.arange(self.num_frames)
         return lay.compose(
-            template, t * dt, ref.qpos, ref.qvel, ref.obj_pos, ref.obj_quat, ref.obj_linvel, ref.obj_angvel,
-            angles, rates,
+            template,
+            t * dt,
+            ref.qpos,
+            ref.qvel,
+            ref.obj_pos,
+            ref.obj_quat,
+            ref.obj_linvel,
+            ref.obj_angvel,
+            angles,
+            rates,
         )
 
     def reference_states(self) -> np.ndarray:
@@ -206,7 +214,11 @@ class TrackingEnv:
 
     def state_dict(self) -> dict[str, Any]:
         """Env-level state a checkpoint needs: the curriculum, the RNG, the unstable counter."""
-        return {**self.curriculum.state_dict(), "unstable_count": self.unstable_count, "rng": self.rng.bit_generator.state}
+        return {
+            **self.curriculum.state_dict(),
+            "unstable_count": self.unstable_count,
+            "rng": self.rng.bit_generator.state,
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.curriculum.load_state_dict(state)
@@ -382,8 +394,14 @@ class TrackingEnv:
             "frozen": np.zeros(len(f), dtype=bool),
         }
         return StepResult(
-            obs=obs, critic_obs=critic, rewards=groups, terms=terms, terminated=terminated, truncated=truncated,
-            frame=f.copy(), info=info,
+            obs=obs,
+            critic_obs=critic,
+            rewards=groups,
+            terms=terms,
+            terminated=terminated,
+            truncated=truncated,
+            frame=f.copy(),
+            info=info,
         )
 
     def _replace_unstable(
@@ -410,19 +428,42 @@ class TrackingEnv:
         return diverged | ~ok.all(axis=1)
 
     def _rewards(
-        self, f: np.ndarray, sel: slice | np.ndarray, q: np.ndarray, qd: np.ndarray, pos: np.ndarray, quat: np.ndarray,
-        lin: np.ndarray, ang: np.ndarray, contacts: tuple[np.ndarray, ...], aux: dict[str, np.ndarray],
-    ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:  # fmt: skip
+        self,
+        f: np.ndarray,
+        sel: slice | np.ndarray,
+        q: np.ndarray,
+        qd: np.ndarray,
+        pos: np.ndarray,
+        quat: np.ndarray,
+        lin: np.ndarray,
+        ang: np.ndarray,
+        contacts: tuple[np.ndarray, ...],
+        aux: dict[str, np.ndarray],
+    ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
         """The named reward terms and their groups at reference frame ``f`` (``contacts``: ``c_sim, y_sim,
         c_ref, y_ref``; ``aux`` receives the object, joint and contact-point errors)."""
         ref = self.reference
         c_sim, y_sim, c_ref, y_ref = contacts
         return reward_terms(
-            self.config.rewards, q=q, q_ref=ref.qpos[f], qd=qd, qd_prev=self._qd_prev[sel],
-            obj_pos=pos, obj_pos_ref=ref.obj_pos[f], obj_quat=quat, obj_quat_ref=ref.obj_quat[f],
-            obj_linvel=lin, obj_linvel_prev=self._lin_prev[sel], obj_angvel=ang, obj_angvel_prev=self._ang_prev[sel],
-            c_sim=c_sim, y_sim=y_sim, c_ref=c_ref, y_ref=y_ref, aux=aux,
-        )  # fmt: skip
+            self.config.rewards,
+            q=q,
+            q_ref=ref.qpos[f],
+            qd=qd,
+            qd_prev=self._qd_prev[sel],
+            obj_pos=pos,
+            obj_pos_ref=ref.obj_pos[f],
+            obj_quat=quat,
+            obj_quat_ref=ref.obj_quat[f],
+            obj_linvel=lin,
+            obj_linvel_prev=self._lin_prev[sel],
+            obj_angvel=ang,
+            obj_angvel_prev=self._ang_prev[sel],
+            c_sim=c_sim,
+            y_sim=y_sim,
+            c_ref=c_ref,
+            y_ref=y_ref,
+            aux=aux,
+        )
 
     def _terminations(self, err: _ObjectErrors, unstable: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(terminated, truncated)``: some object broke a threshold or the physics was unstable; the time-out."""
@@ -432,9 +473,13 @@ class TrackingEnv:
         return terminated, truncated
 
     def _end_step(
-        self, f: np.ndarray, ids: np.ndarray | None, velocities: tuple[np.ndarray, np.ndarray, np.ndarray],
-        terminated: np.ndarray, truncated: np.ndarray,
-    ) -> np.ndarray:  # fmt: skip
+        self,
+        f: np.ndarray,
+        ids: np.ndarray | None,
+        velocities: tuple[np.ndarray, np.ndarray, np.ndarray],
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+    ) -> np.ndarray:
         """Bookkeeping after the score: the previous velocities ``(qd, lin, ang)``, ended flags, frames;
         returns the stepped envs' new frames (``f + 1``, or ``f`` where the episode ended)."""
         qd, lin, ang = velocities
@@ -461,7 +506,8 @@ class TrackingEnv:
     ) -> tuple[np.ndarray, np.ndarray]:
         """``(actor obs, critic obs)`` of the stepped envs at ``frames`` from ``state`` = ``(q, qd, pos, quat,
         lin, ang)`` and the sim contacts, stored as the envs' current ones."""
-        critic = self.obs_builder.build(frames, *state, c_sim)
+        q, qd, pos, quat, lin, ang = state
+        critic = self.obs_builder.build(frames, q, qd, pos, quat, lin, ang, c_sim)
         self._obs[sel] = critic
         self.actor_obs.push(sel, critic)
         obs = self.actor_obs.actor(sel, critic)
@@ -494,17 +540,26 @@ class TrackingEnv:
         frame = full(res.frame)
         frame[frozen] = np.minimum(self.frame[frozen], self.num_frames - 1)
         return StepResult(
-            obs=self._actor.copy(), critic_obs=self._obs.copy(), rewards={k: full(v) for k, v in res.rewards.items()},
-            terms={k: full(v) for k, v in res.terms.items()}, terminated=terminated, truncated=truncated,
-            frame=frame, info={k: full(v, STEP_INFO[k].fill) for k, v in res.info.items()},
+            obs=self._actor.copy(),
+            critic_obs=self._obs.copy(),
+            rewards={k: full(v) for k, v in res.rewards.items()},
+            terms={k: full(v) for k, v in res.terms.items()},
+            terminated=terminated,
+            truncated=truncated,
+            frame=frame,
+            info={k: full(v, STEP_INFO[k].fill) for k, v in res.info.items()},
         )
 
     def _all_frozen(self) -> StepResult:
         zeros = np.zeros(self.num_envs, dtype=np.float32)
         return StepResult(
-            obs=self._actor.copy(), critic_obs=self._obs.copy(), rewards={g: zeros.copy() for g in GROUPS},
-            terms={k: zeros.copy() for k in TERM_NAMES}, terminated=self._ended_terminated.copy(),
-            truncated=self._ended_truncated.copy(), frame=np.minimum(self.frame, self.num_frames - 1),
+            obs=self._actor.copy(),
+            critic_obs=self._obs.copy(),
+            rewards={g: zeros.copy() for g in GROUPS},
+            terms={k: zeros.copy() for k in TERM_NAMES},
+            terminated=self._ended_terminated.copy(),
+            truncated=self._ended_truncated.copy(),
+            frame=np.minimum(self.frame, self.num_frames - 1),
             info={k: self._info_fill(k) for k in STEP_INFO},
         )
 

@@ -228,4 +228,10 @@ class VirtualObjectGuidance:
         return self.controller.xfrc(wrench)
 
 
-__all__ = ["DEFAULT_GAIN", "VirtualObjectConfig", "VirtualObjectController", "VirtualObjectGuidance", "quat_to_rotvec"]  # config re-exported
+__all__ = [
+    "DEFAULT_GAIN",
+    "VirtualObjectConfig",
+    "VirtualObjectController",
+    "VirtualObjectGuidance",
+    "quat_to_rotvec",
+]  # config re-exported

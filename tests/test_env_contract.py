@@ -53,7 +53,9 @@ def _members(proto: type) -> dict[str, object]:
     for cls in reversed(proto.__mro__):
         if cls is object or not getattr(cls, "_is_protocol", False):
             continue
-        out.update({k: v for k, v in vars(cls).items() if not k.startswith("_") and (callable(v) or isinstance(v, property))})
+        out.update(
+            {k: v for k, v in vars(cls).items() if not k.startswith("_") and (callable(v) or isinstance(v, property))}
+        )
     return out
 
 
@@ -71,7 +73,9 @@ def test_every_kind_satisfies_the_contract(env, kind):
             if isinstance(member, property):
                 assert not callable(getattr(env, name)), f"{kind}: {name} is a method, the contract a value"
             else:
-                assert _params(getattr(env, name)) == _params(member), f"{kind}: {name}{inspect.signature(getattr(env, name))}"
+                assert _params(getattr(env, name)) == _params(member), (
+                    f"{kind}: {name}{inspect.signature(getattr(env, name))}"
+                )
     for name in ("num_envs", "num_frames", "obs_dim", "critic_obs_dim", "action_dim", "state_dim", "unstable_count"):
         assert isinstance(getattr(env, name), int) and getattr(env, name) >= 0, name
     assert env.num_envs == N
@@ -138,6 +142,11 @@ def test_step_targets_is_step_with_the_residual_applied(kind, tmp_path, monkeypa
 
 
 def test_drivers_do_not_probe_envs():
-    hits = [f"{p.relative_to(ROOT)}:{i}" for pkg in DRIVERS for p in sorted((ROOT / pkg).rglob("*.py"))
-            for i, line in enumerate(p.read_text().splitlines(), 1) if "hasattr(" in line]  # fmt: skip
+    hits = [
+        f"{p.relative_to(ROOT)}:{i}"
+        for pkg in DRIVERS
+        for p in sorted((ROOT / pkg).rglob("*.py"))
+        for i, line in enumerate(p.read_text().splitlines(), 1)
+        if "hasattr(" in line
+    ]
     assert hits == []

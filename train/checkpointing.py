@@ -39,8 +39,20 @@ BEST_CHECKPOINT_NAME = "best.pt"
 """Written at every periodic evaluation that beats the best so far (progress, then contact F1)."""
 PLOT_EVERY_S = 60.0
 """Plots are redrawn at a checkpoint when this long has passed since the last drawing (always at the end)."""
-CHECKPOINT_KEYS = ("clip", "clip_sha256", "config", "update", "env_steps", "wall_s", "policy", "ppo", "dual", "library",
-                   "episodes", "rng")  # fmt: skip
+CHECKPOINT_KEYS = (
+    "clip",
+    "clip_sha256",
+    "config",
+    "update",
+    "env_steps",
+    "wall_s",
+    "policy",
+    "ppo",
+    "dual",
+    "library",
+    "episodes",
+    "rng",
+)
 """Keys without which a file is not a training checkpoint."""
 
 
@@ -62,8 +74,12 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
 
 def rng_state(generator: torch.Generator) -> dict[str, Any]:
     """The action-noise generator's and the torch / numpy / python global RNG states."""
-    return {"generator": generator.get_state(), "torch": torch.get_rng_state(), "numpy": np.random.get_state(),
-            "python": random.getstate()}  # fmt: skip
+    return {
+        "generator": generator.get_state(),
+        "torch": torch.get_rng_state(),
+        "numpy": np.random.get_state(),
+        "python": random.getstate(),
+    }
 
 
 def restore_rng(state: dict[str, Any], generator: torch.Generator) -> None:
@@ -74,14 +90,18 @@ def restore_rng(state: dict[str, Any], generator: torch.Generator) -> None:
     random.setstate(state["python"])
 
 
-def resume_config(run_dir: str | Path, state: dict[str, Any], overrides: dict[tuple[str, ...], Any] | None) -> TrainConfig:
+def resume_config(
+    run_dir: str | Path, state: dict[str, Any], overrides: dict[tuple[str, ...], Any] | None
+) -> TrainConfig:
     """The stored configuration of the checkpoint ``state`` of ``run_dir``, with ``overrides`` (field path ->
     value) of run options only; :class:`UserError` when the clip changed or an override would break the
     exact continuation."""
     problem = clip_changed(state["clip"], state["clip_sha256"])
     if problem is not None:
-        raise UserError(f"{run_dir}: {problem}; a run continues only on the clip it started on "
-                        "(start a new run: --overwrite or another --out)")  # fmt: skip
+        raise UserError(
+            f"{run_dir}: {problem}; a run continues only on the clip it started on "
+            "(start a new run: --overwrite or another --out)"
+        )
     try:
         cfg = config_from_dict(TrainConfig, state["config"])
     except (UserError, TypeError, ValueError, AttributeError) as exc:
@@ -128,9 +148,13 @@ class Checkpointer:
         save_checkpoint(state, checkpoint_path(self.run_dir, "best"))
 
     def write_run_files(
-        self, state: dict[str, Any], library: ResetLibrary, eval_curve: list[dict[str, float]], replay: dict[str, Any] | None,
+        self,
+        state: dict[str, Any],
+        library: ResetLibrary,
+        eval_curve: list[dict[str, float]],
+        replay: dict[str, Any] | None,
         final: bool,
-    ) -> None:  # fmt: skip
+    ) -> None:
         """The files beside ``last.pt``: the numbered copy (``keep_checkpoints``), reset histogram, library
         state, eval curve, reference replay, and the plots when ``final`` or :data:`PLOT_EVERY_S` after the last."""
         run_dir = self.run_dir
@@ -139,9 +163,15 @@ class Checkpointer:
         with atomic_path(run_dir / "reset_hist.npy") as tmp:
             np.save(tmp, state["reset_hist"])
         with atomic_path(run_dir / "reset_library.npz") as tmp:
-            np.savez(tmp, ema_len=library.ema_len, best_len=library.best_len, survival_ratio=library.survival_ratio(),
-                     sampling_probs=library.sampling_probs(), boundary_candidates=library.boundary_candidates(),
-                     states=library.states)  # fmt: skip
+            np.savez(
+                tmp,
+                ema_len=library.ema_len,
+                best_len=library.best_len,
+                survival_ratio=library.survival_ratio(),
+                sampling_probs=library.sampling_probs(),
+                boundary_candidates=library.boundary_candidates(),
+                states=library.states,
+            )
         if eval_curve:
             keys = list(eval_curve[0])
             lines = [",".join(keys)] + [",".join(_csv_num(r.get(k)) for k in keys) for r in eval_curve]

@@ -83,14 +83,18 @@ class RolloutCollector:
         cfg = self.cfg
         sample = self.policy.act(self.obs_n, self.critic_obs_n, self.generator)
         res = self.env.step(sample.actions.numpy())
-        rewards = torch.from_numpy(channel_rewards(res.rewards["rg"], res.rewards["rs"], res.rewards["rp"], cfg.advantage_mode))
+        rewards = torch.from_numpy(
+            channel_rewards(res.rewards["rg"], res.rewards["rs"], res.rewards["rp"], cfg.advantage_mode)
+        )
         terminated = np.asarray(res.terminated, dtype=bool)
         timeouts = np.asarray(res.truncated, dtype=bool) & ~terminated
         dones = terminated | timeouts
         if timeouts.any():
             if cfg.timeout_bootstrap == "next":
                 with torch.no_grad():
-                    c = self.policy.critic_obs_normalizer(torch.from_numpy(np.asarray(res.critic_obs, dtype=np.float32)))
+                    c = self.policy.critic_obs_normalizer(
+                        torch.from_numpy(np.asarray(res.critic_obs, dtype=np.float32))
+                    )
                     boot = self.policy.values(c)
             else:
                 boot = sample.values
@@ -120,8 +124,14 @@ class RolloutCollector:
         lib = self.library.end_episodes(ids, ends)
         if self.curriculum:
             self.env.update_curriculum(float((ends >= self.env.num_frames - 1).mean()))
-        self.stats.add_episodes(self.lengths[ids], self.library.episode_start[ids], ends,
-                                {g: r[ids] for g, r in self.returns.items()}, terminated, lib["overwritten"])  # fmt: skip
+        self.stats.add_episodes(
+            self.lengths[ids],
+            self.library.episode_start[ids],
+            ends,
+            {g: r[ids] for g, r in self.returns.items()},
+            terminated,
+            int(lib["overwritten"]),
+        )
         starts, states = self.library.sample(len(ids))
         self._reset(ids, starts, states)
 
@@ -159,7 +169,9 @@ class RolloutCollector:
                 "obs_n": self.obs_n.clone(),
                 "critic_obs_n": self.critic_obs_n.clone(),
             },
-            "reset_hist": np.stack(self.reset_hist) if self.reset_hist else np.zeros((0, self.env.num_frames), np.int32),
+            "reset_hist": np.stack(self.reset_hist)
+            if self.reset_hist
+            else np.zeros((0, self.env.num_frames), np.int32),
             "reset_hist_pending": self.reset_counts.copy(),
         }
 

@@ -23,7 +23,7 @@ class EpisodeStats:
     def __init__(self, num_envs: int, num_frames: int):
         self.num_envs, self.num_frames = num_envs, num_frames
         self.steps = 0
-        self.rewards = {g: 0.0 for g in GROUPS}  # sums over steps of the mean over envs
+        self.rewards = dict.fromkeys(GROUPS, 0.0)  # sums over steps of the mean over envs
         self.terms: dict[str, float] = {}
         self.info: dict[str, float] = {}
         self.lengths: list[int] = []  # of the episodes that ended
@@ -48,9 +48,14 @@ class EpisodeStats:
         self.steps += 1
 
     def add_episodes(
-        self, lengths: np.ndarray, starts: np.ndarray, ends: np.ndarray, returns: dict[str, np.ndarray],
-        terminated: np.ndarray, overwritten: int,
-    ) -> None:  # fmt: skip
+        self,
+        lengths: np.ndarray,
+        starts: np.ndarray,
+        ends: np.ndarray,
+        returns: dict[str, np.ndarray],
+        terminated: np.ndarray,
+        overwritten: int,
+    ) -> None:
         """The episodes of one reset call: lengths, start / end frames, returns per group, which terminated."""
         self.lengths += lengths.tolist()
         self.starts += starts.tolist()
@@ -68,18 +73,26 @@ class EpisodeStats:
         steps = max(self.steps, 1)
         t_last = self.num_frames - 1
         row = {f"reward_{g}": self.rewards[g] / steps for g in GROUPS}
-        row.update({
-            "episode_count": len(self.lengths), "episode_len": _mean(self.lengths), "episode_start": _mean(self.starts),
-            "episode_end_progress": _mean(self.ends) / t_last if self.ends else float("nan"),
-            "episode_success": _mean([float(e >= t_last) for e in self.ends]),
-            **{f"episode_{g}": _mean(self.returns[g]) for g in GROUPS},
-            "episode_terminated": self.terminated, "episode_timeouts": self.timeouts,
-            "reset_overwritten": self.overwritten, "reset_calls": self.reset_calls,
-            "reset_ema_len_mean": float(library.ema_len.mean()),
-            "reset_u_mean": float(library.survival_ratio().mean()),
-            "reset_best_len_mean": float(library.best_len.mean()),
-            "reset_frame_mean": float(np.average(np.arange(self.num_frames), weights=reset_counts)) if reset_counts.sum() else float("nan"),
-        })  # fmt: skip
+        row.update(
+            {
+                "episode_count": len(self.lengths),
+                "episode_len": _mean(self.lengths),
+                "episode_start": _mean(self.starts),
+                "episode_end_progress": _mean(self.ends) / t_last if self.ends else float("nan"),
+                "episode_success": _mean([float(e >= t_last) for e in self.ends]),
+                **{f"episode_{g}": _mean(self.returns[g]) for g in GROUPS},
+                "episode_terminated": self.terminated,
+                "episode_timeouts": self.timeouts,
+                "reset_overwritten": self.overwritten,
+                "reset_calls": self.reset_calls,
+                "reset_ema_len_mean": float(library.ema_len.mean()),
+                "reset_u_mean": float(library.survival_ratio().mean()),
+                "reset_best_len_mean": float(library.best_len.mean()),
+                "reset_frame_mean": float(np.average(np.arange(self.num_frames), weights=reset_counts))
+                if reset_counts.sum()
+                else float("nan"),
+            }
+        )
         row.update({f"term_{k}": v / steps for k, v in self.terms.items()})
         row.update({f"info_{k}": v / steps for k, v in self.info.items()})
         row["curriculum_pos_threshold"], row["curriculum_rot_threshold"] = (float(x) for x in thresholds)

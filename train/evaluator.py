@@ -62,8 +62,16 @@ class PeriodicEvaluator:
             run = reference_replay(self._evaluation_env(self.cfg.run.eval_episodes))
             self.replay = run.metrics(clip=Path(self.clip).stem, method=REPLAY_METHOD)
         ev = self.evaluate(policy_fn)
-        self.curve.append({"update": update, **{k: (float("nan") if v is None else v) for k, v in ev.items()
-                                                if k in METRIC_KEYS or k.endswith("_std")}})  # fmt: skip
+        self.curve.append(
+            {
+                "update": update,
+                **{
+                    k: (float("nan") if v is None else v)
+                    for k, v in ev.items()
+                    if k in METRIC_KEYS or k.endswith("_std")
+                },
+            }
+        )
         score = (float(ev.get("progress") or 0.0), float(ev.get("contact_f1") or 0.0))
         improved = self.best is None or score > (self.best["progress"], self.best["contact_f1"])
         if improved:
@@ -73,7 +81,9 @@ class PeriodicEvaluator:
     def _evaluation_env(self, episodes: int) -> TrackingEnvAPI:
         """The evaluation env (``episodes`` copies, built once), in the state it had when built."""
         if self.env is None:
-            self.env = make_env(self.clip, self.cfg.env, episodes, self.cfg.run.seed + EVAL_SEED_OFFSET, evaluation=True)
+            self.env = make_env(
+                self.clip, self.cfg.env, episodes, self.cfg.run.seed + EVAL_SEED_OFFSET, evaluation=True
+            )
             self._env_state = self.env.state_dict()
         assert self._env_state is not None
         self.env.load_state_dict(self._env_state)  # every evaluation sees the same env randomness

@@ -29,9 +29,9 @@ class GuidanceGainDecay:
         c = self.cfg
         if np.isfinite(episode_end_progress):
             self._window = (self._window + [float(episode_end_progress)])[-c.check_every :]
-        if self.gain > 0.0 and update >= c.wait_updates and update % c.check_every == 0 and len(self._window) == c.check_every:
-            if float(np.mean(self._window)) >= c.progress_threshold:
-                self.gain *= c.decay
+        check = update >= c.wait_updates and update % c.check_every == 0 and len(self._window) == c.check_every
+        if self.gain > 0.0 and check and float(np.mean(self._window)) >= c.progress_threshold:
+            self.gain *= c.decay
         if self.gain < c.min_gain or update >= (1.0 - c.zero_fraction) * self.total_updates:
             self.gain = 0.0
         return self.gain

@@ -8,6 +8,7 @@ stays, checkpoint writes being atomic.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import threading
@@ -22,8 +23,12 @@ class TrainingInterrupted(Interrupted):
 
     def __init__(self, signum: int, update: int, target: int, saved_update: int | None, checkpoint: Path):
         self.signum, self.update, self.target, self.saved_update = signum, update, target, saved_update
-        saved = "no checkpoint was written" if saved_update is None else f"checkpoint {checkpoint} at update {saved_update}"
-        super().__init__(f"interrupted by {signal.Signals(signum).name} at update {update} of {target}; {saved}", 128 + signum)
+        saved = (
+            "no checkpoint was written" if saved_update is None else f"checkpoint {checkpoint} at update {saved_update}"
+        )
+        super().__init__(
+            f"interrupted by {signal.Signals(signum).name} at update {update} of {target}; {saved}", 128 + signum
+        )
 
     def with_hint(self, resume: str, restart: str) -> Interrupted:
         """The same stop with the command that continues it (``restart`` when nothing was saved)."""
@@ -64,8 +69,9 @@ class StopSignals:
         if self.signum is not None:
             raise Abandoned(signum)
         self.signum = signum
-        try:  # an unbuffered write: a print could re-enter a stream the main thread is writing
-            os.write(2, f"{signal.Signals(signum).name}: finishing this update, then saving the checkpoint "
-                        "(send it again to stop at once; the last checkpoint stays)\n".encode())  # fmt: skip
-        except OSError:
-            pass
+        message = (
+            f"{signal.Signals(signum).name}: finishing this update, then saving the checkpoint "
+            "(send it again to stop at once; the last checkpoint stays)\n"
+        )
+        with contextlib.suppress(OSError):  # an unbuffered write: a print could re-enter a stream being written
+            os.write(2, message.encode())

@@ -129,7 +129,14 @@ def build_policy(cfg: TrainConfig, obs_dim: int, critic_obs_dim: int, action_dim
     """The actor-critic of a training configuration (one critic head per advantage channel)."""
     p = cfg.ppo
     return ActorCritic(
-        obs_dim, critic_obs_dim, action_dim, num_channels=len(CHANNELS[p.advantage_mode]),
-        actor_hidden=p.actor_hidden, critic_hidden=p.critic_hidden, init_std=p.init_std, min_std=p.min_std,
-        obs_normalization=p.obs_normalization, normalizer_eps=p.normalizer_eps,
-    )  # fmt: skip
+        obs_dim,
+        critic_obs_dim,
+        action_dim,
+        num_channels=len(CHANNELS[p.advantage_mode]),
+        actor_hidden=p.actor_hidden,
+        critic_hidden=p.critic_hidden,
+        init_std=p.init_std,
+        min_std=p.min_std,
+        obs_normalization=p.obs_normalization,
+        normalizer_eps=p.normalizer_eps,
+    )

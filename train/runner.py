@@ -37,7 +37,14 @@ from contrack.evaluation.episodes import PolicyFn
 from contrack.evaluation.metrics import METRIC_KEYS
 from contrack.sim.api import TrackingEnvAPI
 from contrack.train.checkpoint import CHECKPOINT_FORMAT
-from contrack.train.checkpointing import Checkpointer, checkpoint_path, load_checkpoint, resume_config, restore_rng, rng_state
+from contrack.train.checkpointing import (
+    Checkpointer,
+    checkpoint_path,
+    load_checkpoint,
+    restore_rng,
+    resume_config,
+    rng_state,
+)
 from contrack.train.collector import RolloutCollector
 from contrack.train.config import TrainConfig, config_to_dict
 from contrack.train.dual import DualController
@@ -89,8 +96,9 @@ class Trainer:
         self.policy = build_policy(cfg, e.obs_dim, e.critic_obs_dim, e.action_dim)
         self.generator = torch.Generator().manual_seed(seed)
         self.ppo = PPO(self.policy, p, self.generator)
-        self.storage = RolloutStorage(p.steps_per_env, e.num_envs, e.obs_dim, e.critic_obs_dim, e.action_dim,
-                                      len(CHANNELS[p.advantage_mode]))  # fmt: skip
+        self.storage = RolloutStorage(
+            p.steps_per_env, e.num_envs, e.obs_dim, e.critic_obs_dim, e.action_dim, len(CHANNELS[p.advantage_mode])
+        )
         self.dual = DualController(cfg.dual)
         self.library = ResetLibrary(e.reference_states(), e.num_envs, cfg.reset, np.random.default_rng(seed + 1))
         self.evaluator = PeriodicEvaluator(self.clip, self.cfg, eval_fn)
@@ -102,8 +110,9 @@ class Trainer:
         self.saved_update: int | None = None  # the update of the last checkpoint this trainer wrote
         self.guidance = GuidanceGainDecay(cfg.guidance, cfg.run.updates)
         self.guidance.apply(self.env)
-        self.collector = RolloutCollector(e, self.policy, self.storage, self.library, p,
-                                          cfg.env.termination.curriculum, self.generator)  # fmt: skip
+        self.collector = RolloutCollector(
+            e, self.policy, self.storage, self.library, p, cfg.env.termination.curriculum, self.generator
+        )
 
     @property
     def env_steps(self) -> int:
@@ -127,9 +136,14 @@ class Trainer:
         self.update += 1
         self.wall_s += t2 - t0
 
-        row: dict[str, float] = {"update": self.update, "env_steps": self.env_steps,
-                                 "steps_per_s": p.steps_per_env * self.env.num_envs / max(t2 - t0, 1e-9),
-                                 "rollout_s": t1 - t0, "update_s": t2 - t1, "wall_s": self.wall_s}  # fmt: skip
+        row: dict[str, float] = {
+            "update": self.update,
+            "env_steps": self.env_steps,
+            "steps_per_s": p.steps_per_env * self.env.num_envs / max(t2 - t0, 1e-9),
+            "rollout_s": t1 - t0,
+            "update_s": t2 - t1,
+            "wall_s": self.wall_s,
+        }
         row.update(dual_stats)
         row.update(ppo_stats)
         row.update(stats.row(self.library, self.collector.reset_hist[-1], self.env.thresholds))
@@ -140,7 +154,9 @@ class Trainer:
         return row
 
     # ------------------------------------------------------------------ the loop
-    def train(self, updates: int | None = None, progress: Callable[[dict], None] | None = None) -> list[dict[str, float]]:
+    def train(
+        self, updates: int | None = None, progress: Callable[[dict], None] | None = None
+    ) -> list[dict[str, float]]:
         """Train until ``updates`` total updates (default: the config's); return the rows logged.
 
         With a run folder, checkpoints are written every ``checkpoint_every`` updates, after
@@ -158,13 +174,17 @@ class Trainer:
             try:
                 self._loop(target, rows, logger, stop, progress)
             except Abandoned as exc:
-                raise TrainingInterrupted(exc.signum, self.update, target, self.saved_update, self._last_path()) from None
+                raise TrainingInterrupted(
+                    exc.signum, self.update, target, self.saved_update, self._last_path()
+                ) from None
             finally:
                 if logger is not None:
                     logger.close()
         return rows
 
-    def _loop(self, target: int, rows: list, logger: RunLogger | None, stop: StopSignals, progress: Callable | None) -> None:
+    def _loop(
+        self, target: int, rows: list, logger: RunLogger | None, stop: StopSignals, progress: Callable | None
+    ) -> None:
         rcfg = self.cfg.run
         deadline = time.monotonic() + 60.0 * rcfg.max_minutes if rcfg.max_minutes > 0 else None
         if self.checkpointer is not None:
@@ -177,7 +197,9 @@ class Trainer:
             out_of_time = deadline is not None and time.monotonic() >= deadline
             if out_of_time:
                 target = self.update  # the wall-clock budget is spent: this update is the last
-            if rcfg.eval_every > 0 and (self.update % rcfg.eval_every == 0 or self.update == rcfg.updates or out_of_time):
+            if rcfg.eval_every > 0 and (
+                self.update % rcfg.eval_every == 0 or self.update == rcfg.updates or out_of_time
+            ):
                 ev = self._evaluate_point()
                 row.update({f"eval_{k}": (float("nan") if ev[k] is None else ev[k]) for k in METRIC_KEYS})
             rows.append(row)
@@ -279,5 +301,7 @@ class Trainer:
         try:
             trainer.load_state_dict(state)
         except (KeyError, IndexError, TypeError, ValueError, RuntimeError, AttributeError) as exc:
-            raise UserError(f"{path}: the checkpoint does not fit its run ({type(exc).__name__}: {str(exc)[:160]})") from None
+            raise UserError(
+                f"{path}: the checkpoint does not fit its run ({type(exc).__name__}: {str(exc)[:160]})"
+            ) from None
         return trainer
