@@ -16,13 +16,14 @@ from pathlib import Path
 import numpy as np
 
 from contrack.evaluation.episodes import EpisodeRun, run_episodes
+from contrack.sim.api import TrackingEnvAPI
 from contrack.sim.config import EnvSettings
 from contrack.sim.factory import make_env
 
 METHOD = "replay"
 
 
-def reference_replay(env, trace: bool = False) -> EpisodeRun:
+def reference_replay(env: TrackingEnvAPI, trace: bool = False) -> EpisodeRun:
     """Every env of ``env`` from the reference frame-0 state with zero residual actions, to the end of its
     episode (``trace``: keep env 0's states for a recording, :meth:`EpisodeRun.recording`)."""
     zero = np.zeros((env.num_envs, env.action_dim), dtype=np.float32)
@@ -33,7 +34,10 @@ def replay_clip(clip_path: str | Path, nthread: int = 1, settings: EnvSettings |
     """The reference replay of one clip in a one-env MuJoCo env with the env ``settings`` (default: the
     defaults): its SPEC-9 JSON object (``method`` ``replay``) and ``unstable``, the physics instabilities it met."""
     base = settings or EnvSettings()
-    env = make_env(clip_path, dataclasses.replace(base.env_config(1, 0), sim=dataclasses.replace(base.sim, nthread=max(1, nthread))))
+    env = make_env(
+        clip_path,
+        dataclasses.replace(base.env_config(1, 0), sim=dataclasses.replace(base.sim, nthread=max(1, nthread))),
+    )
     try:
         run = reference_replay(env)
     finally:

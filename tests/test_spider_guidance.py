@@ -57,7 +57,9 @@ def test_guidance_schedule_values():
     assert s.num_guided(1) == 0 and s.gains(1).tolist() == [0.0]
     assert s.num_guided(2) == 1 and s.gains(2).tolist() == [100.0, 0.0]
     assert WindowGuidanceSchedule(guided_fraction=1.0).num_guided(16) == 15
-    assert WindowGuidanceSchedule(gain=400.0, final_ratio=0.05, guided_fraction=0.25).gains(16)[3] == pytest.approx(20.0)
+    assert WindowGuidanceSchedule(gain=400.0, final_ratio=0.05, guided_fraction=0.25).gains(16)[3] == pytest.approx(
+        20.0
+    )
     assert np.all(WindowGuidanceSchedule(gain=0.0).gains(8) == 0.0)  # --no-guidance
 
 
@@ -83,7 +85,7 @@ def test_gain_zero_is_bit_identical(toy_clip):
             np.testing.assert_array_equal(plain.capture_states(), guided.capture_states())
             for k in r0.terms:
                 np.testing.assert_array_equal(r0.terms[k], r1.terms[k])
-        assert guided.virtual_object is None  # never built: no cost
+        assert guided.guidance.controller is None  # never built: no cost
         guided.set_virtual_gain(np.array([0.0, 800.0, 0.0]))  # mixed batch: rows 0 and 2 unaffected
         for a in actions[10:20]:
             plain.step(a), guided.step(a)
@@ -139,7 +141,7 @@ def test_wrench_law_units(toy_clip):
     env = _env(toy_clip, 1)
     try:
         env.set_virtual_gain(100.0, damping=0.0)
-        ctl = env.virtual_object
+        ctl = env.guidance.controller
         state = env.reference_states()[5:6].copy()
         lay = env.layout
         state[:, lay.free_pos[0]] += np.array([0.01, -0.02, 0.005])

@@ -10,12 +10,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-import numpy as np
 
 from contrack.datasets.trajectory import Trajectory
 from contrack.evaluation.episodes import Recording, run_episodes
+from contrack.sim.env import TrackingEnv
 from contrack.sim.factory import make_replay_env
 from contrack.train.evaluate_run import check_fits, load_policy
 from contrack.train.variants import method_name
@@ -23,7 +21,7 @@ from contrack.train.variants import method_name
 
 @dataclass
 class PolicyRollout:
-    env: Any  # the single-env replay environment the policy ran in
+    env: TrackingEnv  # the single-env replay environment the policy ran in
     recording: Recording  # states, frames, joint targets, where the object broke the thresholds
     clip: str
     method: str
@@ -56,5 +54,11 @@ def run_trajectory(run_dir: str | Path, checkpoint: str = "last", clip: str | Pa
         qpos=qpos,
         object_pos=obj_pos,
         object_quat_xyzw=obj_quat,
-        params={"run": str(run_dir), "checkpoint": checkpoint, "update": r.update, "num_frames": int(env.num_frames), "broke_at_frame": rec.broke_at},
+        params={
+            "run": str(run_dir),
+            "checkpoint": checkpoint,
+            "update": r.update,
+            "num_frames": int(env.num_frames),
+            "broke_at_frame": rec.broke_at,
+        },
     )
