@@ -1,4 +1,4 @@
-"""contrack.baselines: methods ConTrack is compared with (SPEC section 10).
+"""contrack.baselines: methods ConTrack is compared with (docs/baselines.md).
 
 * :mod:`contrack.baselines.sampling`: the annealed top-k softmax sampling optimiser over knots
   (SPIDER's update rule, problem-agnostic);

@@ -2,7 +2,7 @@
 
 Problem-agnostic: it sees a mean ``(K, D)`` (K knots of D control dimensions), per-dimension noise
 scales ``(D,)`` and a batched cost function ``samples (N, K, D) -> costs (N,)``. Defaults follow SPIDER's
-released optimiser (``../shared/notes/baselines_methods.md`` 1.2, ``examples/config/default.yaml``).
+released optimiser and its default config (docs/baselines.md#sampling-update).
 
 One iteration ``i`` of :func:`optimize` (0-based, at most ``max_iterations``):
 

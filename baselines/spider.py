@@ -1,6 +1,6 @@
 """SPIDER-like physics-based sampling retargeting (no learning) on the batched tracking environment.
 
-SPEC section 10; what SPIDER's released code does: ``../shared/notes/baselines_methods.md`` section 1.
+The design, and what SPIDER's released code does: docs/baselines.md#spider-like-sampler.
 :func:`run_spider` turns a clip's kinematic reference into joint targets that track the object **in
 physics**, by receding-horizon sampling:
 
@@ -114,8 +114,8 @@ class SpiderResult:
     """What :func:`run_spider` produced (the trajectory is also written when ``out`` was given)."""
 
     trajectory: Trajectory
-    metrics: dict  # SPEC-9 metrics of the trajectory (gain 0 re-simulation)
-    replay: dict  # SPEC-9 metrics of the reference replay (zero offsets), same env
+    metrics: dict  # evaluation metrics (docs/evaluation.md#metrics) of the trajectory (gain 0 re-simulation)
+    replay: dict  # evaluation metrics of the reference replay (zero offsets), same env
     cost: float  # episode_cost of the trajectory (gain 0 re-simulation from frame 0)
     replay_cost: float  # episode_cost of the reference replay
     windows: list[WindowLog]

@@ -1,7 +1,7 @@
 """``contrack replay CLIP`` (the reference-replay row of every results table) and ``contrack bench sim CLIP``.
 
 ``replay`` runs the clip's reference with zero residual from frame 0 in the MuJoCo tracking environment
-(:func:`contrack.evaluation.replay.replay_clip`) and prints the evaluation metrics of SPEC section 9
+(:func:`contrack.evaluation.replay.replay_clip`) and prints the evaluation metrics (docs/evaluation.md#metrics)
 (method ``replay``). ``bench sim`` prints env steps/s
 against raw ``mujoco.rollout`` stepping of the same model (:mod:`contrack.sim.bench`). Both take the env
 settings with ``--set env.<group>.<field>=VALUE`` (:class:`contrack.sim.config.EnvTree`; threads from
@@ -88,7 +88,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="replay the reference with zero residual in simulation and print the evaluation metrics",
         description="Runs the clip's retargeted reference (zero residual action) from frame 0 in the MuJoCo "
         "tracking environment and prints progress, success, object / joint errors and contact P/R/F1 "
-        "(SPEC section 9; method 'replay').",
+        "(the evaluation metrics; method 'replay').",
     )
     p.add_argument("clip", help="clip file (.h5)")
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -2,7 +2,7 @@
 
 Optimises joint targets for the clip in physics (receding horizon, annealed sampling, virtual object
 guidance annealed to zero), writes the trajectory file (method ``spider``, or ``spider-noguide`` with
-``--no-guidance``) and prints its SPEC-9 metrics next to the reference replay's (both re-simulated from
+``--no-guidance``) and prints its evaluation metrics next to the reference replay's (both re-simulated from
 the reference frame-0 state with gain 0; the trajectory's are what ``contrack eval TRAJ`` reports).
 
 Every field of :class:`~contrack.baselines.config.SpiderConfig` is reachable with ``--set PATH=VALUE``

@@ -135,7 +135,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_config_arguments(p, TrainConfig)
     p.set_defaults(func=_train)
 
-    p = sub.add_parser("eval", help="evaluate a trained run or a trajectory file from frame 0 (SPEC-9 metrics)")
+    p = sub.add_parser("eval", help="evaluate a trained run or a trajectory file from frame 0 (the paper's metrics)")
     p.add_argument("run", help="run folder written by contrack train, or a trajectory file (contrack spider --out)")
     p.add_argument("--episodes", type=int, default=1, metavar="M", help="evaluation episodes (default: 1)")
     p.add_argument("--checkpoint", choices=("last", "best"), default="last",

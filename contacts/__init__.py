@@ -1,4 +1,4 @@
-"""contrack.contacts: hand-object contact targets (SPEC section 6).
+"""contrack.contacts: hand-object contact targets (docs/contacts.md).
 
 * :mod:`~contrack.contacts.mesh_query`: exact point-to-mesh distance; accelerated 5 mm contact query.
 * :mod:`~contrack.contacts.segments`: MANO vertices -> 15 finger-segment contacts per object (part).

@@ -2,17 +2,17 @@
 
 The mapping is data: :data:`LINK_GROUPS` holds, per embodiment name, the link groups in tensor order, the
 segments each one collects, and the simulator body that senses its contact (``{side}`` is ``left`` or
-``right``). For XHAND1 it is the release's table (``../shared/notes/official_contrack.md`` section 1.4):
+``right``). For XHAND1 it is the release's table (docs/contacts.md#link-groups):
 each finger's ``link1`` <- its proximal segment, ``link2`` <- its middle and distal segments; the palm,
 ``index_bend_link`` and ``thumb_bend_link`` carry no target.
 
-Aggregation (SPEC section 6, as the release): for link l with segments g(l),
+Aggregation (docs/contacts.md#aggregation, as the release): for link l with segments g(l),
 ``c_l = max_{s in g(l)} c_s`` and ``y_l = sum_s c_s y_s / max(sum_s c_s, 1)``, with NaN points read as 0.
 Points are then set to NaN where ``c_l == 0`` so the file rule "NaN exactly where no contact" holds.
 Segments are looked up **by name**, never by position (the release files list pinky before ring).
 
 Resampling to the action rate (60 Hz) is nearest neighbour, as the release does for contacts
-(section 1.3): ``T_act = floor((T - 1) f_dst / f_src) + 1`` and frame k takes raw index
+(docs/contacts.md#resampling): ``T_act = floor((T - 1) f_dst / f_src) + 1`` and frame k takes raw index
 ``min(floor(k f_src / f_dst + 1/2), T - 1)``, computed in exact rational arithmetic.
 """
 

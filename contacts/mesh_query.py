@@ -9,7 +9,7 @@ Two ways to answer "how far is point p from the mesh surface":
   (default 5 mm; the surface is unchanged, so every bound below holds), plus the exact point-triangle
   kernel :func:`point_triangle_sq_distance` on the few candidates the filter leaves.
 
-Why a KD band and not a BVH: ``../shared/notes/contact_query_anchor.md`` measured both on this machine.
+Why a KD band and not a BVH: both were measured on this machine (docs/contacts.md#distance-query).
 python-fcl has no batched per-point call, so one ``fcl.distance`` per point costs 8-15 ms per 778-point
 frame (68-120 frames/s); the KD band with an exact test on the band answered the 5 mm question at
 500-640 frames/s with 0 disagreements on the same meshes. MuJoCo (convex hulls) and nearest-vertex-only

@@ -1,8 +1,8 @@
 """The clip file: one HDF5 file per clip, the interchange format of every stage.
 
-The layout is the official release's (``../shared/reference/clips/xhand/*.h5``), so a release file loads
-here as it is and a file we write loads in the release's loader. Our extensions (SPEC section 3) are
-optional groups every reader copes without:
+The layout is the official release's (``docs/clip_format.md#release-keys``), so a release file loads
+here as it is and a file we write loads in the release's loader. Our extensions
+(docs/clip_format.md#our-extensions) are optional groups every reader copes without:
 
 * ``meta`` (attributes): schema version, source dataset, sequence id, raw frame range, embodiment and,
   for each stage that wrote the file, its name, parameters, toolkit version and time (JSON).

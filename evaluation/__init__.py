@@ -1,6 +1,6 @@
 """contrack.evaluation: the paper's metrics and the one episode runner (depends on ``sim`` and below only).
 
-* :mod:`~contrack.evaluation.metrics`: per-episode metrics and their aggregation (SPEC section 9);
+* :mod:`~contrack.evaluation.metrics`: per-episode metrics and their aggregation (docs/evaluation.md#metrics);
 * :mod:`~contrack.evaluation.episodes`: the episode runner (policy or open-loop targets -> records ->
   metrics and / or a recording);
 * :mod:`~contrack.evaluation.replay`: the reference replay;

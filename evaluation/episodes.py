@@ -86,7 +86,7 @@ class EpisodeRun:
     unstable: int
 
     def metrics(self, clip: str = "", method: str = "") -> dict:
-        """The SPEC-9 JSON object over the recorded episodes (:func:`~contrack.evaluation.metrics.aggregate`)."""
+        """The metrics JSON object over the recorded episodes (:func:`~contrack.evaluation.metrics.aggregate`)."""
         return aggregate([episode_metrics(r) for r in self.records], clip=clip, method=method)
 
     def broke_at(self) -> int | None:
@@ -229,5 +229,5 @@ def _per_object(info: dict, per_object_key: str, mean_key: str) -> np.ndarray:
 
 
 def evaluate_policy(env, policy_fn: PolicyFn, clip: str = "", method: str = "") -> dict:
-    """One episode per env of ``env`` from frame 0 with ``policy_fn``: the SPEC-9 JSON object."""
+    """One episode per env of ``env`` from frame 0 with ``policy_fn``: the metrics JSON object."""
     return run_episodes(env, policy_fn).metrics(clip=clip, method=method)

@@ -1,4 +1,4 @@
-"""Evaluation metrics of SPEC section 9 (paper Sec. 4.2-4.3).
+"""Evaluation metrics (docs/evaluation.md#metrics; paper Sec. 4.2-4.3).
 
 Per episode (:func:`episode_metrics`, from an :class:`EpisodeRecord` of the frames 0, 1, ... it scored):
 
@@ -14,7 +14,7 @@ Per episode (:func:`episode_metrics`, from an :class:`EpisodeRecord` of the fram
   NaN when there is none.
 
 :func:`aggregate` reports mean and std over episodes (and :func:`aggregate_results` over clips), with the
-JSON keys of SPEC section 9: ``progress``, ``success_rate``, ``obj_pos_err_m``, ``obj_rot_err_rad``,
+JSON keys (docs/evaluation.md#json-output): ``progress``, ``success_rate``, ``obj_pos_err_m``, ``obj_rot_err_rad``,
 ``arm_err_rad``, ``finger_err_rad``, ``contact_precision``, ``contact_recall``, ``contact_f1``,
 ``contact_pt_err_m``, plus ``clip``, ``method``, ``episodes`` (stds as ``<key>_std``). Undefined values
 are left out of the mean and std, ``<key>_n`` says over how many episodes (clips) each was defined, and
@@ -37,7 +37,7 @@ METRIC_KEYS = (
     "progress", "success_rate", "obj_pos_err_m", "obj_rot_err_rad", "arm_err_rad", "finger_err_rad",
     "contact_precision", "contact_recall", "contact_f1", "contact_pt_err_m",
 )  # fmt: skip
-"""The JSON metric keys of SPEC section 9, in output order."""
+"""The JSON metric keys (docs/evaluation.md#json-output), in output order."""
 
 
 @dataclass

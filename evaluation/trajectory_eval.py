@@ -1,4 +1,4 @@
-"""Evaluate a trajectory file (open-loop joint targets, e.g. the SPIDER-like baseline's) with the SPEC-9 metrics.
+"""Evaluate a trajectory file (open-loop joint targets, e.g. the SPIDER-like baseline's) with the evaluation metrics.
 
 ``contrack eval TRAJ`` dispatches here when its argument is a trajectory file
 (:func:`contrack.datasets.trajectory.is_trajectory_file`); the result has the keys of
@@ -87,7 +87,7 @@ def resimulate(env, q_target: np.ndarray, start_state: np.ndarray | None = None)
 
 
 def resimulation_metrics(resim: Resimulation, clip: str, method: str) -> dict:
-    """The SPEC-9 JSON object of one replay (keys of :func:`~contrack.evaluation.metrics.aggregate`)."""
+    """The metrics JSON object of one replay (keys of :func:`~contrack.evaluation.metrics.aggregate`)."""
     return aggregate([episode_metrics(resim.record)], clip=clip, method=method)
 
 
@@ -117,7 +117,7 @@ def check_trajectory(traj: Trajectory, env, where: str = "<trajectory>") -> None
 def evaluate_trajectory(
     path_or_traj: str | Path | Trajectory, clip=None, nthread: int = 1, env=None, method: str | None = None
 ) -> dict:
-    """SPEC-9 metrics of a trajectory replayed open loop (see the module docstring).
+    """Evaluation metrics of a trajectory replayed open loop (see the module docstring).
 
     Args:
         path_or_traj: a trajectory file or a :class:`~contrack.datasets.trajectory.Trajectory`.

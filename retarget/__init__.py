@@ -1,4 +1,4 @@
-"""contrack.retarget: human hand motion -> xArm7 + XHAND1 joint trajectories (SPEC section 5).
+"""contrack.retarget: human hand motion -> xArm7 + XHAND1 joint trajectories (docs/retargeting.md).
 
 * :mod:`~contrack.retarget.config`: :class:`RetargetConfig`, the weights, tolerances and limits;
 * :mod:`~contrack.retarget.targets`: :class:`HandTargets` (palm pose + fingertips), checks;

@@ -1,6 +1,6 @@
 """``contrack bench retarget``: our per-frame IK against dex-retargeting on the same fingertip targets.
 
-Workload (as in ``../shared/notes/dex_retargeting_anchor.md``): one hand of a release clip (default the
+Workload (docs/retargeting.md#benchmark): one hand of a release clip (default the
 right hand of GRAB ``s1_cubemedium_offhand_1``, 360 frames at 120 Hz), its five fingertips in the palm
 frame from forward kinematics of the clip's own joint angles (exact, reachable targets), hand only with
 the palm fixed. Both solvers start from their own neutral hand pose, not from the truth.

@@ -7,7 +7,7 @@ carried by the hand).
 
 **Alignment (human wrist frame -> robot palm frame).** The robot palm frame ``{side}_hand_link`` has -z
 from the wrist toward the fingertips, +x toward the thumb/index side, y = z x x (the palm normal for the
-right hand, the back of the hand for the left; notes/robot_kinematics.md 1.2). The same axes are built
+right hand, the back of the hand for the left; docs/robot.md#frames). The same axes are built
 from the human hand's rest MCP joints, expressed in its wrist frame:
 
 * finger axis ``f`` = unit(mean of the index, middle, ring and pinky MCP joints - wrist)  -> robot -z;

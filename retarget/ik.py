@@ -56,7 +56,7 @@ ARM_SEEDS = (
     ARM_NEUTRAL - [0, 0, 0, 0, 0, 0, np.pi / 2],
     ARM_NEUTRAL + [0, 0, 0, 0, 0, 0, np.pi],
     ARM_NEUTRAL - [0, 0, 0, 0, 0, 0, np.pi],
-    np.array([0.0, -0.247, 0.0, 0.909, 0.0, 1.156, 0.0]),  # xArm "home" (Menagerie keyframe; notes 2.3)
+    np.array([0.0, -0.247, 0.0, 0.909, 0.0, 1.156, 0.0]),  # xArm "home" (docs/robot.md#neutral-postures)
 )
 """Arm starting points for frame 0 (joint 1 turned toward the target): the neutral posture with the
 palm rolled by 0, +-pi/2, +-pi about the forearm, and the xArm home pose. Frame 0 is solved from each; per

@@ -1,6 +1,6 @@
 """A kinematic URDF of our xArm7 + XHAND1 scene, generated from :mod:`contrack.robot.model_data`.
 
-URDF-based tools (placo, Pinocchio) need a file; the project ships none (SPEC section 4: the release URDFs
+URDF-based tools (placo, Pinocchio) need a file; the project ships none (docs/robot.md#sources: the release URDFs
 are read, never copied). :func:`scene_urdf` writes the same tree as :func:`contrack.robot.scene.build_robot_spec`
 (one arm per hand at ``base_translation``, hand on the flange with the release mount, fingertip frames),
 with our model's names (side-prefixed arm joints, ``{side}_hand_*`` hand links, ``{side}_hand_*_tip``

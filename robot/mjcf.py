@@ -69,7 +69,7 @@ COLLISION_GROUP = 3
 class RobotModelConfig:
     """Simulation parameters of the robot model that are not kinematic facts.
 
-    The actuator gains default to SPEC section 4 (:mod:`contrack.robot.spec`). Joint damping is zero by
+    The actuator gains default to docs/robot.md#actuators (:mod:`contrack.robot.spec`). Joint damping is zero by
     default, as in the release URDF (``<dynamics damping="0">``): the servos' ``kd`` is the damping.
     Armature (reflected rotor inertia) keeps the light finger links numerically well conditioned at a
     120 Hz step; the values are engineering choices, not vendor data, and may be tuned.

@@ -1,19 +1,21 @@
 """Kinematic, inertial and geometric tables of the xArm7 + XHAND1, as plain data.
 
 Every number is a fact from the release URDFs (``xarm_xhand_{left,right}.urdf``) as summarised in
-``../shared/notes/robot_kinematics.md``:
+``docs/robot.md``:
 
-* arm joint origins: notes section 2.1 (UFACTORY xarm_ros; the release writes ``1.5708``, not pi/2, and
+* arm joint origins: docs/robot.md#joints-and-limits (UFACTORY xarm_ros; the release writes ``1.5708``, not pi/2, and
   so do we, so that our forward kinematics reproduce the release's);
-* arm inertials: notes section 2.2 (``xarm7_type7_HT_BR2.yaml``);
-* hand joint origins: notes sections 1.3, 1.4 and 1.6 (XHAND1 revision XH-B);
-* hand inertials: notes section 1.8 (XH-B; the release URDF replaces most hand inertia tensors with a
+* arm inertials: docs/robot.md#inertials (``xarm7_type7_HT_BR2.yaml``);
+* hand joint origins (XHAND1 revision XH-B): docs/robot.md#joints-and-limits, docs/robot.md#frames and
+  docs/robot.md#left-and-right-hands;
+* hand inertials: docs/robot.md#inertials (XH-B; the release URDF replaces most hand inertia tensors with a
   dummy 1e-4 diagonal, we keep the real ones);
-* collision primitives: sized from the mesh bounding boxes of notes section 1.9.
+* collision primitives: sized from the mesh bounding boxes of docs/robot.md#collision-primitives.
 
-The left hand is the mirror image of the right across the hand's x-z plane (notes 1.6); :func:`mirror_joint`
-applies that mirror to a right-hand joint, while masses and tip offsets are given per side because the
-source files differ there. The module imports nothing but the standard library.
+The left hand is the mirror image of the right across the hand's x-z plane
+(docs/robot.md#left-and-right-hands); :func:`mirror_joint` applies that mirror to a right-hand joint, while
+masses and tip offsets are given per side because the source files differ there. The module imports
+nothing but the standard library.
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ class InertialData:
 
 
 def mirror_joint(joint: JointData) -> JointData:
-    """The left-hand twin of a right-hand joint: mirror across the hand x-z plane (notes 1.6).
+    """The left-hand twin of a right-hand joint: mirror across the hand x-z plane (docs/robot.md#left-and-right-hands).
 
     Points map (x, y, z) -> (x, -y, z); rotation axes, being pseudo-vectors, map (x, y, z) -> (-x, y, -z);
     fixed-axis rpy angles map (r, p, y) -> (-r, p, -y).
@@ -76,7 +78,7 @@ ARM_JOINTS: tuple[JointData, ...] = (
     JointData("joint6", "link5", "link6", (0.0, 0.0, 0.0), (1.5708, 0.0, 0.0), (0.0, 0.0, 1.0)),
     JointData("joint7", "link6", "link7", (0.076, 0.097, 0.0), (-1.5708, 0.0, 0.0), (0.0, 0.0, 1.0)),
 )
-"""xArm7 joints in clip order (notes 2.1). All axes are the local z axis."""
+"""xArm7 joints in clip order (docs/robot.md#joints-and-limits). All axes are the local z axis."""
 
 ARM_INERTIALS: dict[str, InertialData] = {
     "link_base": InertialData(
@@ -104,7 +106,8 @@ ARM_INERTIALS: dict[str, InertialData] = {
         0.17, (0.0, -0.00677, -0.01098),
         (9.3e-05, 5.87e-05, 0.000132, 0.0, 0.0, -3.6e-06)),
 }
-"""Arm link inertials (notes 2.2). ``link_base`` is welded to the world, so its mass only matters for display."""
+"""Arm link inertials (docs/robot.md#inertials). ``link_base`` is welded to the world, so its mass only
+matters for display."""
 
 ARM_VISUAL_BOXES: dict[str, tuple[Vec3, Vec3]] = {
     "link_base": ((-0.0923, -0.0630, 0.0), (0.0629, 0.0630, 0.1548)),
@@ -116,7 +119,8 @@ ARM_VISUAL_BOXES: dict[str, tuple[Vec3, Vec3]] = {
     "link6": ((-0.0375, -0.0375, -0.0375), (0.1135, 0.0685, 0.0579)),
     "link7": ((-0.0374, -0.0516, -0.0280), (0.0374, 0.0374, 0.0)),
 }
-"""Bounding boxes (min, max) of the arm's visual meshes in each link frame (notes 2.4), for visual primitives."""
+"""Bounding boxes (min, max) of the arm's visual meshes in each link frame, for visual primitives
+(docs/robot.md#collision-primitives)."""
 
 # ---- XHAND1 ---------------------------------------------------------------------------------------
 
@@ -148,7 +152,8 @@ RIGHT_HAND_JOINTS: tuple[JointData, ...] = (
     JointData("hand_pinky_joint2", "hand_pinky_link1", "hand_pinky_link2",
               (0.0, 0.0, -0.0558), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0)),
 )
-"""Right-hand joints in clip order (notes 1.3). Left: :func:`mirror_joint` of each (notes 1.6)."""
+"""Right-hand joints in clip order (docs/robot.md#joints-and-limits). Left: :func:`mirror_joint` of each
+(docs/robot.md#left-and-right-hands)."""
 
 HAND_JOINTS: dict[str, tuple[JointData, ...]] = {
     "right": RIGHT_HAND_JOINTS,
@@ -162,7 +167,7 @@ TIP_PARENTS: dict[str, str] = {
     "ring": "hand_ring_link2",
     "pinky": "hand_pinky_link2",
 }
-"""The distal link each fingertip frame is fixed to (notes 1.4)."""
+"""The distal link each fingertip frame is fixed to (docs/robot.md#frames)."""
 
 TIP_OFFSETS: dict[str, dict[str, Vec3]] = {
     "right": {
@@ -180,10 +185,11 @@ TIP_OFFSETS: dict[str, dict[str, Vec3]] = {
         "pinky": (0.0, 0.0, -0.0422482924089405),
     },
 }
-"""Fingertip frame origins in their distal link (identity rotation), per side (notes 1.4, 1.6)."""
+"""Fingertip frame origins in their distal link (identity rotation), per side (docs/robot.md#frames,
+docs/robot.md#left-and-right-hands)."""
 
 EE_OFFSET: Vec3 = (0.0, 0.0, -0.065)
-"""``*_hand_ee_link``: a marker on the palm axis (notes 1.4, 1.5)."""
+"""``*_hand_ee_link``: a marker on the palm axis (docs/robot.md#frames)."""
 
 _R_LINK1 = InertialData(0.06298297, (3.58049083993136e-05, 0.000530417592106078, -0.0332784671157236),
                         (0.00001738, 0.00001686, 0.0000032, 0.00000000001, 0.00000028, 0.00000019))
@@ -249,10 +255,11 @@ HAND_INERTIALS: dict[str, dict[str, InertialData]] = {
         "hand_pinky_link2": _L_LINK2,
     },
 }
-"""Hand link inertials (notes 1.8, XH-B). The massless marker/cover links (tips, ee, ``*back*``) are omitted."""
+"""Hand link inertials (docs/robot.md#inertials, XH-B). The massless marker/cover links (tips, ee,
+``*back*``) are omitted."""
 
 # Collision primitives. Each collision link gets one primitive fitted to its mesh bounding box
-# (notes 1.9, right hand; the left boxes are mirrored in y). The fitting rule is in mjcf.py.
+# (docs/robot.md#collision-primitives, right hand; the left boxes are mirrored in y). The fitting rule is in mjcf.py.
 HAND_COLLISION_BOXES_RIGHT: dict[str, tuple[Vec3, Vec3, str]] = {
     # link: (bbox min, bbox max, primitive); "box", or "capsule-<axis>" with the capsule axis.
     "hand_link": ((-0.0502, -0.0250, -0.1176), (0.0436, 0.0250, 0.0), "box"),
@@ -271,7 +278,8 @@ HAND_COLLISION_BOXES_RIGHT: dict[str, tuple[Vec3, Vec3, str]] = {
 
 
 def hand_collision_boxes(side: str) -> dict[str, tuple[Vec3, Vec3, str]]:
-    """Collision bounding boxes of one hand: the right-hand table, mirrored in y for the left (notes 1.9)."""
+    """Collision bounding boxes of one hand: the right-hand table, mirrored in y for the left
+    (docs/robot.md#collision-primitives)."""
     if side == "right":
         return dict(HAND_COLLISION_BOXES_RIGHT)
     return {

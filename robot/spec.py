@@ -5,7 +5,7 @@ Pure data (no MuJoCo import), so every stage can use it: the clip validator chec
 checks velocities and efforts against it.
 
 Numbers are those of the release URDFs the reference clips were made with (``xarm_xhand_{left,right}.urdf``:
-xArm7 from UFACTORY xarm_ros, XHAND1 revision "XH-B"); see ``../shared/notes/robot_kinematics.md``.
+xArm7 from UFACTORY xarm_ros, XHAND1 revision "XH-B"); see ``docs/robot.md#sources``.
 A test compares every value here with those URDFs.
 
 Joint order per hand (the clip's ``qpos[..., h, :]``): 7 arm joints, then 12 hand joints.
@@ -165,7 +165,7 @@ COLLISION_LINK_SUFFIXES: tuple[str, ...] = (
 )
 """The 12 hand links per side that collide (as in the release); the arm and the rest do not."""
 
-# ---- actuators (SPEC section 4) -------------------------------------------------------------------
+# ---- actuators (docs/robot.md#actuators) ----------------------------------------------------------
 
 ARM_KP, ARM_KD, ARM_EFFORT = 1000.0, 50.0, 50.0
 HAND_KP, HAND_KD, HAND_EFFORT = 100.0, 10.0, 1.0

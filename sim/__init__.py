@@ -1,4 +1,4 @@
-"""contrack.sim: the batched MuJoCo tracking environment (SPEC section 7).
+"""contrack.sim: the batched MuJoCo tracking environment (docs/simulation.md).
 
 * :mod:`contrack.sim.api`: the backend-agnostic contract (``TrackingEnvAPI``, ``StepResult``);
 * :mod:`contrack.sim.config`: ``EnvSettings`` = ``SceneConfig`` + ``SimConfig`` + ``RewardConfig`` +

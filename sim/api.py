@@ -4,7 +4,7 @@ The trainer (:mod:`contrack.train`), the sampling baseline (:mod:`contrack.basel
 (:mod:`contrack.evaluation`) only use what is declared here, so the MuJoCo CPU implementation in
 :mod:`contrack.sim` can be swapped for another physics backend without touching them.
 
-Episode flow (release semantics, official notes section 6.1): a reset puts env ``i`` into a full physics
+Episode flow (release semantics, docs/simulation.md#episode-flow): a reset puts env ``i`` into a full physics
 state at start frame ``k``; each :meth:`TrackingEnvAPI.step` applies ``q_tar = q_ref[frame] + clip(a) *
 scale`` for two physics steps, scores the post-step state against the reference at the same ``frame``,
 then advances ``frame`` by one. An env whose episode ended (``terminated`` or ``truncated``) stays ended

@@ -1,7 +1,7 @@
 """Configuration of the tracking environment, as dataclasses holding the spec / release defaults.
 
-Every number here is SPEC section 7 or the release setting of ``../shared/notes/official_contrack.md``
-(sections 2-4); the comment next to a field says where it comes from when it is a choice of ours.
+Every number here is the release's setting or the paper's, as ``docs/simulation.md`` records them; the
+comment next to a field says where it comes from when it is a choice of ours.
 
 * :class:`SceneConfig`: how a clip becomes a MuJoCo model (objects, friction, contact detection).
 * :class:`SimConfig`: timing, action scaling, threads, instability thresholds.
@@ -111,7 +111,7 @@ class SimConfig:
 
 @dataclass(frozen=True)
 class TerminationConfig:
-    """Pose break and the release's threshold curriculum (notes section 4).
+    """Pose break and the release's threshold curriculum (docs/simulation.md#terminations-and-curriculum).
 
     With ``curriculum`` on, an EMA (``ema_alpha``) of the ending episodes' success, starting at 0, sets
     ``w = clip((sr - sr_low) / (sr_high - sr_low), 0, 1)`` and the thresholds

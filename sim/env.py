@@ -1,6 +1,6 @@
 """The batched MuJoCo tracking environment (:class:`TrackingEnv`, implements :class:`contrack.sim.api.TrackingEnvAPI`).
 
-One step, for every env (release order, ``official_contrack.md`` 2.2 and 6.1):
+One step, for every env (release order, docs/simulation.md#episode-flow):
 
 1. ``f = min(frame, T - 1)``; ``q_tar = q_ref[f] + clip(a, -1, 1) * scale`` (arm 0.01 rad, fingers
    0.25 rad) is the position-servo target, held for ``decimation`` = 2 physics steps of 1/120 s, stepped

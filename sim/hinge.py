@@ -1,6 +1,6 @@
 """Fit a revolute joint between two object parts from their pose tracks (ARCTIC articulated objects).
 
-The release's recipe (``../shared/notes/official_contrack.md`` section 2.6), in the parent part's frame:
+The release's recipe (docs/simulation.md#articulated-objects), in the parent part's frame:
 
 * relative motion: ``R_rel(t) = R_i(t)^T R_j(t)``, ``p_rel(t) = R_i(t)^T (p_j(t) - p_i(t))``;
 * axis: the direction of the relative rotation vector ``log(R_rel(t))`` of largest norm;

@@ -1,4 +1,4 @@
-"""Actor and critic observations, exactly the release's terms (``official_contrack.md`` section 2.9).
+"""Actor and critic observations, exactly the release's terms (docs/simulation.md#observations).
 
 Both groups hold the same vector (the release's actor sees everything the critic sees), in this order,
 for H hands, O objects, L = 10 link groups and K = 5 future frames:

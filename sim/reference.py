@@ -1,6 +1,6 @@
 """The clip's reference at the action rate (60 Hz), as the environment consumes it.
 
-Resampling (release, ``../shared/notes/official_contrack.md`` section 1.3): ``T_act = floor((T - 1) f_act /
+Resampling (release, docs/simulation.md#reference-resampling): ``T_act = floor((T - 1) f_act /
 f_raw) + 1`` frames at times ``t_k = k f_raw / f_act`` (raw-frame units, exact rational arithmetic), with
 ``i0 = floor(t_k)``, ``i1 = min(i0 + 1, T - 1)``, ``w = t_k - i0``:
 
@@ -13,9 +13,9 @@ Link-group contacts come from the clip's ``link_contacts`` when present, else th
 its segment ``contacts`` (:func:`contrack.contacts.link_groups.link_contacts`); a clip with neither has no
 contact targets (all zero).
 
-Reference velocities (for the reference physics states the reset library starts from, notes 6.1): finite
-differences at 60 Hz, central inside and one-sided at the ends; angular velocity is the rotation vector
-of ``q_{k+1} q_{k-1}^{-1}`` over ``2 dt`` (world frame).
+Reference velocities (for the reference physics states the reset library starts from,
+docs/simulation.md#reference-states): finite differences at 60 Hz, central inside and one-sided at the
+ends; angular velocity is the rotation vector of ``q_{k+1} q_{k-1}^{-1}`` over ``2 dt`` (world frame).
 """
 
 from __future__ import annotations

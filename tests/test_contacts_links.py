@@ -23,7 +23,7 @@ from contrack.contacts.link_groups import (
 from contrack.datasets.clip import SEGMENT_NAMES, read_clip
 from contrack.datasets.validate import validate_clip_file
 
-# Written out independently of contrack.contacts.link_groups (official notes section 1.4).
+# Written out independently of contrack.contacts.link_groups (docs/contacts.md#link-groups).
 EXPECTED_GROUPS = [
     ("index_link1", ["index_proximal"], "index_rota_link1"),
     ("index_link2", ["index_middle", "index_distal"], "index_rota_link2"),
@@ -134,7 +134,7 @@ def test_resample_indices_known_cases():
     np.testing.assert_array_equal(resample_indices(6, 120, 60), [0, 2, 4])
     # 30 -> 60: halves round up, as floor(t + 0.5)
     np.testing.assert_array_equal(resample_indices(3, 30, 60), [0, 1, 1, 2, 2])
-    # release lengths (official notes section 9)
+    # release lengths (docs/clip_format.md#release-clips)
     for T, fps, T_act in ((360, 120, 180), (720, 120, 360), (123, 30, 245), (300, 30, 599), (100, 20, 298), (40, 20, 118)):
         assert num_resampled_frames(T, fps) == T_act
         idx = resample_indices(T, np.float32(fps))

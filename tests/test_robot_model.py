@@ -1,7 +1,7 @@
 """The project's MuJoCo model of the xArm7 + XHAND1: structure, contacts, actuators, physics sanity, CLI.
 
-Needs no shared data: reference numbers come from ``shared/notes/robot_kinematics.md`` (sections 1.8,
-1.10, 2.2 and 3) and from :mod:`contrack.robot.spec`.
+Needs no shared data: reference numbers come from ``docs/robot.md`` (sections Inertials,
+Zero-pose check and Mounting) and from :mod:`contrack.robot.spec`.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ LAYOUTS = {
 }
 
 ARM_HOME = np.array([0.0, -0.247, 0.0, 0.909, 0.0, 1.15644, 0.0])
-"""Menagerie's xArm7 ``home`` keyframe (notes 2.3): hand in front of the base, above the ground."""
+"""Menagerie's xArm7 ``home`` keyframe (docs/robot.md#neutral-postures): hand in front of the base, above the ground."""
 
 
 def reference_pose(side: str) -> np.ndarray:
@@ -100,7 +100,7 @@ def test_masses_are_physical(side):
         assert inertia.sum() >= 2 * inertia.max() - 1e-12, model.body(b).name  # triangle inequality
     hand = [b for b in range(model.nbody) if "_hand_" in model.body(b).name]
     arm = [model.body(f"{side}_link{i}").id for i in range(1, 8)]
-    # XHAND1: 1.1 kg (notes 1.1; the XH-B links sum to 1.1125 / 1.1037 kg); xArm7 links 1-7 (notes 2.2).
+    # XHAND1: 1.1 kg (the XH-B links sum to 1.1125 / 1.1037 kg); xArm7 links 1-7 (docs/robot.md#inertials).
     assert model.body_mass[hand].sum() == pytest.approx(1.1, abs=0.02)
     assert model.body_mass[arm].sum() == pytest.approx(10.4315, abs=1e-6)
 

@@ -1,4 +1,4 @@
-"""Evaluation metrics (SPEC section 9) on crafted records, the episode evaluator, and the replay / bench CLI."""
+"""Evaluation metrics (docs/evaluation.md#metrics) on crafted records, the episode evaluator, the replay / bench CLI."""
 
 from __future__ import annotations
 

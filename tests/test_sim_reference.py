@@ -1,4 +1,4 @@
-"""Reference resampling to the 60 Hz action rate (release section 1.3) on known cases."""
+"""Reference resampling to the 60 Hz action rate (docs/simulation.md#reference-resampling) on known cases."""
 
 from __future__ import annotations
 

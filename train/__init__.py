@@ -1,4 +1,4 @@
-"""contrack.train: PPO with the ConTrack dual controller, reset library and contact priors (SPEC section 8).
+"""contrack.train: PPO with the ConTrack dual controller, reset library and contact priors (docs/training.md).
 
 Modules (rsl_rl-style separation; each readable on its own):
 

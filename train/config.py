@@ -15,7 +15,7 @@ named flag (:data:`FLAGS`): each field of the trainer's groups with help metadat
 ``--no-contact-distance-reward``). Flags are unique; booleans get ``--x`` / ``--no-x``, tuples take several
 values.
 
-Defaults are SPEC section 8 and the release (official notes section 5), except the sizes that follow the
+Defaults are the paper's and the release's (docs/training.md#ppo-settings), except the sizes that follow the
 machine: ``num_envs`` 64 (release 8000) and ``num_minibatches`` 4 (release 16) on a 2-core CPU; see
 :data:`SCALING_NOTE`.
 
@@ -69,7 +69,7 @@ def _f(default: Any, help: str, **meta: Any) -> Any:
 
 @dataclass
 class PPOConfig:
-    """PPO with two value heads (SPEC section 8; release values in official notes section 5.1)."""
+    """PPO with two value heads (docs/training.md#ppo-settings)."""
 
     actor_hidden: tuple[int, ...] = _f((256, 256, 128), "actor MLP hidden sizes (ELU)")
     critic_hidden: tuple[int, ...] = _f((256, 256, 128), "critic trunk hidden sizes (ELU), one head per channel")
@@ -110,7 +110,7 @@ class PPOConfig:
 
 @dataclass
 class DualConfig:
-    """The task/style dual controller (paper Algorithm 1, release details in official notes section 5.3)."""
+    """The task/style dual controller (paper Algorithm 1; docs/training.md#dual-controller)."""
 
     mode: str = _f("adaptive", "adaptive: w = sigmoid(lambda); fixed: w = --fixed-w", choices=("adaptive", "fixed"),
                    flag="dual-mode")
@@ -124,7 +124,7 @@ class DualConfig:
 
 @dataclass
 class ResetConfig:
-    """Reset distribution (paper Algorithm 2, release details in official notes section 6)."""
+    """Reset distribution (paper Algorithm 2; docs/training.md#reset-library)."""
 
     reset_mode: str = _f(
         "library",

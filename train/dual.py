@@ -1,4 +1,4 @@
-"""The task/style dual controller (paper Algorithm 1; release details, official notes section 5.3).
+"""The task/style dual controller (paper Algorithm 1; docs/training.md#dual-controller).
 
 * ``J`` = mean undiscounted task return (sum of rg) of the last 100 completed episodes, whatever their
   start frame;

@@ -1,6 +1,6 @@
 """Run-folder level helpers: train a run, load its policy, evaluate it (``contrack eval RUN``).
 
-The evaluation output (also written to ``RUN/eval.json``) has SPEC section 9's keys: ``progress``,
+The evaluation output (also written to ``RUN/eval.json``) has the keys of docs/evaluation.md#json-output: ``progress``,
 ``success_rate``, ``obj_pos_err_m``, ``obj_rot_err_rad``, ``arm_err_rad``, ``finger_err_rad``,
 ``contact_precision``, ``contact_recall``, ``contact_f1``, ``contact_pt_err_m`` (means over episodes,
 ``<key>_std`` their standard deviations), plus ``clip``, ``method`` (``contrack`` or the ablation
@@ -101,7 +101,8 @@ def train_run(clip: str, cfg: TrainConfig, run_dir: Path, progress: Callable[[di
 
 def evaluate_run(run_dir: str | Path, episodes: int = 1, write: bool = True, checkpoint: str = "last",
                  clip: str | Path | None = None) -> dict[str, Any]:  # fmt: skip
-    """SPEC-9 metrics of a run's policy from frame 0; written to ``RUN/eval.json`` (``eval_best.json``) when ``write``.
+    """Evaluation metrics of a run's policy from frame 0; written to ``RUN/eval.json`` (``eval_best.json``)
+    when ``write``.
 
     ``clip`` (``--clip``) evaluates on another clip than the run's; the result is then not written.
     """

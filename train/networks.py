@@ -1,4 +1,4 @@
-"""Actor and two-head critic (SPEC section 8, official notes section 5.1).
+"""Actor and two-head critic (docs/training.md#networks).
 
 * Actor: MLP [256, 256, 128] with ELU, a linear output of ``action_dim``, **tanh on the mean**; a
   state-independent learnable per-dimension standard deviation (the std itself, init 1.0). Actions are

@@ -1,7 +1,7 @@
 """Running mean / variance observation normaliser (updated every env step, stored in checkpoints).
 
 Statistics are kept in float64 over every sample seen (Chan et al.'s parallel update), and applied as
-``(x - mean) / (std + eps)`` with ``eps`` 0.01 (release, official notes section 5.1). The normaliser is a
+``(x - mean) / (std + eps)`` with ``eps`` 0.01 (release, docs/training.md#networks). The normaliser is a
 ``torch.nn.Module`` with buffers, so it travels inside the policy's ``state_dict`` and an exported policy
 carries it.
 """

@@ -1,4 +1,4 @@
-"""PPO update with a mixed multi-channel advantage and the adaptive-KL learning rate (SPEC section 8).
+"""PPO update with a mixed multi-channel advantage and the adaptive-KL learning rate (docs/training.md#ppo-settings).
 
 Per minibatch: the KL between the rollout-time Gaussian and the current one sets the learning rate
 (``KL > 2 * desired`` -> ``lr / 1.5`` (floor 1e-5), ``KL < desired / 2`` -> ``lr * 1.5`` (cap 1e-2)),

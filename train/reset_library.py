@@ -1,4 +1,4 @@
-"""The adaptive mid-trajectory reset library (paper Algorithm 2; release details, official notes section 6).
+"""The adaptive mid-trajectory reset library (paper Algorithm 2; docs/training.md#reset-library).
 
 Per reference frame k (T frames at the action rate) the library keeps a physics state ``B[k]``, an EMA
 of the continuation length ``l_bar[k]`` and a best length ``l_max[k]``.

@@ -1,4 +1,4 @@
-"""Rollout storage and per-channel advantages (official notes section 5.2).
+"""Rollout storage and per-channel advantages (docs/training.md#two-channel-critic).
 
 One update collects ``S`` steps of ``N`` envs. Rewards are kept per channel ``C``:
 

@@ -1,6 +1,6 @@
 """Named training variants: the ablations as config changes, and the method name of a config.
 
-Variants (SPEC section 8; paper Tables "Ablation for adaptive vs. fixed task-style mixing", "... reset
+Variants (docs/training.md#ablations; paper Tables "Ablation for adaptive vs. fixed task-style mixing", "... reset
 library trick", "... contact prior reward"):
 
 ==================  ===============================================
