@@ -10,6 +10,11 @@ Checked for ``README.md`` and every markdown file under ``docs/``:
 * every page under ``docs/`` is linked from ``docs/README.md`` (the index).
 
 Links inside code (fenced blocks and inline code spans) are not links and are ignored.
+
+The code is self-contained too: no ``.py`` file, ``pyproject.toml`` or ``README.md`` cites the design spec
+("SPEC section N") or the shared notes, no module outside ``tests/`` names ``../shared`` except the run-time
+data locators of :data:`RUNTIME_DATA_LOCATORS`, and every ``docs/...`` path (and ``#anchor``) cited in code
+exists.
 """
 
 from __future__ import annotations
@@ -36,6 +41,26 @@ _OUTSIDE = [
     re.compile(r"(?<![\w.~:/-])/(?:work|home|tmp|Users|mnt|root|opt|var|usr|etc|private)/"),
     re.compile(r"\b[A-Za-z]:\\"),
 ]
+
+
+# A citation of something that lives outside the repository (the design spec, the shared notes).
+_CITATION = re.compile(
+    r"\bSPEC[ -](?:section|\d)|\.\./shared/(?:spec|notes)|\bshared/notes\b|\bnotes/\w+\.md|official notes"
+    r"|official_contrack|\bnotes (?:sections? )?\d|\brelease section \d|\bdesign card\b"
+)
+_SHARED = re.compile(r"\.\./shared\b")
+# A path under docs/ (the last character is no '.', so a full stop after a path is not part of it).
+_DOCS_PATH = re.compile(r"(?<![\w./-])docs/([\w./-]*[\w/])(?:#([\w-]+))?")
+_SKIP_DIRS = {".venv", ".git", "build", "dist", "__pycache__", ".pytest_cache", ".mypy_cache", ".ruff_cache"}
+
+RUNTIME_DATA_LOCATORS = {
+    "core/shared_data.py": "the locator of the reference data for benchmarks (../shared or $CONTRACK_SHARED)",
+    "contacts/bench.py": "its error names where `bench contacts` reads the release meshes",
+    "retarget/bench.py": "its error names where `bench retarget` reads the release clip",
+    "cli/contacts_cmd.py": "`bench contacts --help` says where the release meshes are read from",
+    "cli/retarget_cmd.py": "`bench retarget --help` says where the release clip is read from",
+}
+"""Modules outside ``tests/`` that may name ``../shared``: they say where data is read at run time (no citation)."""
 
 
 def strip_code(text: str) -> str:
@@ -120,6 +145,37 @@ def _markdown_files() -> list[Path]:
     return [ROOT / "README.md", *sorted(DOCS.rglob("*.md"))]
 
 
+def code_files(root: Path) -> list[Path]:
+    """Every ``.py`` file of the repository (virtualenv, caches and build folders skipped) and ``pyproject.toml``."""
+    out = []
+    for path in sorted(root.rglob("*.py")):
+        parts = path.relative_to(root).parts[:-1]
+        if not any(p in _SKIP_DIRS or p.endswith(".egg-info") for p in parts):
+            out.append(path)
+    return [*out, root / "pyproject.toml"]
+
+
+def code_citation_problems(path: Path, root: Path) -> list[str]:
+    """Lines of a code file citing the spec or notes outside the repository, or naming ``../shared`` where
+    only tests and the run-time data locators may; and ``docs/`` paths or anchors that do not exist."""
+    rel = path.relative_to(root).as_posix()
+    may_name_shared = rel.startswith("tests/") or rel in RUNTIME_DATA_LOCATORS
+    problems = []
+    for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+        where = f"{rel}:{number}"
+        if _CITATION.search(line):
+            problems.append(f"{where}: cites something outside the repository (cite docs/...): {line.strip()}")
+        elif _SHARED.search(line) and not may_name_shared:
+            problems.append(f"{where}: names ../shared (cite docs/..., or read data through core/shared_data.py)")
+        for match in _DOCS_PATH.finditer(line):
+            target, anchor = root / "docs" / match.group(1), match.group(2)
+            if not target.exists():
+                problems.append(f"{where}: {match.group(0)}: docs/{match.group(1)} does not exist")
+            elif anchor and (target.suffix != ".md" or anchor not in anchors(target)):
+                problems.append(f"{where}: {match.group(0)}: no heading with anchor #{anchor}")
+    return problems
+
+
 # ---- the checker itself ---------------------------------------------------------------------------
 
 
@@ -156,6 +212,35 @@ def test_checker_finds_broken_links_and_outside_paths(tmp_path):
     )
 
 
+def test_code_checker_finds_outside_citations_and_missing_anchors(tmp_path):
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "page.md").write_text("# Page\n\n## A section\n", encoding="utf-8")
+    (tmp_path / "pyproject.toml").write_text("# see docs/page.md#a-section\n", encoding="utf-8")
+    (tmp_path / "tests").mkdir()
+    (tmp_path / "tests" / "test_x.py").write_text('SKIP = "needs ../shared/reference/clips"\n', encoding="utf-8")
+    module = tmp_path / "mod.py"
+    module.write_text(
+        '"""Rewards (SPEC section 7); see docs/page.md#a-section and docs/page.md.\n\n'
+        "Facts: ``../shared/notes/robot_kinematics.md`` 1.2, notes 1.6, official notes section 5.1.\n"
+        "Data: ../shared/reference; docs/page.md#no-such, docs/nothing.md.\n"
+        'The SPEC-9 metrics."""\n',
+        encoding="utf-8",
+    )
+    assert [p.name for p in code_files(tmp_path)] == ["mod.py", "test_x.py", "pyproject.toml"]
+    assert code_citation_problems(tmp_path / "tests" / "test_x.py", tmp_path) == []
+    assert code_citation_problems(tmp_path / "pyproject.toml", tmp_path) == []
+    problems = code_citation_problems(module, tmp_path)
+    assert [p.split(":")[1] for p in problems] == ["1", "3", "4", "4", "4", "5"], problems
+    assert all("cites something outside" in problems[i] for i in (0, 1, 5))
+    assert "names ../shared" in problems[2]
+    assert any("#no-such" in p for p in problems) and any("docs/nothing.md does not exist" in p for p in problems)
+    assert all(
+        _CITATION.search(text)
+        for text in ("notes sections 1.3, 1.4", "``official_contrack.md`` 2.2", "(release section 1.3)", "design card")
+    )
+    assert not any(_CITATION.search(t) for t in ("CTRL_SPEC = 1", "see docs/robot.md#frames", "release notes"))
+
+
 # ---- the repository ---------------------------------------------------------------------------------
 
 
@@ -181,3 +266,18 @@ def test_readme_points_to_the_design_notes_and_the_licence():
     assert "docs/README.md" in targets
     assert "LICENSE" in targets
     assert (ROOT / "LICENSE").read_text(encoding="utf-8").startswith("BSD 3-Clause License")
+
+
+def test_code_cites_only_the_repository():
+    files = [p for p in code_files(ROOT) if p != Path(__file__).resolve()]  # this file holds the patterns as data
+    problems = [line for path in files for line in code_citation_problems(path, ROOT)]
+    assert problems == []
+
+
+def test_readme_cites_no_spec_or_notes():
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert [line for line in text.splitlines() if _CITATION.search(line)] == []
+
+
+def test_runtime_data_locators_exist():
+    assert sorted(p for p in RUNTIME_DATA_LOCATORS if not (ROOT / p).is_file()) == []
