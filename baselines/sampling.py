@@ -190,9 +190,8 @@ def optimize(
             finite = costs[np.isfinite(costs)]
             costs = np.where(np.isfinite(costs), costs, finite.max() if finite.size else 0.0)
         j = int(np.argmin(costs))
-        if track_best is None or track_best(i):
-            if costs[j] < best_cost:
-                best, best_cost = samples[j].copy(), float(costs[j])
+        if (track_best is None or track_best(i)) and costs[j] < best_cost:
+            best, best_cost = samples[j].copy(), float(costs[j])
         w = softmax_topk_weights(costs, config.top_fraction, config.temperature, config.z_eps)
         mean = np.tensordot(w, samples, axes=1)
         improvement = float(costs[0] - costs[j])

@@ -92,6 +92,7 @@ from contrack.sim.config import EnvConfig
 from contrack.sim.env import TrackingEnv
 from contrack.sim.factory import make_replay_env
 
+
 @dataclass
 class WindowLog:
     """One replanning window."""
@@ -132,9 +133,11 @@ def episode_cost(record: EpisodeRecord, weights: CostWeights | None = None) -> f
     """
     w = weights or CostWeights()
     c = (
-        w.obj_pos * record.obj_pos_err.mean(axis=1) + w.obj_rot * record.obj_rot_err.mean(axis=1)
-        + w.arm * record.arm_err + w.finger * record.finger_err
-    )  # fmt: skip
+        w.obj_pos * record.obj_pos_err.mean(axis=1)
+        + w.obj_rot * record.obj_rot_err.mean(axis=1)
+        + w.arm * record.arm_err
+        + w.finger * record.finger_err
+    )
     brk = first_break(record.obj_pos_err, record.obj_rot_err)
     last = len(c) - 1 if brk is None else brk
     total = float(c[: last + 1].sum()) + w.fail * (record.num_frames - 1 - last)
@@ -263,18 +266,31 @@ class SpiderPlanner:
             return c
 
         res = optimize(
-            cost_fn, warm, self.sigma, cfg.sampling, self.rng, bounds=self.bounds,
-            can_stop=lambda i: i >= k_g, track_best=lambda i: i >= k_g, inject={k_g: warm},
-        )  # fmt: skip
+            cost_fn,
+            warm,
+            self.sigma,
+            cfg.sampling,
+            self.rng,
+            bounds=self.bounds,
+            can_stop=lambda i: i >= k_g,
+            track_best=lambda i: i >= k_g,
+            inject={k_g: warm},
+        )
         if seen["q"] is None or seen["cost"] != res.best_cost:  # pragma: no cover - defensive
             raise RuntimeError("spider: the best plan's targets were not recorded")
         log = WindowLog(
-            frame=frame, horizon=num_steps, committed=min(cfg.replan_steps, self.num_frames - frame),
-            iterations=res.iterations, stopped_early=res.stopped_early,
+            frame=frame,
+            horizon=num_steps,
+            committed=min(cfg.replan_steps, self.num_frames - frame),
+            iterations=res.iterations,
+            stopped_early=res.stopped_early,
             gains=[float(gains[lg.iteration]) for lg in res.logs],
-            nominal_costs=[lg.nominal_cost for lg in res.logs], best_costs=[lg.best_cost for lg in res.logs],
-            committed_cost=res.best_cost, warm_start_cost=float(seen["warm"]), wall_s=time.perf_counter() - t0,
-        )  # fmt: skip
+            nominal_costs=[lg.nominal_cost for lg in res.logs],
+            best_costs=[lg.best_cost for lg in res.logs],
+            committed_cost=res.best_cost,
+            warm_start_cost=float(seen["warm"]),
+            wall_s=time.perf_counter() - t0,
+        )
         return res.best, seen["q"][: log.committed], log
 
     def commit(self, state: np.ndarray, frame: int, q: np.ndarray) -> np.ndarray:
@@ -369,10 +385,16 @@ def run_spider(
     finally:
         planner.close()
     return SpiderResult(
-        trajectory=traj, metrics=metrics, replay=replay_metrics, cost=cost, replay_cost=replay_cost, windows=windows,
+        trajectory=traj,
+        metrics=metrics,
+        replay=replay_metrics,
+        cost=cost,
+        replay_cost=replay_cost,
+        windows=windows,
         wall_s=wall,
-        resim_exact=resim_exact, path=path,
-    )  # fmt: skip
+        resim_exact=resim_exact,
+        path=path,
+    )
 
 
 def _progress(total: int, enabled: bool, desc: str):

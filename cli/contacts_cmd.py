@@ -20,7 +20,6 @@ from contrack.core.argtypes import POSITIVE_FLOAT
 from contrack.core.outputs import check_output
 from contrack.datasets.clip import DEFAULT_CONTACT_THRESHOLD, read_clip, write_clip
 
-
 # ---- contrack contacts -------------------------------------------------------------------------------
 
 
@@ -32,12 +31,23 @@ def _contacts(args: argparse.Namespace) -> int:
     out_clip, report = annotate_clip(clip, threshold=args.threshold, embodiment=args.embodiment, max_edge=args.max_edge)
     write_clip(out_clip, out)
     if args.json:
-        print(json.dumps({
-            "clip": str(path), "out": str(out), "source": report.source, "frames": report.num_frames,
-            "hands": report.hands, "objects": report.num_objects, "threshold": report.threshold,
-            "segment_occupancy": report.segment_occupancy, "link_occupancy": report.link_occupancy,
-            "pair_fps": report.pair_fps, "notes": report.notes,
-        }))  # fmt: skip
+        print(
+            json.dumps(
+                {
+                    "clip": str(path),
+                    "out": str(out),
+                    "source": report.source,
+                    "frames": report.num_frames,
+                    "hands": report.hands,
+                    "objects": report.num_objects,
+                    "threshold": report.threshold,
+                    "segment_occupancy": report.segment_occupancy,
+                    "link_occupancy": report.link_occupancy,
+                    "pair_fps": report.pair_fps,
+                    "notes": report.notes,
+                }
+            )
+        )
     else:
         print(report.format())
         print(f"  wrote {out}")
@@ -57,7 +67,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("clip", help="clip file (.h5)")
     p.add_argument("--out", help="write here instead of updating CLIP in place")
     p.add_argument(
-        "--threshold", type=POSITIVE_FLOAT, default=None, help=f"contact distance in m (default {DEFAULT_CONTACT_THRESHOLD})"
+        "--threshold",
+        type=POSITIVE_FLOAT,
+        default=None,
+        help=f"contact distance in m (default {DEFAULT_CONTACT_THRESHOLD})",
     )
     p.add_argument("--embodiment", default=None, help="link-group table (default: the clip's, else xarm7_xhand)")
     p.add_argument("--max-edge", type=POSITIVE_FLOAT, default=DEFAULT_MAX_EDGE, help=argparse.SUPPRESS)
@@ -96,8 +109,10 @@ def register_bench(bench_subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON line")
     p.add_argument("--frames", type=int, default=360, help="frames timed with the accelerated query (default 360)")
     p.add_argument(
-        "--bruteforce-frames", type=int, default=0,
+        "--bruteforce-frames",
+        type=int,
+        default=0,
         help=f"frames checked by brute force (default: as many as fit in {BRUTE_SECONDS:g} s per mesh, at least 2)",
-    )  # fmt: skip
+    )
     p.add_argument("--threshold", type=POSITIVE_FLOAT, default=DEFAULT_CONTACT_THRESHOLD, help="contact distance in m")
     p.set_defaults(func=_bench)

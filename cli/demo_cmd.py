@@ -88,8 +88,19 @@ def _train(ctx: DemoContext) -> None:
     # A CPU-sized run: 64 envs, a smaller initial action std than the release's 1.0 (faster progress
     # with 64 instead of 8000 envs), evaluation every 50 updates (run/eval_curve.csv, run/plots/).
     # --overwrite: an earlier demo's run is replaced (only the files a run writes are deleted)
-    _run("train", str(ctx.clip), "--out", str(ctx.run), "--updates", str(ctx.updates), "--init-std", "0.5", "--eval-every", "50",
-         "--overwrite")
+    _run(
+        "train",
+        str(ctx.clip),
+        "--out",
+        str(ctx.run),
+        "--updates",
+        str(ctx.updates),
+        "--init-std",
+        "0.5",
+        "--eval-every",
+        "50",
+        "--overwrite",
+    )
 
 
 def _spider(ctx: DemoContext) -> None:
@@ -132,7 +143,6 @@ STEPS: list[DemoStep] = [
 ]
 
 
-
 def _demo(args: argparse.Namespace) -> int:
     out = check_output(args.out, kind="folder")
     out.mkdir(parents=True, exist_ok=True)
@@ -152,5 +162,10 @@ def _demo(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="run the whole chain on built-in data (minutes on a CPU)")
     p.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")
-    p.add_argument("--updates", type=int, default=150, help="PPO updates of the demo's training run (default 150, ~2 min on 2 cores)")
+    p.add_argument(
+        "--updates",
+        type=int,
+        default=150,
+        help="PPO updates of the demo's training run (default 150, ~2 min on 2 cores)",
+    )
     p.set_defaults(func=_demo)

@@ -16,7 +16,6 @@ from contrack.core.outputs import check_output
 from contrack.export.real import ExportConfig, export_joint_commands
 from contrack.train.run_folder import CLIP_HELP
 
-
 EXPORT_FLAGS: dict[config_tree.Path, Flag] = {
     ("period_s",): Flag("period", "controller update period in s", type=POSITIVE_FLOAT),
     ("slowdown",): Flag("slowdown", "play the motion this many times slower", type=POSITIVE_FLOAT),
@@ -57,9 +56,16 @@ def _stream(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory() as tmp:  # the same checks as export-real; the CSVs are discarded
         res = export_joint_commands(src.q, src.rate_hz, src.sides, tmp, src.provenance, cfg)
     print(f"streaming {len(res.times)} rows to {args.host}:{args.port} every {cfg.period_s:g} s ...", flush=True)
-    sent = send_rows(res.times, res.rows, src.sides, cfg.period_s, args.host, args.port,
-                     reconnect_s=args.reconnect_wait if args.reconnect else None,
-                     log=lambda line: print(line, file=sys.stderr, flush=True))
+    sent = send_rows(
+        res.times,
+        res.rows,
+        src.sides,
+        cfg.period_s,
+        args.host,
+        args.port,
+        reconnect_s=args.reconnect_wait if args.reconnect else None,
+        log=lambda line: print(line, file=sys.stderr, flush=True),
+    )
     print(f"sent {sent} rows")
     return 0
 
@@ -67,7 +73,9 @@ def _stream(args: argparse.Namespace) -> int:
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("source", help="run folder, trajectory file (.h5) or clip file (its reference qpos)")
     config_tree.add_arguments(p, ExportConfig, EXPORT_FLAGS, set_help="e.g. --set velocity_scale=0.8")
-    p.add_argument("--checkpoint", choices=("last", "best"), default="last", help="which checkpoint of a run folder (default last)")
+    p.add_argument(
+        "--checkpoint", choices=("last", "best"), default="last", help="which checkpoint of a run folder (default last)"
+    )
     p.add_argument("--clip", default=None, metavar="CLIP", help=CLIP_HELP)
 
 
@@ -81,9 +89,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     _common(p)
     p.add_argument("--host", default="127.0.0.1", help="controller host (default 127.0.0.1)")
     p.add_argument("--port", type=port, required=True, help="controller TCP port (1-65535)")
-    p.add_argument("--reconnect", action="store_true",
-                   help="when the controller drops the connection, wait for a new one and resume with the last "
-                   "row sent (default: stop with one line and exit code 1)")
-    p.add_argument("--reconnect-wait", type=POSITIVE_FLOAT, default=60.0, metavar="S",
-                   help="with --reconnect: how long to wait for the controller, in s (default 60)")
+    p.add_argument(
+        "--reconnect",
+        action="store_true",
+        help="when the controller drops the connection, wait for a new one and resume with the last "
+        "row sent (default: stop with one line and exit code 1)",
+    )
+    p.add_argument(
+        "--reconnect-wait",
+        type=POSITIVE_FLOAT,
+        default=60.0,
+        metavar="S",
+        help="with --reconnect: how long to wait for the controller, in s (default 60)",
+    )
     p.set_defaults(func=_stream)

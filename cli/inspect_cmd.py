@@ -62,15 +62,21 @@ def _stats(args: argparse.Namespace) -> int:
     elif rows:
         print(format_stats_table(rows))
     if bad:
-        print(f"{bad} of {len(args.clips)} clips are invalid{'; the table has the others' if rows else ''}", file=sys.stderr)
+        print(
+            f"{bad} of {len(args.clips)} clips are invalid{'; the table has the others' if rows else ''}",
+            file=sys.stderr,
+        )
     return 1 if bad else 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("inspect", help="summarise and fully validate clip files (every problem of every file)")
     p.add_argument("clips", nargs="+", metavar="CLIP", help="clip files (.h5)")
-    p.add_argument("--json", action="store_true",
-                   help="print the summary as JSON (a list with 'valid' and 'problems' when several clips are given)")
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="print the summary as JSON (a list with 'valid' and 'problems' when several clips are given)",
+    )
     p.set_defaults(func=_inspect)
 
     p = sub.add_parser(

@@ -35,21 +35,37 @@ def _render(args: argparse.Namespace) -> int:
     ref = env.reference
     cfg = config_tree.replace(RenderConfig(), config_tree.given(args, RenderConfig, RENDER_FLAGS))
     info = render_rollout(
-        env.model, rec.states, 1.0 / env.config.sim.control_dt, [o.body_id for o in env.scene.objects],
-        ref.obj_pos[rec.frames], xyzw_to_wxyz(ref.obj_quat[rec.frames]), args.out, cfg,
+        env.model,
+        rec.states,
+        1.0 / env.config.sim.control_dt,
+        [o.body_id for o in env.scene.objects],
+        ref.obj_pos[rec.frames],
+        xyzw_to_wxyz(ref.obj_quat[rec.frames]),
+        args.out,
+        cfg,
         palm_bodies=tuple(env.scene.ids.palm_body),
-    )  # fmt: skip
-    broke = "stays within 0.10 m / 1.00 rad" if rec.broke_at is None else f"breaks 0.10 m / 1.00 rad at frame {rec.broke_at} of {env.num_frames - 1}"
-    print(f"wrote {info['path']}: {info['frames']} frames at {info['fps']:g} fps, {label}; the object {broke} "
-          "(green ghost = reference object pose)")  # fmt: skip
+    )
+    broke = (
+        "stays within 0.10 m / 1.00 rad"
+        if rec.broke_at is None
+        else f"breaks 0.10 m / 1.00 rad at frame {rec.broke_at} of {env.num_frames - 1}"
+    )
+    print(
+        f"wrote {info['path']}: {info['frames']} frames at {info['fps']:g} fps, {label}; the object {broke} "
+        "(green ghost = reference object pose)"
+    )
     return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("render", help="offscreen mp4 of a rollout with the reference object pose as a ghost")
-    p.add_argument("source", help="run folder (its policy), trajectory file (replayed open loop) or clip file (reference replay)")
+    p.add_argument(
+        "source", help="run folder (its policy), trajectory file (replayed open loop) or clip file (reference replay)"
+    )
     p.add_argument("--out", required=True, help="output video (.mp4)")
-    p.add_argument("--checkpoint", choices=("last", "best"), default="last", help="which checkpoint of a run folder (default last)")
+    p.add_argument(
+        "--checkpoint", choices=("last", "best"), default="last", help="which checkpoint of a run folder (default last)"
+    )
     p.add_argument("--clip", default=None, metavar="CLIP", help=CLIP_HELP)
     config_tree.add_arguments(p, RenderConfig, RENDER_FLAGS, set_help="e.g. --set azimuth=120")
     p.set_defaults(func=_render)

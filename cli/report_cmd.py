@@ -7,8 +7,8 @@ import json
 import sys
 from pathlib import Path
 
-from contrack.core.atomic import write_text_atomic
 from contrack.core.argtypes import POSITIVE_FLOAT
+from contrack.core.atomic import write_text_atomic
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
 from contrack.core.versions import physics_versions
@@ -19,18 +19,32 @@ def _report(args: argparse.Namespace) -> int:
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     if not methods:
-        raise UserError("--methods: give at least one method (replay, spider, contrack, maniptrans, dexmachina, or a variant)")
-    budget = Budget(updates=args.updates, envs=args.envs, seed=args.seed, spider_samples=args.spider_samples,
-                    spider_iterations=args.spider_iterations,
-                    train_overrides={("ppo", "init_std"): args.init_std} if args.init_std is not None else {})  # fmt: skip
+        raise UserError(
+            "--methods: give at least one method (replay, spider, contrack, maniptrans, dexmachina, or a variant)"
+        )
+    budget = Budget(
+        updates=args.updates,
+        envs=args.envs,
+        seed=args.seed,
+        spider_samples=args.spider_samples,
+        spider_iterations=args.spider_iterations,
+        train_overrides={("ppo", "init_std"): args.init_std} if args.init_std is not None else {},
+    )
     results = check_output(args.results, args.clips, flag="--results", kind="folder")
     for name in ("report.json", "report.md"):
         check_output(results / name, args.clips, flag="--results")
     from contrack.train.runner import TrainingInterrupted
 
     try:
-        report = build_report([Path(c) for c in args.clips], methods, results, budget, args.run_missing,
-                              log=lambda s: print(s, file=sys.stderr), overwrite=args.overwrite)  # fmt: skip
+        report = build_report(
+            [Path(c) for c in args.clips],
+            methods,
+            results,
+            budget,
+            args.run_missing,
+            log=lambda s: print(s, file=sys.stderr),
+            overwrite=args.overwrite,
+        )
     except TrainingInterrupted as exc:
         again = "run the same contrack bench report command again (the interrupted run continues)"
         raise exc.with_hint(again, again) from None
@@ -59,17 +73,34 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
         "with the budget flags and stored there.",
     )
     p.add_argument("clips", nargs="+", help="clip files (.h5)")
-    p.add_argument("--methods", default="replay,spider,contrack", help="comma-separated: replay, spider, contrack, "
-                   "maniptrans, dexmachina, or an ablation variant (default: replay,spider,contrack)")  # fmt: skip
+    p.add_argument(
+        "--methods",
+        default="replay,spider,contrack",
+        help="comma-separated: replay, spider, contrack, "
+        "maniptrans, dexmachina, or an ablation variant (default: replay,spider,contrack)",
+    )
     p.add_argument("--results", default="bench_results", help="results folder (default: bench_results)")
     p.add_argument("--run-missing", action="store_true", help="compute results that are not on disk (budget below)")
     p.add_argument("--updates", type=int, default=200, help="training updates per missing run (default 200)")
     p.add_argument("--envs", type=int, default=64, help="training envs per missing run (default 64)")
-    p.add_argument("--init-std", type=POSITIVE_FLOAT, default=None, help="initial action std of missing runs (default: the trainer's)")
-    p.add_argument("--spider-samples", type=int, default=128, help="samples per iteration of missing spider runs (default 128)")
-    p.add_argument("--spider-iterations", type=int, default=16, help="iterations per window of missing spider runs (default 16)")
-    p.add_argument("--overwrite", action="store_true", help="with --run-missing: train unfinished runs again from scratch "
-                   "instead of continuing them (needed when their settings differ from the budget)")
+    p.add_argument(
+        "--init-std",
+        type=POSITIVE_FLOAT,
+        default=None,
+        help="initial action std of missing runs (default: the trainer's)",
+    )
+    p.add_argument(
+        "--spider-samples", type=int, default=128, help="samples per iteration of missing spider runs (default 128)"
+    )
+    p.add_argument(
+        "--spider-iterations", type=int, default=16, help="iterations per window of missing spider runs (default 16)"
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="with --run-missing: train unfinished runs again from scratch "
+        "instead of continuing them (needed when their settings differ from the budget)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(func=_report)

@@ -47,13 +47,21 @@ def parse_frames(text: str | None) -> tuple[int, int | None] | None:
 
 
 RETARGET_FLAGS: dict[config_tree.Path, Flag] = {
-    ("hand_scale",): Flag("hand-scale", "robot/human hand size (default: estimated per subject from the finger chains)",
-                          type=POSITIVE_FLOAT, metavar="S"),
+    ("hand_scale",): Flag(
+        "hand-scale",
+        "robot/human hand size (default: estimated per subject from the finger chains)",
+        type=POSITIVE_FLOAT,
+        metavar="S",
+    ),
     ("solver",): Flag("solver", "per-frame IK backend", choices=SOLVERS),
-    ("velocity_limit_scale",): Flag("velocity-limit-scale", "joint speeds within K x the URDF velocity limits (0: off)",
-                                    type=NON_NEGATIVE_FLOAT, metavar="K"),
+    ("velocity_limit_scale",): Flag(
+        "velocity-limit-scale",
+        "joint speeds within K x the URDF velocity limits (0: off)",
+        type=NON_NEGATIVE_FLOAT,
+        metavar="K",
+    ),
     ("base_y",): Flag("base-y", "bimanual arm bases at y = -M (right) / +M (left)", metavar="M"),
-}  # fmt: skip
+}
 """Named flags of :class:`~contrack.retarget.config.RetargetSettings` fields (the rest: ``--set``)."""
 
 
@@ -73,13 +81,21 @@ def _read_motion(args: argparse.Namespace):
     if args.dataset == "grab":
         from contrack.datasets.grab import read_grab
 
-        return read_grab(args.sequence, root=args.root, mano=args.mano_dir, frames=frames, ground=args.ground,
-                         force=args.force)
+        return read_grab(
+            args.sequence, root=args.root, mano=args.mano_dir, frames=frames, ground=args.ground, force=args.force
+        )
     if args.dataset == "arctic":
         from contrack.datasets.arctic import read_arctic
 
-        return read_arctic(args.sequence, root=args.root, mano=args.mano_dir, frames=frames, ground=args.ground,
-                           fix_left=args.fix_left, force=args.force)
+        return read_arctic(
+            args.sequence,
+            root=args.root,
+            mano=args.mano_dir,
+            frames=frames,
+            ground=args.ground,
+            fix_left=args.fix_left,
+            force=args.force,
+        )
     from contrack.datasets.keypoints import read_keypoints
 
     return read_keypoints(args.sequence, frames=frames, force=args.force)
@@ -133,18 +149,34 @@ def _retarget(args: argparse.Namespace) -> int:
     motion = _read_motion(args)
     quiet = args.json
     log = (lambda _line: None) if quiet else (lambda line: print(line, flush=True))
-    log(f"read {motion.source} {motion.sequence_id}: {motion.n_frames} frames at {motion.fps:g} fps, "
-        f"hands {', '.join(motion.sides)}, objects {', '.join(o.name for o in motion.objects) or 'none'}")
-    params = {"dataset": args.dataset, "input": str(args.sequence), "frames": args.frames,
-              "mano_dir": getattr(args, "mano_dir", None), "force": bool(args.force)}
+    log(
+        f"read {motion.source} {motion.sequence_id}: {motion.n_frames} frames at {motion.fps:g} fps, "
+        f"hands {', '.join(motion.sides)}, objects {', '.join(o.name for o in motion.objects) or 'none'}"
+    )
+    params = {
+        "dataset": args.dataset,
+        "input": str(args.sequence),
+        "frames": args.frames,
+        "mano_dir": getattr(args, "mano_dir", None),
+        "force": bool(args.force),
+    }
     result = retarget_motion(motion, config, smooth, log=log, stage_params=params)
     out = _write_valid(result.clip, Path(args.out))
     summary = result.diagnostics.summary()
     if args.json:
-        print(json.dumps({"out": str(out), "frames": motion.n_frames, "hands": motion.sides,
-                          "hand_scale": result.hand_scale,
-                          "base_translation": result.placement.base_translation.tolist(),
-                          "seconds": time.perf_counter() - t0, **summary}))
+        print(
+            json.dumps(
+                {
+                    "out": str(out),
+                    "frames": motion.n_frames,
+                    "hands": motion.sides,
+                    "hand_scale": result.hand_scale,
+                    "base_translation": result.placement.base_translation.tolist(),
+                    "seconds": time.perf_counter() - t0,
+                    **summary,
+                }
+            )
+        )
     else:
         print(format_summary(summary))
         print(f"wrote {out} in {time.perf_counter() - t0:.1f} s")
@@ -157,21 +189,27 @@ def _add_common(p: argparse.ArgumentParser, mano: bool) -> None:
     if mano:
         p.add_argument("--mano-dir", metavar="DIR", help="folder (or file) with MANO_RIGHT.pkl / MANO_LEFT.pkl")
         p.add_argument("--root", metavar="DIR", help="dataset root, when SEQ is an id like s1/cubesmall_pass_1")
-    p.add_argument("--smooth", action="store_true",
-                   help="refine the per-frame result with one whole-clip program (casadi + IPOPT)")
-    config_tree.add_arguments(p, RetargetSettings, RETARGET_FLAGS,
-                              set_help="e.g. --set tip_cost=2, --set smooth.acceleration_cost=1e-4")  # fmt: skip
+    p.add_argument(
+        "--smooth", action="store_true", help="refine the per-frame result with one whole-clip program (casadi + IPOPT)"
+    )
+    config_tree.add_arguments(
+        p, RetargetSettings, RETARGET_FLAGS, set_help="e.g. --set tip_cost=2, --set smooth.acceleration_cost=1e-4"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON summary line instead of the table")
-    p.add_argument("--force", action="store_true",
-                   help="accept implausible input: frame rate outside (1, 1000] Hz, hands / objects more than a few "
-                   "metres from the origin or each other, a mesh in millimetres (ARCTIC: an object in metres); "
-                   "a result that is not a valid clip is still not written")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="accept implausible input: frame rate outside (1, 1000] Hz, hands / objects more than a few "
+        "metres from the origin or each other, a mesh in millimetres (ARCTIC: an object in metres); "
+        "a result that is not a valid clip is still not written",
+    )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``retarget grab|arctic|keypoints`` to the ``contrack`` command line."""
     p = subparsers.add_parser(
-        "retarget", help="human hand-object motion -> robot clip (mink IK; --smooth, --solver placo)",
+        "retarget",
+        help="human hand-object motion -> robot clip (mink IK; --smooth, --solver placo)",
         description=__doc__.split("\n\n")[1] if __doc__ else None,
     )
     sub = p.add_subparsers(dest="dataset", metavar="DATASET")
@@ -180,15 +218,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g = sub.add_parser("grab", help="a GRAB sequence (.npz)")
     g.add_argument("sequence", metavar="SEQ", help="GRAB sequence .npz (or an id under --root)")
     _add_common(g, mano=True)
-    g.add_argument("--ground", choices=("object", "table", "none"), default="object",
-                   help="z = 0 at the object's lowest point at the first frame (default), the table top, or no shift")
+    g.add_argument(
+        "--ground",
+        choices=("object", "table", "none"),
+        default="object",
+        help="z = 0 at the object's lowest point at the first frame (default), the table top, or no shift",
+    )
     g.set_defaults(func=_retarget)
 
     a = sub.add_parser("arctic", help="an ARCTIC sequence (.mano.npy + .object.npy)")
     a.add_argument("sequence", metavar="SEQ", help="ARCTIC .mano.npy (or an id like s01/box_use_01 under --root)")
     _add_common(a, mano=True)
-    a.add_argument("--ground", choices=("object", "none"), default="object",
-                   help="z = 0 at the object's lowest point at the first frame (default) or ARCTIC's own frame")
+    a.add_argument(
+        "--ground",
+        choices=("object", "none"),
+        default="object",
+        help="z = 0 at the object's lowest point at the first frame (default) or ARCTIC's own frame",
+    )
     a.add_argument("--fix-left", action="store_true", help="apply the left-hand MANO shapedirs fix")
     a.set_defaults(func=_retarget)
 
@@ -209,9 +255,21 @@ def _bench(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(record))
     else:
-        keys = ("ours_fps", "ours_tip_err_mm", "peer_fps", "peer_tip_err_mm", "peer_default_fps",
-                "peer_default_tip_err_mm", "bimanual_frames", "bimanual_seconds", "peer_ftol_abs",
-                "fps_ratio_ours_over_peer", "meets_tip_target", "meets_fps_target", "meets_bimanual_target")
+        keys = (
+            "ours_fps",
+            "ours_tip_err_mm",
+            "peer_fps",
+            "peer_tip_err_mm",
+            "peer_default_fps",
+            "peer_default_tip_err_mm",
+            "bimanual_frames",
+            "bimanual_seconds",
+            "peer_ftol_abs",
+            "fps_ratio_ours_over_peer",
+            "meets_tip_target",
+            "meets_fps_target",
+            "meets_bimanual_target",
+        )
         for key in keys:
             value = record[key]
             print(f"{key:28s} {value:.5g}" if isinstance(value, float) else f"{key:28s} {value}")
@@ -223,7 +281,8 @@ def register_bench(bench_subparsers: argparse._SubParsersAction) -> None:
     from contrack.retarget.bench import DEFAULT_CLIP
 
     b = bench_subparsers.add_parser(
-        "retarget", help="our IK vs dex-retargeting on release fingertip targets; bimanual timing",
+        "retarget",
+        help="our IK vs dex-retargeting on release fingertip targets; bimanual timing",
         description="Hand-only fingertip retargeting of one release hand (exact FK targets): our frames/s and "
         "median tip error against dex-retargeting at its defaults and tightened until its error is no larger "
         "than ours, on one core; then a 360-frame bimanual arm + hand clip. Needs ../shared (or "

@@ -36,12 +36,14 @@ def run_fk(args: argparse.Namespace) -> int:
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``robot`` (with its ``fk`` subcommand) to the ``contrack`` command line."""
     robot = subparsers.add_parser(
-        "robot", help="robot model tools (forward kinematics)",
+        "robot",
+        help="robot model tools (forward kinematics)",
         description="Tools for the project's xArm7 + XHAND1 MuJoCo model.",
     )
     robot_sub = robot.add_subparsers(dest="robot_command", metavar="ROBOT_COMMAND")
     fk = robot_sub.add_parser(
-        "fk", help="palm and fingertip world positions at one clip frame",
+        "fk",
+        help="palm and fingertip world positions at one clip frame",
         description="Palm (*_hand_link) and fingertip world positions at one frame, hands in file order. "
         "CLIP is any HDF5 file with qpos (T, H, 19), is_rhand (H,) and base_translation (H, 3).",
     )

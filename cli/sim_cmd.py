@@ -69,7 +69,9 @@ def _bench_sim(args: argparse.Namespace) -> int:
     if args.envs < 1 or args.steps < 1 or args.reps < 1:
         raise UserError(f"--envs, --steps and --reps must be positive (got {args.envs}, {args.steps}, {args.reps})")
     settings, changed = _env_settings(args)
-    cfg = dataclasses.replace(settings.env_config(args.envs, 0), sim=dataclasses.replace(settings.sim, nthread=args.threads))
+    cfg = dataclasses.replace(
+        settings.env_config(args.envs, 0), sim=dataclasses.replace(settings.sim, nthread=args.threads)
+    )
     print(f"bench sim: {args.envs} envs x {args.steps} steps x {args.reps} reps ...", file=sys.stderr)
     result = bench_sim(_check_clip(args.clip), num_envs=args.envs, steps=args.steps, reps=args.reps, config=cfg)
     if changed:

@@ -31,10 +31,11 @@ SPIDER_FLAGS: dict[config_tree.Path, Flag] = {
     ("sampling", "num_samples"): Flag("samples", "samples (= parallel envs) per iteration"),
     ("sampling", "max_iterations"): Flag("iterations", "max optimiser iterations per replanning window"),
     ("threads",): Flag("threads", "rollout threads (0: all cores)"),
-    ("guidance", "gain"): Flag("guidance-gain", "guidance gain g0 of iteration 0, 1/s^2 per unit mass",
-                               type=NON_NEGATIVE_FLOAT),
+    ("guidance", "gain"): Flag(
+        "guidance-gain", "guidance gain g0 of iteration 0, 1/s^2 per unit mass", type=NON_NEGATIVE_FLOAT
+    ),
     ("seed",): Flag("seed", "random seed"),
-}  # fmt: skip
+}
 """Named flags of :class:`~contrack.baselines.config.SpiderConfig` fields (the rest: ``--set``)."""
 
 
@@ -70,10 +71,16 @@ def _spider(args: argparse.Namespace) -> int:
     result = run_spider(clip, cfg, out=out, progress=not args.no_progress)
     if args.json:
         payload = dict(result.metrics)
-        payload.update({"replay": result.replay, "trajectory": str(out), "wall_s": round(result.wall_s, 3),
-                        "resim_exact": result.resim_exact,
-                        "iterations": int(sum(w.iterations for w in result.windows)),
-                        "windows": len(result.windows)})  # fmt: skip
+        payload.update(
+            {
+                "replay": result.replay,
+                "trajectory": str(out),
+                "wall_s": round(result.wall_s, 3),
+                "resim_exact": result.resim_exact,
+                "iterations": int(sum(w.iterations for w in result.windows)),
+                "windows": len(result.windows),
+            }
+        )
         print(json.dumps(payload))
         return 0
     print(f"clip       {result.metrics['clip']}")
@@ -95,8 +102,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("clip", help="clip file (.h5)")
     p.add_argument("--out", required=True, help="trajectory file to write (.h5)")
-    p.add_argument("--no-guidance", action="store_true", help="no virtual object guidance (plain annealed sampling; "
-                   "= --set guidance.gain=0)")
+    p.add_argument(
+        "--no-guidance",
+        action="store_true",
+        help="no virtual object guidance (plain annealed sampling; = --set guidance.gain=0)",
+    )
     config_tree.add_arguments(p, SpiderConfig, SPIDER_FLAGS, set_help="e.g. --set sampling.temperature=0.2")
     p.add_argument("--json", action="store_true", help="print one JSON object (the trajectory's metrics + replay)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -15,8 +15,15 @@ from pathlib import Path
 
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
+from contrack.train.config import (
+    SCALING_NOTE,
+    TrainConfig,
+    add_config_arguments,
+    config_from_args,
+    given_overrides,
+    preset_config,
+)
 from contrack.train.run_folder import CLIP_HELP
-from contrack.train.config import SCALING_NOTE, TrainConfig, add_config_arguments, config_from_args, given_overrides, preset_config
 
 
 def _progress_bar(total: int, initial: int, enabled: bool):
@@ -57,9 +64,14 @@ def _train(args: argparse.Namespace) -> int:
         cfg = preset_config(given_overrides(args)).validate()
         trainer = Trainer(args.clip, cfg, out)
     cfg = trainer.cfg
-    print(f"training {Path(args.clip).name}: {trainer.num_envs} envs, T = {trainer.num_frames}, "
-          f"update {trainer.update} -> {cfg.run.updates}, run folder {out}", file=sys.stderr)  # fmt: skip
-    bar, on_row = _progress_bar(cfg.run.updates, trainer.update, cfg.run.progress_bar and sys.stderr.isatty() or args.bar)
+    print(
+        f"training {Path(args.clip).name}: {trainer.num_envs} envs, T = {trainer.num_frames}, "
+        f"update {trainer.update} -> {cfg.run.updates}, run folder {out}",
+        file=sys.stderr,
+    )
+    bar, on_row = _progress_bar(
+        cfg.run.updates, trainer.update, cfg.run.progress_bar and sys.stderr.isatty() or args.bar
+    )
     try:
         rows = trainer.train(progress=on_row)
     except TrainingInterrupted as exc:
@@ -70,9 +82,12 @@ def _train(args: argparse.Namespace) -> int:
             bar.close()
     if rows:
         last = rows[-1]
-        print(f"done: update {trainer.update}, {trainer.env_steps} env steps, {trainer.wall_s:.0f} s "
-              f"({trainer.env_steps / max(trainer.wall_s, 1e-9):.0f} env steps/s), w_task {last['w_task']:.3f}, "
-              f"J/J* {last['ratio']:.3f}; checkpoint {checkpoint_path(out)}", file=sys.stderr)  # fmt: skip
+        print(
+            f"done: update {trainer.update}, {trainer.env_steps} env steps, {trainer.wall_s:.0f} s "
+            f"({trainer.env_steps / max(trainer.wall_s, 1e-9):.0f} env steps/s), w_task {last['w_task']:.3f}, "
+            f"J/J* {last['ratio']:.3f}; checkpoint {checkpoint_path(out)}",
+            file=sys.stderr,
+        )
     return 0
 
 
@@ -81,7 +96,9 @@ def _eval(args: argparse.Namespace) -> int:
 
     if is_trajectory_file(args.run):  # a sampling-baseline (or exported) trajectory: replayed open loop
         if args.clip is not None:
-            raise UserError(f"{args.clip}: --clip: given for a trajectory file (expected --clip only with a run folder)")
+            raise UserError(
+                f"{args.clip}: --clip: given for a trajectory file (expected --clip only with a run folder)"
+            )
         from contrack.evaluation.trajectory_eval import evaluate_trajectory, format_trajectory_metrics
 
         metrics = evaluate_trajectory(args.run)
@@ -108,10 +125,19 @@ def _ablate(args: argparse.Namespace) -> int:
     from contrack.train.runner import TrainingInterrupted
 
     try:
-        payload = run_ablation(args.clips, variants, parse_seeds(args.seeds), base, args.out, episodes=args.episodes,
-                               log=lambda s: print(s, file=sys.stderr), overwrite=args.overwrite)  # fmt: skip
+        payload = run_ablation(
+            args.clips,
+            variants,
+            parse_seeds(args.seeds),
+            base,
+            args.out,
+            episodes=args.episodes,
+            log=lambda s: print(s, file=sys.stderr),
+            overwrite=args.overwrite,
+        )
     except TrainingInterrupted as exc:
-        again = f"run the contrack ablate command again{' without --overwrite' if args.overwrite else ''} (finished runs are reused)"
+        without = " without --overwrite" if args.overwrite else ""
+        again = f"run the contrack ablate command again{without} (finished runs are reused)"
         raise exc.with_hint(again, again) from None
     print(json.dumps(payload["table"]) if args.json else format_tables(payload["table"]))
     print(f"wrote {Path(args.out) / 'ablation.md'} and ablation.json", file=sys.stderr)
@@ -127,10 +153,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("clip", help="clip file (.h5)")
     p.add_argument("--out", required=True, metavar="RUN", help="run folder")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint (its stored "
-                   "config; only run options such as --updates may change)")
-    p.add_argument("--overwrite", action="store_true", help="start again in an --out that holds a run: deletes that run's "
-                   "files (checkpoints, log.csv, tb/, plots, ...) and nothing else")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its last checkpoint (its stored "
+        "config; only run options such as --updates may change)",
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="start again in an --out that holds a run: deletes that run's "
+        "files (checkpoints, log.csv, tb/, plots, ...) and nothing else",
+    )
     p.add_argument("--bar", action="store_true", help=argparse.SUPPRESS)  # force the progress bar off a tty
     add_config_arguments(p, TrainConfig)
     p.set_defaults(func=_train)
@@ -138,8 +172,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="evaluate a trained run or a trajectory file from frame 0 (the paper's metrics)")
     p.add_argument("run", help="run folder written by contrack train, or a trajectory file (contrack spider --out)")
     p.add_argument("--episodes", type=int, default=1, metavar="M", help="evaluation episodes (default: 1)")
-    p.add_argument("--checkpoint", choices=("last", "best"), default="last",
-                   help="a run's last checkpoint, or the best periodic evaluation's (training with --eval-every)")
+    p.add_argument(
+        "--checkpoint",
+        choices=("last", "best"),
+        default="last",
+        help="a run's last checkpoint, or the best periodic evaluation's (training with --eval-every)",
+    )
     p.add_argument("--clip", default=None, metavar="CLIP", help=CLIP_HELP + "; eval.json is then not written")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_eval)
@@ -151,13 +189,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         "no_contact_dist. Every train flag sets the shared budget and settings.",
     )
     p.add_argument("clips", nargs="+", metavar="CLIP", help="clip files (.h5)")
-    p.add_argument("--variants", default="full,fixed_task,fixed_equal,reset_start,reset_uniform,no_contact,no_contact_dist",
-                   help="comma-separated variants (default: all seven)")  # fmt: skip
+    p.add_argument(
+        "--variants",
+        default="full,fixed_task,fixed_equal,reset_start,reset_uniform,no_contact,no_contact_dist",
+        help="comma-separated variants (default: all seven)",
+    )
     p.add_argument("--seeds", default="1", help="number of seeds (0..S-1) or a comma list (default: 1)")
     p.add_argument("--episodes", type=int, default=1, metavar="M", help="evaluation episodes per run (default: 1)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (runs/, ablation.md, ablation.json)")
     p.add_argument("--json", action="store_true", help="print the table as JSON")
-    p.add_argument("--overwrite", action="store_true", help="train every run again from scratch (deletes the run files "
-                   "under OUT/runs; without it finished runs are reused and interrupted ones continue)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="train every run again from scratch (deletes the run files "
+        "under OUT/runs; without it finished runs are reused and interrupted ones continue)",
+    )
     add_config_arguments(p, TrainConfig)
     p.set_defaults(func=_ablate)

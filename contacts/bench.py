@@ -33,7 +33,8 @@ def _release_clip_dir() -> Path:
     clips = shared_dir() / "reference" / "clips" / "xhand"
     if not clips.is_dir() or not any(clips.glob("*.h5")):
         raise UserError(
-            f"{clips}: release clips not found (the contacts bench reads its meshes from ../shared/reference/clips/xhand; "
+            f"{clips}: release clips not found (the contacts bench reads its meshes from "
+            "../shared/reference/clips/xhand; "
             "set CONTRACK_SHARED to the shared folder)"
         )
     return clips
@@ -177,7 +178,9 @@ def bench_contacts(frames: int, bruteforce_frames: int, threshold: float) -> dic
         "fps_bvh": min(r["fps_bvh"] for r in results.values()),
         "fps_bruteforce": min(r["fps_bruteforce"] for r in results.values()),
         "max_abs_diff_m": max(r["max_abs_diff_m"] for r in results.values()),
-        "label_disagreements": sum(r["label_disagreements"] + r["distance_label_disagreements"] for r in results.values()),
+        "label_disagreements": sum(
+            r["label_disagreements"] + r["distance_label_disagreements"] for r in results.values()
+        ),
         "method": "kd_band_exact (KD-tree band filter on a 5 mm subdivision + exact point-triangle distance)",
         "points_per_frame": MANO_VERTICES,
         "threshold_m": threshold,

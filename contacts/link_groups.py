@@ -86,13 +86,18 @@ def group_matrix(segment_names: list[str] | tuple[str, ...], groups: tuple[LinkG
     for l, group in enumerate(groups):
         for seg in group.segments:
             if seg not in index:
-                raise KeyError(f"segment {seg!r} of link group {group.name!r} not in segment names {list(segment_names)}")
+                raise KeyError(
+                    f"segment {seg!r} of link group {group.name!r} not in segment names {list(segment_names)}"
+                )
             m[index[seg], l] = 1.0
     return m
 
 
 def aggregate_links(
-    is_contact: np.ndarray, points: np.ndarray, segment_names: list[str] | tuple[str, ...], groups: tuple[LinkGroup, ...]
+    is_contact: np.ndarray,
+    points: np.ndarray,
+    segment_names: list[str] | tuple[str, ...],
+    groups: tuple[LinkGroup, ...],
 ) -> tuple[np.ndarray, np.ndarray]:
     """Segment contacts (..., S), (..., S, 3) -> link contacts (..., L) uint8, (..., L, 3) float32.
 
@@ -112,7 +117,9 @@ def aggregate_links(
 def link_contacts(segments: ContactSet, embodiment: str = DEFAULT_EMBODIMENT) -> ContactSet:
     """The link-group contact set (names = link names) built from a segment contact set, per object."""
     groups = link_groups(embodiment)
-    tracks = [ContactTrack(*aggregate_links(t.is_contact, t.points, segments.names, groups)) for t in segments.per_object]
+    tracks = [
+        ContactTrack(*aggregate_links(t.is_contact, t.points, segments.names, groups)) for t in segments.per_object
+    ]
     return ContactSet([g.name for g in groups], tracks, None, list(segments.log_paths))
 
 

@@ -55,12 +55,14 @@ class ContactsReport:
             f"{h} {s:.1%} (links {l:.1%})" for h, s, l in zip(self.hands, self.segment_occupancy, self.link_occupancy)
         )
         head = (
-            f"contacts: {self.source}, {self.num_frames} frames x {len(self.hands)} hand(s) x {self.num_objects} object(s)"
+            f"contacts: {self.source}, {self.num_frames} frames x {len(self.hands)} hand(s) "
+            f"x {self.num_objects} object(s)"
         )
         lines = [head, f"  occupancy (frames with any contact): {occ}"]
         if self.pair_fps is not None:
             lines.append(
-                f"  {self.pair_fps:.0f} frames/s per hand-object pair ({self.seconds:.2f} s, threshold {self.threshold:.4g} m)"
+                f"  {self.pair_fps:.0f} frames/s per hand-object pair ({self.seconds:.2f} s, "
+                f"threshold {self.threshold:.4g} m)"
             )
         lines += [f"  note: {n}" for n in self.notes]
         return "\n".join(lines)
@@ -100,9 +102,13 @@ def _vertex_segment(clip: Clip, num_vertices: int) -> np.ndarray:
     seg = np.asarray(clip.human["vertex_segment"])
     where = _where(clip)
     if seg.shape != (num_vertices,) or seg.dtype.kind not in "iu":
-        raise field_error(where, "human/vertex_segment", f"shape {seg.shape} dtype {seg.dtype}", f"({num_vertices},) int")
+        raise field_error(
+            where, "human/vertex_segment", f"shape {seg.shape} dtype {seg.dtype}", f"({num_vertices},) int"
+        )
     if seg.min() < -1 or seg.max() >= len(SEGMENT_NAMES):
-        raise field_error(where, "human/vertex_segment", f"values {seg.min()}..{seg.max()}", f"-1..{len(SEGMENT_NAMES) - 1}")
+        raise field_error(
+            where, "human/vertex_segment", f"values {seg.min()}..{seg.max()}", f"-1..{len(SEGMENT_NAMES) - 1}"
+        )
     return seg
 
 
@@ -159,16 +165,22 @@ def annotate_clip(
         segments = clip.contacts
         thr = segments.threshold
         if threshold is not None and thr is not None and abs(float(threshold) - thr) > 1e-9:
-            notes.append(f"--threshold {threshold:g} ignored: no MANO vertices, using the stored segments ({thr:.4g} m)")
+            notes.append(
+                f"--threshold {threshold:g} ignored: no MANO vertices, using the stored segments ({thr:.4g} m)"
+            )
         missing = [n for n in SEGMENT_NAMES if n not in segments.names]
         if missing:
-            raise field_error(_where(clip), "contacts/segment_names", f"missing {missing}", "the 15 release segment names")
+            raise field_error(
+                _where(clip), "contacts/segment_names", f"missing {missing}", "the 15 release segment names"
+            )
         source = SOURCE_STORED
     else:
         raise field_error(
-            _where(clip), "human/<h>/vertices", "missing, and no contacts/ group either",
+            _where(clip),
+            "human/<h>/vertices",
+            "missing, and no contacts/ group either",
             "MANO vertices per hand (run retarget) or stored segment contacts",
-        )  # fmt: skip
+        )
     links = link_contacts(segments, emb)
     params = {"threshold": thr, "source": source, "embodiment": emb, "max_edge": max_edge}
     out = dataclasses.replace(clip, contacts=segments, link_contacts=links).with_stage("contacts", params)

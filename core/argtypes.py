@@ -36,7 +36,9 @@ def finite_float(text: str) -> float:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def float_range(low: float | None = None, high: float | None = None, *, low_open: bool = False) -> Callable[[str], float]:
+def float_range(
+    low: float | None = None, high: float | None = None, *, low_open: bool = False
+) -> Callable[[str], float]:
     """argparse type: a finite float in ``[low, high]`` (``(low, high]`` with ``low_open``); None = unbounded."""
     parts = []
     if low is not None:

@@ -49,6 +49,7 @@ def write_text_atomic(target: str | Path, text: str) -> Path:
         tmp.write_text(text)
     return Path(target)
 
+
 @contextlib.contextmanager
 def atomic_directory(target: str | Path, *, replace: bool = False) -> Iterator[Path]:
     """Yield an empty temporary folder; on success it becomes ``target``.
@@ -82,4 +83,3 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
-

@@ -142,8 +142,10 @@ def from_dict(cls: type, data: Any, prefix: Path = ()) -> Any:
     missing = [n for n in names if n not in data]
     if missing:
         extra = f"; unknown {', '.join(unknown)}" if unknown else ""
-        raise UserError(f"{where}: missing {', '.join(missing)}{extra} (written by another version of contrack, "
-                        "which recorded other settings)")  # fmt: skip
+        raise UserError(
+            f"{where}: missing {', '.join(missing)}{extra} (written by another version of contrack, "
+            "which recorded other settings)"
+        )
     if unknown:
         raise UserError(f"{where}: unknown key(s) {', '.join(unknown)} (expected {', '.join(names)})")
     kwargs = {}
@@ -188,12 +190,23 @@ def _convert(value: Any, tp: Any, choices: tuple | None, text: bool) -> Any:
         items = [p for p in value.replace(" ", ",").split(",") if p] if text else list(value)
         elems = _tuple_elems(tp, len(items))
         if elems is None:
-            raise ValueError(f"expected {_type_name(tp)}" if text else f"{len(items)} values (expected {_type_name(tp)})")
+            raise ValueError(
+                f"expected {_type_name(tp)}" if text else f"{len(items)} values (expected {_type_name(tp)})"
+            )
         return tuple(_convert(v, e, None, text) for v, e in zip(items, elems))
     if text:
         value = value.strip()
     if tp is bool:
-        words = {"true": True, "1": True, "yes": True, "on": True, "false": False, "0": False, "no": False, "off": False}
+        words = {
+            "true": True,
+            "1": True,
+            "yes": True,
+            "on": True,
+            "false": False,
+            "0": False,
+            "no": False,
+            "off": False,
+        }
         if text and value.lower() in words:
             return words[value.lower()]
         if not text and isinstance(value, bool):
@@ -321,8 +334,9 @@ def flags_from_metadata(cls: type) -> dict[Path, Flag]:
     out = {}
     for path, f, _ in leaves(cls):
         if "help" in f.metadata:
-            out[path] = Flag(f.metadata.get("flag", f.name.replace("_", "-")), f.metadata["help"],
-                             f.metadata.get("choices"))  # fmt: skip
+            out[path] = Flag(
+                f.metadata.get("flag", f.name.replace("_", "-")), f.metadata["help"], f.metadata.get("choices")
+            )
     return out
 
 
@@ -382,9 +396,14 @@ def add_arguments(
             raise TypeError(f"unsupported flag type {tp!r} for {dotted(path)}")
         group.add_argument(f"--{flag.name}", **kwargs)
     example = set_help or f"e.g. {SET_FLAG} {_example(cls)}"
-    parser.add_argument(SET_FLAG, action="append", default=[], dest=_SET_DEST, metavar="PATH=VALUE",
-                        help=f"set any configuration value by its dotted path, as in the recorded config ({example}); "
-                             "repeatable")  # fmt: skip
+    parser.add_argument(
+        SET_FLAG,
+        action="append",
+        default=[],
+        dest=_SET_DEST,
+        metavar="PATH=VALUE",
+        help=f"set any configuration value by its dotted path, as in the recorded config ({example}); repeatable",
+    )
 
 
 def _optional_inner(tp: Any) -> Any:
@@ -436,6 +455,22 @@ def differences(old: Any, new: Any) -> list[Path]:
 
 
 __all__ = [
-    "Flag", "Path", "SET_FLAG", "add_arguments", "coerce", "differences", "dotted", "flag_of", "flags_from_metadata",
-    "from_dict", "get", "given", "leaf_index", "leaves", "parse_set", "replace", "to_dict", "unknown_setting",
-]  # fmt: skip
+    "Flag",
+    "Path",
+    "SET_FLAG",
+    "add_arguments",
+    "coerce",
+    "differences",
+    "dotted",
+    "flag_of",
+    "flags_from_metadata",
+    "from_dict",
+    "get",
+    "given",
+    "leaf_index",
+    "leaves",
+    "parse_set",
+    "replace",
+    "to_dict",
+    "unknown_setting",
+]

@@ -71,7 +71,9 @@ def check_output(
         if same_path(out, inp):
             raise field_error(out, flag, f"is the input {inp}", "an output path that is none of the command's inputs")
         if kind == "folder" and not may_hold_inputs and _inside(inp, out):
-            raise field_error(out, flag, f"holds the input {inp}", "a folder that does not contain the command's inputs")
+            raise field_error(
+                out, flag, f"holds the input {inp}", "a folder that does not contain the command's inputs"
+            )
     if kind == "file" and out.is_dir():
         raise field_error(out, flag, "is a folder", "a file path")
     if kind == "folder" and out.exists() and not out.is_dir():

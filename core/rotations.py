@@ -93,10 +93,16 @@ def _quat_matrix_map() -> np.ndarray:
     """(16, 9) linear map from the outer product q q^T (xyzw, flattened) to the rotation matrix entries."""
     x, y, z, w = range(4)
     entries = (
-        {(w, w): 1, (x, x): 1, (y, y): -1, (z, z): -1}, {(x, y): 2, (w, z): -2}, {(x, z): 2, (w, y): 2},
-        {(x, y): 2, (w, z): 2}, {(w, w): 1, (x, x): -1, (y, y): 1, (z, z): -1}, {(y, z): 2, (w, x): -2},
-        {(x, z): 2, (w, y): -2}, {(y, z): 2, (w, x): 2}, {(w, w): 1, (x, x): -1, (y, y): -1, (z, z): 1},
-    )  # fmt: skip
+        {(w, w): 1, (x, x): 1, (y, y): -1, (z, z): -1},
+        {(x, y): 2, (w, z): -2},
+        {(x, z): 2, (w, y): 2},
+        {(x, y): 2, (w, z): 2},
+        {(w, w): 1, (x, x): -1, (y, y): 1, (z, z): -1},
+        {(y, z): 2, (w, x): -2},
+        {(x, z): 2, (w, y): -2},
+        {(y, z): 2, (w, x): 2},
+        {(w, w): 1, (x, x): -1, (y, y): -1, (z, z): 1},
+    )
     m = np.zeros((16, 9))
     for col, terms in enumerate(entries):
         for (a, b), v in terms.items():
@@ -111,7 +117,6 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotation matrices of unit xyzw quaternions (..., 4) (one outer product, one matmul; no scipy)."""
     outer = (q[..., :, None] * q[..., None, :]).reshape(-1, 16)
     return (outer @ _QUAT_TO_MAT).reshape(*q.shape[:-1], 3, 3)
-
 
 
 def matrix_to_quat(m: np.ndarray) -> np.ndarray:

@@ -361,14 +361,25 @@ def _read_npy(fh: IO[bytes], size: int, path: Path, field: str, allow_objects: b
     count = math.prod(shape)
     nbytes = count * dtype.itemsize
     if nbytes > size or len(rest) < nbytes:
-        raise field_error(path, field, f"truncated: {len(rest)} bytes of data for shape {tuple(shape)} {dtype}", expected)
+        raise field_error(
+            path, field, f"truncated: {len(rest)} bytes of data for shape {tuple(shape)} {dtype}", expected
+        )
     if nbytes == 0:
         return np.zeros(shape, dtype=dtype)
     arr = np.frombuffer(bytearray(rest[:nbytes]), dtype=dtype, count=count)
     return arr.reshape(shape[::-1]).transpose() if fortran else arr.reshape(shape)
 
 
-_READ_ERRORS = (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error, NotImplementedError, OverflowError, MemoryError)
+_READ_ERRORS = (
+    ValueError,
+    OSError,
+    EOFError,
+    zipfile.BadZipFile,
+    zlib.error,
+    NotImplementedError,
+    OverflowError,
+    MemoryError,
+)
 
 
 def load_npy(path: str | Path, *, allow_objects: bool = True, expected: str = "a numpy .npy file") -> np.ndarray:
@@ -387,7 +398,9 @@ def load_npy(path: str | Path, *, allow_objects: bool = True, expected: str = "a
         raise field_error(path, "file", f"cannot read ({exception_line(exc)})", expected) from None
 
 
-def load_npz(path: str | Path, *, allow_objects: bool = True, expected: str = "a numpy .npz file") -> dict[str, np.ndarray]:
+def load_npz(
+    path: str | Path, *, allow_objects: bool = True, expected: str = "a numpy .npz file"
+) -> dict[str, np.ndarray]:
     """Every array of a ``.npz`` archive by name (numpy ``savez``); object arrays as in :func:`load_npy`."""
     path = Path(path)
     try:

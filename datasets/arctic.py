@@ -29,7 +29,16 @@ from scipy.spatial.transform import Rotation
 
 from contrack.core.errors import UserError, field_error
 from contrack.core.safe_pickle import load_npy, unwrap
-from contrack.datasets.human_motion import HandMotion, HumanMotion, ObjectMotion, check_array, check_finite, continuous_quats, hand_from_mano, select_frames
+from contrack.datasets.human_motion import (
+    HandMotion,
+    HumanMotion,
+    ObjectMotion,
+    check_array,
+    check_finite,
+    continuous_quats,
+    hand_from_mano,
+    select_frames,
+)
 from contrack.datasets.meshio import load_mesh
 from contrack.datasets.plausibility import check_motion, implausible
 from contrack.human.mano import ManoModel, find_mano_file, fix_left_shapedirs, hand_pose_to_full, load_mano
@@ -114,8 +123,16 @@ def read_arctic(
     obj_name = seq_name.split("_")[0]
     hands_raw = _load_pickled(mano_path, "an ARCTIC .mano.npy (pickled dict of MANO parameters)")
     if not isinstance(hands_raw, dict) or not ({"right", "left"} & set(hands_raw)):
-        raise field_error(mano_path, "file", f"holds {type(hands_raw).__name__}", "a dict with 'right' / 'left' MANO parameters")
-    obj_raw = check_array(_load_pickled(obj_path, "an ARCTIC .object.npy ((T, 7) array)"), (None, 7), obj_path, "object", shape_text="(T, 7): angle, axis-angle (3), translation mm (3)")
+        raise field_error(
+            mano_path, "file", f"holds {type(hands_raw).__name__}", "a dict with 'right' / 'left' MANO parameters"
+        )
+    obj_raw = check_array(
+        _load_pickled(obj_path, "an ARCTIC .object.npy ((T, 7) array)"),
+        (None, 7),
+        obj_path,
+        "object",
+        shape_text="(T, 7): angle, axis-angle (3), translation mm (3)",
+    )
     T_total = len(obj_raw)
     start, end = select_frames(T_total, frames, obj_path)
     sl = slice(start, end)
@@ -123,12 +140,26 @@ def read_arctic(
 
     meta_dir = _search_up(mano_path.parent.parent, f"meta/object_vtemplates/{obj_name}")
     if meta_dir is None and root is not None:
-        meta_dir = next((Path(root) / s / "meta/object_vtemplates" / obj_name for s in ("", "data", "arctic_data/data", "data/arctic_data/data") if (Path(root) / s / "meta/object_vtemplates" / obj_name).is_dir()), None)
+        meta_dir = next(
+            (
+                Path(root) / s / "meta/object_vtemplates" / obj_name
+                for s in ("", "data", "arctic_data/data", "data/arctic_data/data")
+                if (Path(root) / s / "meta/object_vtemplates" / obj_name).is_dir()
+            ),
+            None,
+        )
     if meta_dir is None:
-        raise field_error(mano_path, "object mesh", f"meta/object_vtemplates/{obj_name}/ not found", "ARCTIC's meta folder beside raw_seqs")
+        raise field_error(
+            mano_path,
+            "object mesh",
+            f"meta/object_vtemplates/{obj_name}/ not found",
+            "ARCTIC's meta folder beside raw_seqs",
+        )
     parts = {}
     for part in ("bottom", "top"):
-        v, f = load_mesh(meta_dir / f"{part}.obj", field=f"{obj_name} {part} mesh", scale=1e-3, expected="ARCTIC part mesh (mm)")
+        v, f = load_mesh(
+            meta_dir / f"{part}.obj", field=f"{obj_name} {part} mesh", scale=1e-3, expected="ARCTIC part mesh (mm)"
+        )
         parts[part] = (v, f)
 
     angle = obj_raw[sl, 0]
@@ -138,7 +169,10 @@ def read_arctic(
     if ground == "object":  # lowest part vertex at the sequence's first frame
         r0 = Rotation.from_rotvec(obj_raw[0, 1:4])
         a0 = Rotation.from_rotvec(obj_raw[0, 0] * ARTICULATION_AXIS)
-        z0 = min(float((r.apply(parts[p][0]) + obj_raw[0, 4:7] * 1e-3)[:, 2].min()) for p, r in (("bottom", r0), ("top", r0 * a0)))
+        z0 = min(
+            float((r.apply(parts[p][0]) + obj_raw[0, 4:7] * 1e-3)[:, 2].min())
+            for p, r in (("bottom", r0), ("top", r0 * a0))
+        )
     elif ground == "none":
         z0 = 0.0
     else:
@@ -157,7 +191,9 @@ def read_arctic(
         for name, width in (("rot", 3), ("pose", 45), ("trans", 3)):
             if name not in block:
                 raise field_error(mano_path, f"{side}.{name}", "missing", f"({T_total}, {width})")
-            arrays[name] = check_array(block[name], (T_total, width), mano_path, f"{side}.{name}", shape_text=f"({T_total}, {width})")[sl]
+            arrays[name] = check_array(
+                block[name], (T_total, width), mano_path, f"{side}.{name}", shape_text=f"({T_total}, {width})"
+            )[sl]
             check_finite(arrays[name], mano_path, f"{side}.{name}", start)
         if "shape" not in block:
             raise field_error(mano_path, f"{side}.shape", "missing", "(10,) betas")
@@ -234,15 +270,21 @@ def check_object_units(path: Path, transl_file: np.ndarray, wrists: list[np.ndar
     as_mm, as_m = gap(transl_file * 1e-3), gap(transl_file)
     if as_m < as_mm:
         implausible(
-            path, "object translation", f"looks like metres (the object is {as_m:.3g} m from the nearest hand read as "
-            f"metres, {as_mm:.3g} m read as millimetres)", "millimetres, as ARCTIC stores it", force,
-        )  # fmt: skip
+            path,
+            "object translation",
+            f"looks like metres (the object is {as_m:.3g} m from the nearest hand read as "
+            f"metres, {as_mm:.3g} m read as millimetres)",
+            "millimetres, as ARCTIC stores it",
+            force,
+        )
 
 
 def _mano_location(mano: str | Path | None, seq_path: Path) -> Path:
     if mano is not None:
         return Path(mano)
-    found = _search_up(seq_path.parent, "body_models/mano", levels=7) or _search_up(seq_path.parent, "data/body_models/mano", levels=7)
+    found = _search_up(seq_path.parent, "body_models/mano", levels=7) or _search_up(
+        seq_path.parent, "data/body_models/mano", levels=7
+    )
     if found is None:
         raise field_error(seq_path, "MANO model", "not found", "--mano DIR holding MANO_RIGHT.pkl / MANO_LEFT.pkl")
     return found

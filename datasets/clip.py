@@ -44,14 +44,17 @@ from contrack.robot.spec import Side, clip_urdf_name, side_of
 SCHEMA_VERSION = "contrack-clip/1"
 """Written to ``meta.attrs['schema_version']``. Release files have no ``meta`` group."""
 
+# Three segments per finger and row (the formatter would put each name on a line of its own).
+# fmt: off
 SEGMENT_NAMES: tuple[str, ...] = (
     "index_proximal", "index_middle", "index_distal",
     "middle_proximal", "middle_middle", "middle_distal",
     "pinky_proximal", "pinky_middle", "pinky_distal",
     "ring_proximal", "ring_middle", "ring_distal",
     "thumb_proximal", "thumb_middle", "thumb_distal",
-)  # fmt: skip
+)
 """The 15 finger segments in the release files' order (pinky before ring)."""
+# fmt: on
 
 DEFAULT_CONTACT_THRESHOLD = 0.005
 
@@ -261,39 +264,38 @@ def _write_free_group(f: h5py.File, group_name: str, arrays: dict[str, np.ndarra
 def write_clip(clip: Clip, path: str | Path) -> Path:
     """Write ``clip`` to ``path`` atomically (temporary file, then rename). Returns the path."""
     path = Path(path)
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            f.create_dataset("qpos", data=clip.qpos)
-            f.create_dataset("base_translation", data=clip.base_translation)
-            f.create_dataset("is_rhand", data=clip.is_rhand)
-            f.create_dataset("fps", data=clip.fps)
-            f.create_dataset("urdf_name", data=_bytes_array(clip.urdf_name))
-            tracks = f.create_group("object_tracks")
-            for i, obj in enumerate(clip.objects):
-                g = tracks.create_group(str(i))
-                g.create_dataset("translations", data=obj.translations)
-                g.create_dataset("orientations_xyzw", data=obj.orientations_xyzw)
-                _write_dataset(g, "vertices", obj.vertices, compress=True)
-                _write_dataset(g, "faces", obj.faces, compress=True)
-                if obj.log_path:
-                    g.create_dataset("log_path", data=np.bytes_(obj.log_path.encode()))
-            if clip.contacts is not None:
-                _write_contact_set(f, "contacts", clip.contacts, "segment_names")
-            if clip.link_contacts is not None:
-                _write_contact_set(f, "link_contacts", clip.link_contacts, "link_names")
-            for (i, j), angle in sorted(clip.articulations.items()):
-                f.create_dataset(f"articulation_{i}_{j}", data=angle)
-            _write_free_group(f, "human", clip.human)
-            _write_free_group(f, "robot", clip.robot)
-            if clip.meta is not None:
-                m = f.create_group("meta")
-                m.attrs["schema_version"] = clip.meta.schema_version
-                m.attrs["source_dataset"] = clip.meta.source_dataset
-                m.attrs["sequence_id"] = clip.meta.sequence_id
-                if clip.meta.frame_range is not None:
-                    m.attrs["frame_range"] = np.asarray(clip.meta.frame_range, dtype=np.int64)
-                m.attrs["embodiment"] = clip.meta.embodiment
-                m.attrs["stages"] = json.dumps([s.to_json() for s in clip.meta.stages])
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+        f.create_dataset("qpos", data=clip.qpos)
+        f.create_dataset("base_translation", data=clip.base_translation)
+        f.create_dataset("is_rhand", data=clip.is_rhand)
+        f.create_dataset("fps", data=clip.fps)
+        f.create_dataset("urdf_name", data=_bytes_array(clip.urdf_name))
+        tracks = f.create_group("object_tracks")
+        for i, obj in enumerate(clip.objects):
+            g = tracks.create_group(str(i))
+            g.create_dataset("translations", data=obj.translations)
+            g.create_dataset("orientations_xyzw", data=obj.orientations_xyzw)
+            _write_dataset(g, "vertices", obj.vertices, compress=True)
+            _write_dataset(g, "faces", obj.faces, compress=True)
+            if obj.log_path:
+                g.create_dataset("log_path", data=np.bytes_(obj.log_path.encode()))
+        if clip.contacts is not None:
+            _write_contact_set(f, "contacts", clip.contacts, "segment_names")
+        if clip.link_contacts is not None:
+            _write_contact_set(f, "link_contacts", clip.link_contacts, "link_names")
+        for (i, j), angle in sorted(clip.articulations.items()):
+            f.create_dataset(f"articulation_{i}_{j}", data=angle)
+        _write_free_group(f, "human", clip.human)
+        _write_free_group(f, "robot", clip.robot)
+        if clip.meta is not None:
+            m = f.create_group("meta")
+            m.attrs["schema_version"] = clip.meta.schema_version
+            m.attrs["source_dataset"] = clip.meta.source_dataset
+            m.attrs["sequence_id"] = clip.meta.sequence_id
+            if clip.meta.frame_range is not None:
+                m.attrs["frame_range"] = np.asarray(clip.meta.frame_range, dtype=np.int64)
+            m.attrs["embodiment"] = clip.meta.embodiment
+            m.attrs["stages"] = json.dumps([s.to_json() for s in clip.meta.stages])
     return path
 
 
@@ -309,7 +311,7 @@ def _decode(value: Any) -> str:
 
 
 def _numeric_keys(group: h5py.Group) -> list[str]:
-    return sorted((k for k in group.keys() if k.isdigit()), key=int)
+    return sorted((k for k in group if k.isdigit()), key=int)
 
 
 def _read_contact_set(group: h5py.Group, names_key: str) -> ContactSet:
@@ -364,7 +366,9 @@ def read_clip(path: str | Path, validate: bool = True) -> Clip:
         with h5py.File(path, "r") as f:
             return _read_open(f, path)
     except (OSError, KeyError, RuntimeError, ValueError, TypeError, IndexError) as exc:  # corrupted, not validated
-        raise field_error(path, "<file>", f"cannot be read ({exception_line(exc)})", "a complete clip file (truncated?)") from None
+        raise field_error(
+            path, "<file>", f"cannot be read ({exception_line(exc)})", "a complete clip file (truncated?)"
+        ) from None
 
 
 def _read_open(f: h5py.File, path: Path) -> Clip:
@@ -381,7 +385,7 @@ def _read_open(f: h5py.File, path: Path) -> Clip:
             )
         )
     articulations = {}
-    for key in f.keys():
+    for key in f:
         if key.startswith("articulation_"):
             _, i, j = key.split("_")
             articulations[(int(i), int(j))] = f[key][()]

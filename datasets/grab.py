@@ -6,8 +6,8 @@ Layout (after GRAB's ``unzip_grab.py``)::
     ROOT/tools/object_meshes/contact_meshes/<object>.ply, table.ply
     ROOT/tools/subject_meshes/{male,female}/s1_{l,r}hand.ply     # personal MANO templates (vtemp)
 
-Each ``.npz`` entry is a 0-d object array (a pickle, read by :mod:`contrack.core.safe_pickle`): ``framerate`` (120), ``n_frames``,
-``n_comps``, ``sbj_id``, ``obj_name``, ``motion_intent``, ``lhand`` / ``rhand``
+Each ``.npz`` entry is a 0-d object array (a pickle, read by :mod:`contrack.core.safe_pickle`): ``framerate``
+(120), ``n_frames``, ``n_comps``, ``sbj_id``, ``obj_name``, ``motion_intent``, ``lhand`` / ``rhand``
 ``{'params': {global_orient, hand_pose (T, n_comps), transl, fullpose}, 'vtemp': <relative .ply>}``,
 ``object`` / ``table`` ``{'params': {global_orient, transl}, 'object_mesh' | 'table_mesh': <relative .ply>}``
 and ``contact`` ``{'body', 'object'}``.
@@ -86,7 +86,9 @@ def resolve_sequence(sequence: str | Path, root: str | Path | None) -> tuple[Pat
     found = next((c for c in candidates if c.is_file()), None)
     if found is None:
         if root is None:
-            raise field_error(seq, "sequence", "file not found", "a GRAB .npz path, or an id like s1/<name> with --root")
+            raise field_error(
+                seq, "sequence", "file not found", "a GRAB .npz path, or an id like s1/<name> with --root"
+            )
         r = Path(root)
         grab_dir = r / "grab" if (r / "grab").is_dir() else r
         raise field_error(r, "sequence", f"'{sequence}' not found", _available(grab_dir))
@@ -211,7 +213,10 @@ def read_grab(
         t_params = _params(data["table"], path, "table")
         t_go = _param(t_params, "global_orient", 3, T_total, path, "table")
         t_tr = _param(t_params, "transl", 3, T_total, path, "table")
-        tv, _ = load_mesh(_relative_file(data["table"].get("table_mesh"), data_root, seq_path, path, "table.table_mesh"), field="table.table_mesh")
+        tv, _ = load_mesh(
+            _relative_file(data["table"].get("table_mesh"), data_root, seq_path, path, "table.table_mesh"),
+            field="table.table_mesh",
+        )
         z0 = float((Rotation.from_rotvec(t_go[0]).inv().apply(tv) + t_tr[0])[:, 2].max())
     elif ground == "none":
         z0 = 0.0
@@ -231,7 +236,12 @@ def read_grab(
         if "n_comps" in data and n_comps != (file_comps := _count(data["n_comps"], path, "n_comps")):
             raise field_error(path, f"{key}.params.hand_pose", f"{n_comps} components", f"(T, n_comps={file_comps})")
         if not 0 < n_comps <= 45:
-            raise field_error(path, f"{key}.params.hand_pose", f"shape {np.shape(p.get('hand_pose'))}", "(T, n_comps) with 1 <= n_comps <= 45")
+            raise field_error(
+                path,
+                f"{key}.params.hand_pose",
+                f"shape {np.shape(p.get('hand_pose'))}",
+                "(T, n_comps) with 1 <= n_comps <= 45",
+            )
         go = _param(p, "global_orient", 3, T_total, path, key)[sl]
         hp = _param(p, "hand_pose", n_comps, T_total, path, key)[sl]
         tr = _param(p, "transl", 3, T_total, path, key)[sl]

@@ -263,12 +263,18 @@ def check_finite(arr: np.ndarray, path: str | Path, name: str, first_frame: int 
     bad = ~np.isfinite(flat).all(axis=1)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
-        raise field_error(path, name, f"non-finite value at frame {first_frame + k} ({int(bad.sum())} frames)", "finite values")
+        raise field_error(
+            path, name, f"non-finite value at frame {first_frame + k} ({int(bad.sum())} frames)", "finite values"
+        )
     huge = (np.abs(flat) > MAX_ABS_VALUE).any(axis=1)
     if huge.any():
         k = int(np.flatnonzero(huge)[0])
-        raise field_error(path, name, f"value {np.abs(flat[k]).max():.3g} at frame {first_frame + k} ({int(huge.sum())} frames)",
-                          f"magnitudes below {MAX_ABS_VALUE:g} (a corrupted number?)")
+        raise field_error(
+            path,
+            name,
+            f"value {np.abs(flat[k]).max():.3g} at frame {first_frame + k} ({int(huge.sum())} frames)",
+            f"magnitudes below {MAX_ABS_VALUE:g} (a corrupted number?)",
+        )
 
 
 def hand_from_mano(

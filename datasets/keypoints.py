@@ -37,7 +37,16 @@ from scipy.spatial.transform import Rotation
 from contrack.core.atomic import atomic_path
 from contrack.core.errors import field_error
 from contrack.core.safe_pickle import load_npz
-from contrack.datasets.human_motion import HandMotion, HumanMotion, ObjectMotion, check_array, check_finite, check_text, continuous_quats, select_frames
+from contrack.datasets.human_motion import (
+    HandMotion,
+    HumanMotion,
+    ObjectMotion,
+    check_array,
+    check_finite,
+    check_text,
+    continuous_quats,
+    select_frames,
+)
 from contrack.datasets.meshio import check_mesh
 from contrack.datasets.plausibility import check_fps, check_motion
 from contrack.human.mano import MANO_FROM_OPENPOSE, OPENPOSE_FROM_MANO
@@ -45,7 +54,9 @@ from contrack.human.mano import MANO_FROM_OPENPOSE, OPENPOSE_FROM_MANO
 FORMAT_VERSION = 1
 
 
-def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = None, force: bool = False) -> HumanMotion:
+def read_keypoints(
+    path: str | Path, *, frames: tuple[int, int | None] | None = None, force: bool = False
+) -> HumanMotion:
     """Read a keypoint ``.npz`` (see the module doc).
 
     ``force`` accepts implausible data (:mod:`contrack.datasets.plausibility`).
@@ -77,7 +88,9 @@ def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = 
 
     hands = []
     for side in sides:
-        kp = check_array(data[f"keypoints_{side}"], (T_total, 21, 3), path, f"keypoints_{side}", shape_text=f"({T_total}, 21, 3)")[sl]
+        kp = check_array(
+            data[f"keypoints_{side}"], (T_total, 21, 3), path, f"keypoints_{side}", shape_text=f"({T_total}, 21, 3)"
+        )[sl]
         if order == "openpose":
             kp = kp[:, list(MANO_FROM_OPENPOSE)]
         key = f"wrist_quat_xyzw_{side}"
@@ -85,23 +98,41 @@ def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = 
             raise field_error(path, key, "missing", f"({T_total}, 4) wrist orientation, x y z w")
         q = check_array(data[key], (T_total, 4), path, key, shape_text=f"({T_total}, 4)")[sl]
         pos_key = f"wrist_pos_{side}"
-        pos = check_array(data[pos_key], (T_total, 3), path, pos_key, shape_text=f"({T_total}, 3)")[sl] if pos_key in data else kp[:, 0].copy()
+        pos = (
+            check_array(data[pos_key], (T_total, 3), path, pos_key, shape_text=f"({T_total}, 3)")[sl]
+            if pos_key in data
+            else kp[:, 0].copy()
+        )
         for name, arr in ((f"keypoints_{side}", kp), (key, q), (pos_key, pos)):
             check_finite(arr, path, name, start)
         norms = np.linalg.norm(q, axis=1)
         if (norms < 1e-6).any():
-            raise field_error(path, key, f"zero quaternion at frame {start + int(np.flatnonzero(norms < 1e-6)[0])}", "unit quaternions")
+            raise field_error(
+                path,
+                key,
+                f"zero quaternion at frame {start + int(np.flatnonzero(norms < 1e-6)[0])}",
+                "unit quaternions",
+            )
         R = Rotation.from_quat(q / norms[:, None]).as_matrix()
         hands.append(HandMotion(side=side, keypoints=kp, wrist_position=pos, wrist_rotation=R))  # type: ignore[arg-type]
 
     objects = []
-    names = [check_text(n, path, "object_names") for n in np.atleast_1d(data.get("object_names", np.array([], dtype=str)))]
+    names = [
+        check_text(n, path, "object_names") for n in np.atleast_1d(data.get("object_names", np.array([], dtype=str)))
+    ]
     for i, name in enumerate(names):
         arrs = {}
-        for field, shape in (("vertices", (None, 3)), ("faces", (None, 3)), ("translations", (T_total, 3)), ("orientations_xyzw", (T_total, 4))):
+        for field, shape in (
+            ("vertices", (None, 3)),
+            ("faces", (None, 3)),
+            ("translations", (T_total, 3)),
+            ("orientations_xyzw", (T_total, 4)),
+        ):
             k = f"object_{i}_{field}"
             if k not in data:
-                raise field_error(path, k, "missing", "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")")
+                raise field_error(
+                    path, k, "missing", "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+                )
             arrs[field] = check_array(data[k], shape, path, k)
         check_mesh(arrs["vertices"], arrs["faces"], path, f"object_{i}_vertices / _faces")
         tr, q = arrs["translations"][sl], arrs["orientations_xyzw"][sl]
@@ -110,7 +141,9 @@ def read_keypoints(path: str | Path, *, frames: tuple[int, int | None] | None = 
         n = np.linalg.norm(q, axis=1)
         if (n < 1e-6).any():
             raise field_error(path, f"object_{i}_orientations_xyzw", "zero quaternion", "unit quaternions")
-        objects.append(ObjectMotion(name, arrs["vertices"], arrs["faces"].astype(np.int64), tr, continuous_quats(q / n[:, None])))
+        objects.append(
+            ObjectMotion(name, arrs["vertices"], arrs["faces"].astype(np.int64), tr, continuous_quats(q / n[:, None]))
+        )
     arts = {}
     for k, v in data.items():
         m = re.fullmatch(r"articulation_(\d+)_(\d+)", k)
@@ -156,9 +189,8 @@ def write_keypoints(path: str | Path, motion: HumanMotion, *, keypoint_order: st
         out[f"object_{i}_orientations_xyzw"] = o.orientations_xyzw
     for (i, j), a in motion.articulations.items():
         out[f"articulation_{i}_{j}"] = a
-    with atomic_path(path, suffix=".npz") as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **out)
+    with atomic_path(path, suffix=".npz") as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **out)
     return Path(path)
 
 

@@ -9,7 +9,9 @@ import numpy as np
 from contrack.core.errors import field_error
 
 
-def load_mesh(path: str | Path, *, field: str, scale: float = 1.0, expected: str = "a triangle mesh") -> tuple[np.ndarray, np.ndarray]:
+def load_mesh(
+    path: str | Path, *, field: str, scale: float = 1.0, expected: str = "a triangle mesh"
+) -> tuple[np.ndarray, np.ndarray]:
     """(vertices (V,3) float64, faces (F,3) int64) of a .ply / .obj file, in file order, times ``scale``.
 
     Raises:
@@ -36,11 +38,15 @@ def load_mesh(path: str | Path, *, field: str, scale: float = 1.0, expected: str
 def check_mesh(vertices: np.ndarray, faces: np.ndarray, path: str | Path, field: str) -> None:
     """A triangle mesh read from a file: at least 4 finite vertices, a face, whole face indices in range."""
     if len(vertices) < 4 or len(faces) == 0:
-        raise field_error(path, field, f"{len(vertices)} vertices, {len(faces)} faces", "a mesh with at least 4 vertices and 1 face")
+        raise field_error(
+            path, field, f"{len(vertices)} vertices, {len(faces)} faces", "a mesh with at least 4 vertices and 1 face"
+        )
     if not np.isfinite(vertices).all() or (np.abs(vertices) > 1e6).any():
         raise field_error(path, field, "non-finite or huge vertex coordinates", "finite vertices")
     if not np.isfinite(faces).all() or (faces % 1 != 0).any() or faces.min() < 0 or faces.max() >= len(vertices):
-        raise field_error(path, field, "face indices not whole numbers in range", f"vertex indices 0..{len(vertices) - 1}")
+        raise field_error(
+            path, field, "face indices not whole numbers in range", f"vertex indices 0..{len(vertices) - 1}"
+        )
 
 
 def save_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> Path:

@@ -47,7 +47,8 @@ class PlausibilityError(UserError):
 
 
 def implausible(path: str | Path, field: str, problem: str, expected: str, force: bool) -> None:
-    """Raise :class:`PlausibilityError` (``path: field: problem (expected ...; --force accepts it)``) unless ``force``."""
+    """Raise :class:`PlausibilityError` (``path: field: problem (expected ...; --force accepts it)``) unless
+    ``force``."""
     if not force:
         raise PlausibilityError(str(field_error(path, field, problem, f"{expected}; {FORCE_HINT}")))
 
@@ -63,7 +64,12 @@ def check_fps(value: Any, path: str | Path, field: str = "fps", *, force: bool =
     if not np.isfinite(fps) or fps <= 0:
         raise field_error(path, field, f"{fps:g} Hz", "a positive frame rate in Hz")
     if not FPS_LIMITS[0] <= fps <= FPS_LIMITS[1]:
-        raise field_error(path, field, f"{fps:g} Hz", f"a frame rate in [{FPS_LIMITS[0]:g}, {FPS_LIMITS[1]:g}] Hz (what a clip may hold)")
+        raise field_error(
+            path,
+            field,
+            f"{fps:g} Hz",
+            f"a frame rate in [{FPS_LIMITS[0]:g}, {FPS_LIMITS[1]:g}] Hz (what a clip may hold)",
+        )
     low, high = FPS_RANGE
     if not low < fps <= high:
         implausible(path, field, f"{fps:g} Hz", f"a capture frame rate in ({low:g}, {high:g}] Hz", force)
@@ -74,7 +80,9 @@ def _first(mask: np.ndarray) -> int:
     return int(np.flatnonzero(mask)[0])
 
 
-def check_positions(path: str | Path, tracks: dict[str, np.ndarray], *, first_frame: int = 0, force: bool = False) -> None:
+def check_positions(
+    path: str | Path, tracks: dict[str, np.ndarray], *, first_frame: int = 0, force: bool = False
+) -> None:
     """Every (T, 3) track (hand wrists, object origins; by name) near the origin and near each other.
 
     ``first_frame`` is the raw frame of row 0 (for the message).
@@ -89,9 +97,12 @@ def check_positions(path: str | Path, tracks: dict[str, np.ndarray], *, first_fr
         e = int(np.argmax(far.any(axis=1)))
         k = _first(far[e])
         implausible(
-            path, names[e], f"{r[e, k]:.3g} m from the origin at frame {first_frame + k} (up to {r[e].max():.3g} m)",
-            f"within {MAX_FROM_ORIGIN_M:g} m, positions in metres (millimetres read as metres?)", force,
-        )  # fmt: skip
+            path,
+            names[e],
+            f"{r[e, k]:.3g} m from the origin at frame {first_frame + k} (up to {r[e].max():.3g} m)",
+            f"within {MAX_FROM_ORIGIN_M:g} m, positions in metres (millimetres read as metres?)",
+            force,
+        )
     for i in range(len(names)):
         for j in range(i + 1, len(names)):
             d = np.linalg.norm(P[i] - P[j], axis=-1)
@@ -99,9 +110,12 @@ def check_positions(path: str | Path, tracks: dict[str, np.ndarray], *, first_fr
             if apart.any():
                 k = _first(apart)
                 implausible(
-                    path, f"{names[i]} / {names[j]}", f"{d[k]:.3g} m apart at frame {first_frame + k}",
-                    f"within {MAX_APART_M:g} m of each other, one unit for all positions", force,
-                )  # fmt: skip
+                    path,
+                    f"{names[i]} / {names[j]}",
+                    f"{d[k]:.3g} m apart at frame {first_frame + k}",
+                    f"within {MAX_APART_M:g} m of each other, one unit for all positions",
+                    force,
+                )
 
 
 def check_motion(motion: Any, path: str | Path, *, force: bool = False) -> None:
@@ -111,8 +125,13 @@ def check_motion(motion: Any, path: str | Path, *, force: bool = False) -> None:
         v = np.asarray(obj.vertices, np.float64)
         size = float((v.max(axis=0) - v.min(axis=0)).max()) if len(v) else 0.0
         if size > MAX_OBJECT_SIZE_M:
-            implausible(path, f"{obj.name} mesh", f"{size:.3g} m across",
-                        f"an object under {MAX_OBJECT_SIZE_M:g} m, vertices in metres (a mesh in millimetres?)", force)
+            implausible(
+                path,
+                f"{obj.name} mesh",
+                f"{size:.3g} m across",
+                f"an object under {MAX_OBJECT_SIZE_M:g} m, vertices in metres (a mesh in millimetres?)",
+                force,
+            )
     tracks = {f"{h.side} hand": h.wrist_position for h in motion.hands}
     tracks.update({f"object {o.name}": o.translations for o in motion.objects})
     check_positions(path, tracks, first_frame=int(motion.frame_range[0]), force=force)

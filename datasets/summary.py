@@ -27,7 +27,12 @@ def _groups(clip: Clip) -> list[str]:
 def clip_summary(clip: Clip) -> dict[str, object]:
     """Facts about a clip as a JSON-friendly dict."""
     hands = [
-        {"index": h, "side": side, "base_translation": clip.base_translation[h].astype(np.float64).round(4).tolist(), "urdf": clip.urdf_name[h] if h < len(clip.urdf_name) else ""}
+        {
+            "index": h,
+            "side": side,
+            "base_translation": clip.base_translation[h].astype(np.float64).round(4).tolist(),
+            "urdf": clip.urdf_name[h] if h < len(clip.urdf_name) else "",
+        }
         for h, side in enumerate(clip.sides)
     ]
     objects = []
@@ -70,10 +75,15 @@ def format_summary(summary: dict[str, object]) -> str:
     for h in summary["hands"]:  # type: ignore[union-attr]
         lines.append(f"hand {h['index']}    {h['side']:5s}  base {h['base_translation']}  {h['urdf']}")
     for o in summary["objects"]:  # type: ignore[union-attr]
-        lines.append(f"object {o['index']}  {o['name'] or '-'}  {o['vertices']} vertices, {o['faces']} faces, extent {o['extent_m']} m")
+        lines.append(
+            f"object {o['index']}  {o['name'] or '-'}  {o['vertices']} vertices, {o['faces']} faces, "
+            f"extent {o['extent_m']} m"
+        )
     lines.append("groups    " + ", ".join(summary["groups"]))  # type: ignore[arg-type]
     meta = summary.get("meta")
     if meta:
-        lines.append(f"source    {meta['source_dataset'] or '-'} {meta['sequence_id'] or ''} frames {meta['frame_range']}")  # type: ignore[index]
+        lines.append(
+            f"source    {meta['source_dataset'] or '-'} {meta['sequence_id'] or ''} frames {meta['frame_range']}"
+        )  # type: ignore[index]
         lines.append("stages    " + (" -> ".join(meta["stages"]) or "-"))  # type: ignore[index]
     return "\n".join(lines)

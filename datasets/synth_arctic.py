@@ -2,7 +2,7 @@
 
 Files (the real ARCTIC layout, read by :func:`contrack.datasets.arctic.read_arctic`)::
 
-    DIR/data/arctic_data/data/raw_seqs/s01/box_use_01.mano.npy    # {'right','left'}: rot, pose, trans, shape, fitting_err
+    DIR/data/arctic_data/data/raw_seqs/s01/box_use_01.mano.npy    # per hand: rot, pose, trans, shape, fitting_err
     DIR/data/arctic_data/data/raw_seqs/s01/box_use_01.object.npy  # (T, 7): angle, axis-angle, translation (mm)
     DIR/data/arctic_data/data/meta/object_vtemplates/box/{top,bottom,mesh}.obj, parts.json   # mm
     DIR/data/body_models/mano/MANO_{RIGHT,LEFT}.pkl
@@ -61,7 +61,11 @@ def build_arctic(folder: Path, seed: int = 0) -> dict:
     canon = {p.name: B_TO_CANONICAL.apply(p.vertices) * 1000.0 for p in scene.parts}
     save_mesh(meta / "bottom.obj", canon[bottom.name], bottom.faces)
     save_mesh(meta / "top.obj", canon[top.name], top.faces)
-    save_mesh(meta / "mesh.obj", np.vstack([canon[top.name], canon[bottom.name]]), np.vstack([top.faces, bottom.faces + len(top.vertices)]))
+    save_mesh(
+        meta / "mesh.obj",
+        np.vstack([canon[top.name], canon[bottom.name]]),
+        np.vstack([top.faces, bottom.faces + len(top.vertices)]),
+    )
     # ARCTIC's code takes parts.json == 0 as the articulated top (its doc says 1): we follow the code.
     (meta / "parts.json").write_text(json.dumps([0] * len(top.vertices) + [1] * len(bottom.vertices)))
 
@@ -94,4 +98,3 @@ def write_arctic(out: str | Path, seed: int = 0, *, replace: bool = False) -> di
 
 
 __all__ = ["build_arctic", "write_arctic"]
-

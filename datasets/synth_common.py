@@ -13,8 +13,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Literal, Sequence
+from typing import Literal
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -22,7 +23,14 @@ from scipy.spatial.transform import Rotation
 
 from contrack.human.mano import ManoModel, mano_forward
 from contrack.human.segments import N_SEGMENTS, SEGMENT_NAMES, vertex_segments
-from contrack.human.synthetic_mano import DISTAL_JOINT, DOF_NAMES, FINGER_ORDER, PAD_VERTEX_IDS, dof_basis, pad_normals_rest
+from contrack.human.synthetic_mano import (
+    DISTAL_JOINT,
+    DOF_NAMES,
+    FINGER_ORDER,
+    PAD_VERTEX_IDS,
+    dof_basis,
+    pad_normals_rest,
+)
 
 CONTACT_THRESHOLD = 0.005
 """Contact distance (m) used for the recorded truth, as in the paper's contact annotation."""
@@ -290,7 +298,9 @@ def solve_grasp(
         return ((r[1:] - r[0]) / h).T
 
     bounds = (np.r_[np.full(6, -np.inf), lo], np.r_[np.full(6, np.inf), hi])
-    sol = least_squares(fun, x0, jac=jac, bounds=bounds, max_nfev=max_nfev, x_scale="jac", method="trf", tr_solver="lsmr")
+    sol = least_squares(
+        fun, x0, jac=jac, bounds=bounds, max_nfev=max_nfev, x_scale="jac", method="trf", tr_solver="lsmr"
+    )
     R, p, th = unpack(sol.x[None])
     out = hand.forward(R, p, th)
     err = float(np.linalg.norm(out.vertices[0, pad_ids] - targets, axis=1).max())
@@ -324,7 +334,9 @@ def vector_track(frames: Sequence[int], values: np.ndarray, T: int) -> np.ndarra
     return vals[k] + a[:, None] * (vals[k + 1] - vals[k])
 
 
-def rigid_track(frames: Sequence[int], rotations: Sequence[Rotation], positions: np.ndarray, T: int) -> tuple[Rotation, np.ndarray]:
+def rigid_track(
+    frames: Sequence[int], rotations: Sequence[Rotation], positions: np.ndarray, T: int
+) -> tuple[Rotation, np.ndarray]:
     """Object track: smoothstep in time, slerp for rotation, lerp for position."""
     fr = np.asarray(frames)
     R = Rotation.concatenate(list(rotations))
@@ -396,7 +408,9 @@ def hand_track(keys: Sequence[HandKey], obj_R: Rotation, obj_p: np.ndarray, T: i
 # Truth
 
 
-def segment_min_distance(vertices: np.ndarray, segments: np.ndarray, part_R: Rotation, part_p: np.ndarray, sdf: SDF) -> np.ndarray:
+def segment_min_distance(
+    vertices: np.ndarray, segments: np.ndarray, part_R: Rotation, part_p: np.ndarray, sdf: SDF
+) -> np.ndarray:
     """(T, 15) minimum signed distance from each segment's vertices to a part (negative = inside)."""
     T = len(vertices)
     loc = np.einsum("tba,tvb->tva", part_R.as_matrix(), vertices - part_p[:, None])  # R^T (v - p)

@@ -18,8 +18,8 @@ parameters (no body model is generated). The table top is at z = 0.76 m; readers
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -27,7 +27,15 @@ from scipy.spatial import cKDTree
 from contrack.core.atomic import atomic_directory
 from contrack.datasets.meshio import save_mesh
 from contrack.datasets.synth_common import CONTACT_THRESHOLD, Box
-from contrack.datasets.synth_scenes import GRAB_TABLE_Z, HandState, Scene, hand_state, measure_truth, scene_handover, scene_inhand
+from contrack.datasets.synth_scenes import (
+    GRAB_TABLE_Z,
+    HandState,
+    Scene,
+    hand_state,
+    measure_truth,
+    scene_handover,
+    scene_inhand,
+)
 from contrack.human.segments import grab_labels
 from contrack.human.synthetic_mano import write_mano_model
 
@@ -59,7 +67,9 @@ def _object_labels(scene: Scene, states: dict[str, HandState]) -> np.ndarray:
     return labels
 
 
-def _sequence_npz(scene: Scene, states: dict[str, HandState], subject: str = "s1", gender: str = "male") -> dict[str, np.ndarray]:
+def _sequence_npz(
+    scene: Scene, states: dict[str, HandState], subject: str = "s1", gender: str = "male"
+) -> dict[str, np.ndarray]:
     T = scene.n_frames
     part = scene.parts[0]
     obj_name = part.name
@@ -82,7 +92,12 @@ def _sequence_npz(scene: Scene, states: dict[str, HandState], subject: str = "s1
             raise RuntimeError("synthetic hand pose outside the 24-component PCA span")
         out[key] = _obj(
             {
-                "params": {"global_orient": st.global_orient, "hand_pose": coeffs, "transl": st.transl, "fullpose": coeffs @ comps},
+                "params": {
+                    "global_orient": st.global_orient,
+                    "hand_pose": coeffs,
+                    "transl": st.transl,
+                    "fullpose": coeffs @ comps,
+                },
                 "vtemp": f"tools/subject_meshes/{gender}/{subject}_{key}.ply",
             }
         )
@@ -97,7 +112,12 @@ def _sequence_npz(scene: Scene, states: dict[str, HandState], subject: str = "s1
         }
     )
     table_t = np.tile([0.55, 0.0, scene.support_z], (T, 1))
-    out["table"] = _obj({"params": {"transl": table_t, "global_orient": np.zeros((T, 3))}, "table_mesh": "tools/object_meshes/contact_meshes/table.ply"})
+    out["table"] = _obj(
+        {
+            "params": {"transl": table_t, "global_orient": np.zeros((T, 3))},
+            "table_mesh": "tools/object_meshes/contact_meshes/table.ply",
+        }
+    )
     out["contact"] = _obj({"body": np.zeros((T, 10475), dtype=np.int8), "object": _object_labels(scene, states)})
     return out
 
@@ -147,7 +167,9 @@ def build_grab(folder: Path, seed: int = 0, scenes: Sequence[str] = ("handover",
     return truth
 
 
-def write_grab(out: str | Path, seed: int = 0, scenes: Sequence[str] = ("handover", "inhand"), *, replace: bool = False) -> dict:
+def write_grab(
+    out: str | Path, seed: int = 0, scenes: Sequence[str] = ("handover", "inhand"), *, replace: bool = False
+) -> dict:
     """Write the synthetic GRAB dataset atomically into ``out``; returns the truth summary."""
     with atomic_directory(out, replace=replace) as tmp:
         return build_grab(tmp, seed, scenes)

@@ -131,7 +131,9 @@ def _rel(grasp: Grasp, back_off: np.ndarray | None = None) -> tuple[Rotation, np
     return grasp.R, p
 
 
-def _hand_motion(hand: SynthHand, keys: list[HandKey], finger_keys: list[tuple[int, np.ndarray]], part: ScenePart, T: int) -> tuple[Rotation, np.ndarray, np.ndarray]:
+def _hand_motion(
+    hand: SynthHand, keys: list[HandKey], finger_keys: list[tuple[int, np.ndarray]], part: ScenePart, T: int
+) -> tuple[Rotation, np.ndarray, np.ndarray]:
     R, p = hand_track(keys, part.R, part.p, T)
     theta = vector_track([f for f, _ in finger_keys], np.stack([t for _, t in finger_keys]), T)
     return R, p, theta
@@ -211,7 +213,17 @@ def scene_handover(seed: int = 0) -> Scene:
             HandKey(228, "offset", p=cube.R[212].apply(up)),
             HandKey(265, "world", rest_r.R, rest_r.p),
         ],
-        [(0, relax), (12, relax), (45, pre_r), (58, pre_r), (70, g_r.theta), (200, g_r.theta), (210, pre_r), (228, pre_r), (265, relax)],
+        [
+            (0, relax),
+            (12, relax),
+            (45, pre_r),
+            (58, pre_r),
+            (70, g_r.theta),
+            (200, g_r.theta),
+            (210, pre_r),
+            (228, pre_r),
+            (265, relax),
+        ],
         cube,
         T,
     )
@@ -227,7 +239,17 @@ def scene_handover(seed: int = 0) -> Scene:
             HandKey(322, "offset", p=cube.R[307].apply(-up)),
             HandKey(350, "world", rest_l.R, rest_l.p),
         ],
-        [(0, relax), (130, relax), (165, pre_l), (177, pre_l), (188, g_l.theta), (295, g_l.theta), (305, pre_l), (322, pre_l), (350, relax)],
+        [
+            (0, relax),
+            (130, relax),
+            (165, pre_l),
+            (177, pre_l),
+            (188, g_l.theta),
+            (295, g_l.theta),
+            (305, pre_l),
+            (322, pre_l),
+            (350, relax),
+        ],
         cube,
         T,
     )
@@ -239,10 +261,16 @@ def scene_handover(seed: int = 0) -> Scene:
         parts=[cube],
         hands={
             "left": SceneHand(hands["left"], R_l, P_l, th_l, [{"frames": [188, 295], "part": 0, "segments": designed}]),
-            "right": SceneHand(hands["right"], R_r, P_r, th_r, [{"frames": [70, 200], "part": 0, "segments": designed}]),
+            "right": SceneHand(
+                hands["right"], R_r, P_r, th_r, [{"frames": [70, 200], "part": 0, "segments": designed}]
+            ),
         },
         support_z=z,
-        info={"intent": "pass", "grasp_error_m": max(g_r.contact_error, g_l.contact_error), "grasp_penetration_m": max(g_r.penetration, g_l.penetration)},
+        info={
+            "intent": "pass",
+            "grasp_error_m": max(g_r.contact_error, g_l.contact_error),
+            "grasp_penetration_m": max(g_r.penetration, g_l.penetration),
+        },
     )
 
 
@@ -256,7 +284,13 @@ def scene_inhand(seed: int = 0) -> Scene:
     lift = p0 + [0.0, 0.0, 0.12]
     I = Rotation.identity()
     turned = Rotation.from_euler("x", 90, degrees=True)
-    cube = _cube_part(p0, [0, 95, 140, 150, 250, 262, 310, 359], [I, I, I, I, turned, turned, turned, turned], [p0, p0, lift, lift, lift, lift, p0, p0], T)
+    cube = _cube_part(
+        p0,
+        [0, 95, 140, 150, 250, 262, 310, 359],
+        [I, I, I, I, turned, turned, turned, turned],
+        [p0, p0, lift, lift, lift, lift, p0, p0],
+        T,
+    )
     # Tip pinch on the +-x face centres; every other vertex clears the cube swept about the x axis.
     swept = Cylinder((1.0, 0.0, 0.0), h * np.sqrt(2.0) + 0.001, h)
     curled = relaxed_theta(0.5, 0.3)
@@ -291,7 +325,17 @@ def scene_inhand(seed: int = 0) -> Scene:
             HandKey(340, "offset", p=up),
             HandKey(359, "world", rest.R, rest.p),
         ],
-        [(0, relax), (15, relax), (55, pre), (70, pre), (83, g.theta), (312, g.theta), (324, pre), (340, pre), (359, relax)],
+        [
+            (0, relax),
+            (15, relax),
+            (55, pre),
+            (70, pre),
+            (83, g.theta),
+            (312, g.theta),
+            (324, pre),
+            (340, pre),
+            (359, relax),
+        ],
         cube,
         T,
     )
@@ -305,10 +349,21 @@ def scene_inhand(seed: int = 0) -> Scene:
         parts=[cube],
         hands={
             "left": SceneHand(left, R_l, P_l, th_l, []),
-            "right": SceneHand(hands["right"], R_r, P_r, th_r, [{"frames": [83, 312], "part": 0, "segments": ["thumb_distal", "index_distal"]}]),
+            "right": SceneHand(
+                hands["right"],
+                R_r,
+                P_r,
+                th_r,
+                [{"frames": [83, 312], "part": 0, "segments": ["thumb_distal", "index_distal"]}],
+            ),
         },
         support_z=z,
-        info={"intent": "inspect", "grasp_error_m": g.contact_error, "grasp_penetration_m": g.penetration, "rotation_frames": [150, 250]},
+        info={
+            "intent": "inspect",
+            "grasp_error_m": g.contact_error,
+            "grasp_penetration_m": g.penetration,
+            "rotation_frames": [150, 250],
+        },
     )
 
 
@@ -382,12 +437,23 @@ def scene_lid(seed: int = 0) -> Scene:
         n_frames=T,
         parts=[bottom, lid],
         hands={
-            "right": SceneHand(hands["right"], R_r, P_r, th_r, [{"frames": [44, 95], "part": 1, "segments": ["thumb_distal", "index_distal", "middle_distal"]}]),
+            "right": SceneHand(
+                hands["right"],
+                R_r,
+                P_r,
+                th_r,
+                [{"frames": [44, 95], "part": 1, "segments": ["thumb_distal", "index_distal", "middle_distal"]}],
+            ),
             "left": SceneHand(left, R_l, P_l, th_l, []),
         },
         support_z=0.0,
         articulation=angle,
-        info={"intent": "use", "grasp_error_m": g.contact_error, "grasp_penetration_m": g.penetration, "hinge_axis_box_frame": [0.0, 1.0, 0.0]},
+        info={
+            "intent": "use",
+            "grasp_error_m": g.contact_error,
+            "grasp_penetration_m": g.penetration,
+            "hinge_axis_box_frame": [0.0, 1.0, 0.0],
+        },
     )
 
 
@@ -423,7 +489,7 @@ def measure_truth(scene: Scene, states: dict[str, HandState]) -> tuple[dict, dic
         "objects": [p.name for p in scene.parts],
         "support_z_raw": scene.support_z,
         "hands": {},
-        **{k: v for k, v in scene.info.items()},
+        **scene.info,
     }
     arrays: dict[str, np.ndarray] = {}
     for side, sh in scene.hands.items():

@@ -58,4 +58,13 @@ def read_truth(folder: str | Path) -> tuple[dict, dict[str, np.ndarray]]:
     return summary, arrays
 
 
-__all__ = ["GRAB_SCENES", "TRUTH_JSON", "TRUTH_NPZ", "read_truth", "synthetic_mano", "write_arctic", "write_grab", "write_mano_model"]
+__all__ = [
+    "GRAB_SCENES",
+    "TRUTH_JSON",
+    "TRUTH_NPZ",
+    "read_truth",
+    "synthetic_mano",
+    "write_arctic",
+    "write_grab",
+    "write_mano_model",
+]

@@ -21,8 +21,23 @@ HOME_ARM = np.array([0.0, 0.0, 0.0, 0.22, 3.14, 1.33, 0.0])
 def box_mesh(half: float) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (8, 3) and outward-wound triangles (12, 3) of a cube with half-extent ``half``."""
     v = np.array([[x, y, z] for x in (-half, half) for y in (-half, half) for z in (-half, half)], np.float32)
-    f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]], np.uint32)  # fmt: skip
+    f = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+        ],
+        np.uint32,
+    )
     return v, f
 
 
@@ -41,9 +56,18 @@ def make_toy_clip(seconds: float = 2.0, fps: float = 30.0, box_half: float = 0.0
     qpos[:, 0, :N_ARM] = HOME_ARM
     qpos[:, 0, 0] += 0.35 * np.sin(2.0 * np.pi * phase)  # sweep the base joint
     qpos[:, 0, 1] += 0.15 * np.sin(np.pi * phase)  # lift a little in the middle
-    grasp = {"thumb_rota_joint1": 0.6, "thumb_rota_joint2": 0.3, "index_joint1": 0.5, "index_joint2": 0.4,
-             "mid_joint1": 0.5, "mid_joint2": 0.4, "ring_joint1": 0.5, "ring_joint2": 0.4,
-             "pinky_joint1": 0.5, "pinky_joint2": 0.4}  # fmt: skip
+    grasp = {
+        "thumb_rota_joint1": 0.6,
+        "thumb_rota_joint2": 0.3,
+        "index_joint1": 0.5,
+        "index_joint2": 0.4,
+        "mid_joint1": 0.5,
+        "mid_joint2": 0.4,
+        "ring_joint1": 0.5,
+        "ring_joint2": 0.4,
+        "pinky_joint1": 0.5,
+        "pinky_joint2": 0.4,
+    }
     for name, value in grasp.items():
         qpos[:, 0, N_ARM + HAND_JOINT_SUFFIXES.index(name)] = value
     lim = joint_limits("right")

@@ -74,30 +74,31 @@ def is_trajectory_file(path: str | Path) -> bool:
 
 def write_trajectory(traj: Trajectory, path: str | Path) -> Path:
     path = Path(path)
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["kind"] = TRAJECTORY_KIND
-            f.attrs["clip"] = str(traj.clip)
-            f.attrs["clip_name"] = traj.clip_name
-            f.attrs["method"] = traj.method
-            f.attrs["rate_hz"] = float(traj.rate_hz)
-            f.attrs["is_rhand"] = traj.is_rhand
-            f.attrs["base_translation"] = traj.base_translation
-            f.attrs["params"] = json.dumps(traj.params, default=str)
-            f.attrs["toolkit_version"] = __version__
-            f.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-            f.create_dataset("q_target", data=traj.q_target)
-            for name in ("qpos", "object_pos", "object_quat_xyzw"):
-                value = getattr(traj, name)
-                if value is not None:
-                    f.create_dataset(name, data=np.asarray(value, dtype=np.float32))
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+        f.attrs["kind"] = TRAJECTORY_KIND
+        f.attrs["clip"] = str(traj.clip)
+        f.attrs["clip_name"] = traj.clip_name
+        f.attrs["method"] = traj.method
+        f.attrs["rate_hz"] = float(traj.rate_hz)
+        f.attrs["is_rhand"] = traj.is_rhand
+        f.attrs["base_translation"] = traj.base_translation
+        f.attrs["params"] = json.dumps(traj.params, default=str)
+        f.attrs["toolkit_version"] = __version__
+        f.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+        f.create_dataset("q_target", data=traj.q_target)
+        for name in ("qpos", "object_pos", "object_quat_xyzw"):
+            value = getattr(traj, name)
+            if value is not None:
+                f.create_dataset(name, data=np.asarray(value, dtype=np.float32))
     return path
 
 
 def read_trajectory(path: str | Path) -> Trajectory:
     path = Path(path)
     if not is_trajectory_file(path):
-        raise field_error(path, "<file>", "not a trajectory file", f"an HDF5 file with attribute kind = '{TRAJECTORY_KIND}'")
+        raise field_error(
+            path, "<file>", "not a trajectory file", f"an HDF5 file with attribute kind = '{TRAJECTORY_KIND}'"
+        )
     with h5py.File(path, "r") as f:
         q = f["q_target"][()]
         if q.ndim != 3 or q.shape[2] != N_ARM_HAND:
@@ -125,4 +126,6 @@ def resolve_clip_path(traj: Trajectory, traj_path: str | Path) -> Path:
     for candidate in candidates:
         if candidate.is_file():
             return candidate
-    raise field_error(traj_path, "clip", f"names {traj.clip}, which does not exist", "the clip file the trajectory was made for")
+    raise field_error(
+        traj_path, "clip", f"names {traj.clip}, which does not exist", "the clip file the trajectory was made for"
+    )

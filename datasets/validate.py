@@ -86,13 +86,21 @@ class _Checker:
         bad = ~np.isfinite(a)
         if bad.any():
             first = np.argwhere(bad)[0]
-            self.add(name, f"{int(bad.sum())} non-finite values (NaN/Inf), first at index {tuple(int(i) for i in first)}", "finite values")
+            self.add(
+                name,
+                f"{int(bad.sum())} non-finite values (NaN/Inf), first at index {tuple(int(i) for i in first)}",
+                "finite values",
+            )
             return False
         far = np.abs(a) > limit if limit is not None else bad
         if far.any():
             first = np.argwhere(far)[0]
-            self.add(name, f"{int(far.sum())} values beyond {limit:g} m, first at index {tuple(int(i) for i in first)} "
-                     f"({float(a[tuple(first)]):.3g})", f"positions within {limit:g} m (metres)")
+            self.add(
+                name,
+                f"{int(far.sum())} values beyond {limit:g} m, first at index {tuple(int(i) for i in first)} "
+                f"({float(a[tuple(first)]):.3g})",
+                f"positions within {limit:g} m (metres)",
+            )
             return False
         return True
 
@@ -138,7 +146,11 @@ def _check_names(c: _Checker, name: str, names: np.ndarray, known: tuple[str, ..
         c.add(name, f"repeated {repeated}", "each name once")
     if known is not None and set(texts) != set(known):
         odd = sorted(set(texts) - set(known))
-        c.add(name, f"unknown {odd}" if odd else f"missing {sorted(set(known) - set(texts))}", "the 15 finger segment names")
+        c.add(
+            name,
+            f"unknown {odd}" if odd else f"missing {sorted(set(known) - set(texts))}",
+            "the 15 finger segment names",
+        )
 
 
 def _check_log_path(c: _Checker, g: h5py.Group) -> None:
@@ -148,7 +160,9 @@ def _check_log_path(c: _Checker, g: h5py.Group) -> None:
             _text(c, g["log_path"].name.lstrip("/"), value)
 
 
-def _check_contacts(c: _Checker, f: h5py.File, group: str, names_key: str, T: int | None, H: int | None, O: int | None, slots: int) -> None:
+def _check_contacts(
+    c: _Checker, f: h5py.File, group: str, names_key: str, T: int | None, H: int | None, O: int | None, slots: int
+) -> None:
     g = f[group]
     names = c.read(g, names_key)
     n_slots = slots
@@ -162,9 +176,11 @@ def _check_contacts(c: _Checker, f: h5py.File, group: str, names_key: str, T: in
             _check_names(c, f"{group}/{names_key}", names, SEGMENT_NAMES if names_key == "segment_names" else None)
     if "contact_threshold" in g:
         thr = c.read(g, "contact_threshold")
-        if thr is not None and (np.ndim(thr) != 0 or thr.dtype.kind not in "fiu" or not np.isfinite(thr) or float(thr) <= 0):
+        if thr is not None and (
+            np.ndim(thr) != 0 or thr.dtype.kind not in "fiu" or not np.isfinite(thr) or float(thr) <= 0
+        ):
             c.add(f"{group}/contact_threshold", f"value {thr!r}"[:80], "a positive scalar (m)")
-    keys = sorted((k for k in g.keys() if k.isdigit()), key=int)
+    keys = sorted((k for k in g if k.isdigit()), key=int)
     if O is not None and len(keys) != O:
         c.add(group, f"{len(keys)} object entries", f"one per object track ({O})")
     for k in keys:
@@ -190,10 +206,16 @@ def _check_contacts(c: _Checker, f: h5py.File, group: str, names_key: str, T: in
             stray = ~on & ~nan_any  # a point where there is no contact
             partial = ~on & nan_any & ~np.isnan(points).all(axis=-1)
             if missing.any():
-                c.add(f"{base}/points", f"{int(missing.sum())} non-finite points where is_contact == 1", "finite points where in contact")
+                c.add(
+                    f"{base}/points",
+                    f"{int(missing.sum())} non-finite points where is_contact == 1",
+                    "finite points where in contact",
+                )
             if stray.any() or partial.any():
                 n = int(stray.sum() + partial.sum())
-                c.add(f"{base}/points", f"{n} points not NaN where is_contact == 0", "NaN exactly where is_contact == 0")
+                c.add(
+                    f"{base}/points", f"{n} points not NaN where is_contact == 0", "NaN exactly where is_contact == 0"
+                )
 
 
 def _check_free_group(c: _Checker, f: h5py.File, group: str, T: int | None) -> None:
@@ -208,7 +230,11 @@ def _check_free_group(c: _Checker, f: h5py.File, group: str, T: int | None) -> N
         except (OSError, RuntimeError, ValueError) as exc:
             c.add(full, f"cannot be read ({exception_line(exc)})", "readable data")
             return
-        if isinstance(data, np.ndarray) and data.dtype.kind == "f" and name.endswith(("keypoints", "wrist_pos", "wrist_quat_xyzw")):
+        if (
+            isinstance(data, np.ndarray)
+            and data.dtype.kind == "f"
+            and name.endswith(("keypoints", "wrist_pos", "wrist_quat_xyzw"))
+        ):
             c.finite(full, data)
             if T is not None and data.ndim >= 1 and data.shape[0] != T:
                 c.add(full, f"{data.shape[0]} frames", f"T = {T} frames (as qpos)")
@@ -250,7 +276,11 @@ def _check_urdf_names(c: _Checker, names: np.ndarray, is_rhand: np.ndarray | Non
         if side is None:
             c.add(f"urdf_name[{h}]", f"'{name[:80]}': no model for this robot", f"{known} (xArm7 + XHAND1)")
         elif is_rhand is not None and h < len(is_rhand) and side != side_of(is_rhand[h]):
-            c.add(f"urdf_name[{h}]", f"'{name}' is a {side} arm but is_rhand[{h}] = {int(is_rhand[h])}", f"the {side_of(is_rhand[h])} arm's URDF")
+            c.add(
+                f"urdf_name[{h}]",
+                f"'{name}' is a {side} arm but is_rhand[{h}] = {int(is_rhand[h])}",
+                f"the {side_of(is_rhand[h])} arm's URDF",
+            )
 
 
 def _check_body(c: _Checker, f: h5py.File) -> None:
@@ -280,7 +310,9 @@ def _check_body(c: _Checker, f: h5py.File) -> None:
         a = c.read(f, key)
         if a is None:
             continue
-        if c.shape(key, a, (H, *trailing), f"({'H' if H is None else H}{''.join(f', {t}' for t in trailing)})") and c.kind(key, a, kinds, text):
+        if c.shape(
+            key, a, (H, *trailing), f"({'H' if H is None else H}{''.join(f', {t}' for t in trailing)})"
+        ) and c.kind(key, a, kinds, text):
             if key == "base_translation":
                 c.finite(key, a, MAX_POSITION_M)
             elif key == "is_rhand":
@@ -303,17 +335,20 @@ def _check_body(c: _Checker, f: h5py.File) -> None:
             above = q > lim.upper + JOINT_LIMIT_TOL
             for j in np.flatnonzero((below | above).any(axis=0)):
                 frames = np.flatnonzero(below[:, j] | above[:, j])
-                worst = q[frames, j][np.argmax(np.abs(q[frames, j] - np.clip(q[frames, j], lim.lower[j], lim.upper[j])))]
+                worst = q[frames, j][
+                    np.argmax(np.abs(q[frames, j] - np.clip(q[frames, j], lim.lower[j], lim.upper[j])))
+                ]
                 c.add(
                     f"qpos[:, {h}, {j}]",
-                    f"{names[j]} ({side}) outside its limits on {len(frames)} frames, first frame {int(frames[0])}, worst {worst:.4f}",
+                    f"{names[j]} ({side}) outside its limits on {len(frames)} frames, first frame {int(frames[0])}, "
+                    f"worst {worst:.4f}",
                     f"[{lim.lower[j]:.4f}, {lim.upper[j]:.4f}] rad",
                 )
 
     O = None
     if "object_tracks" in f:
         tracks = f["object_tracks"]
-        keys = sorted((k for k in tracks.keys() if k.isdigit()), key=int)
+        keys = sorted((k for k in tracks if k.isdigit()), key=int)
         if not keys:
             c.add("object_tracks", "no objects", "at least one object group 0, 1, ...")
         O = len(keys)
@@ -325,27 +360,47 @@ def _check_body(c: _Checker, f: h5py.File) -> None:
                 if key not in g:
                     c.add(f"{base}/{key}", "missing", "required key")
             t = c.read(g, "translations") if "translations" in g else None
-            if t is not None and c.shape(f"{base}/translations", t, (T, 3), f"(T={T}, 3)") and c.kind(f"{base}/translations", t, "f", "float"):
+            if (
+                t is not None
+                and c.shape(f"{base}/translations", t, (T, 3), f"(T={T}, 3)")
+                and c.kind(f"{base}/translations", t, "f", "float")
+            ):
                 c.finite(f"{base}/translations", t, MAX_POSITION_M)
             q = c.read(g, "orientations_xyzw") if "orientations_xyzw" in g else None
-            if q is not None and c.shape(f"{base}/orientations_xyzw", q, (T, 4), f"(T={T}, 4)") and c.kind(f"{base}/orientations_xyzw", q, "f", "float"):
-                if c.finite(f"{base}/orientations_xyzw", q):
-                    _check_quaternions(c, f"{base}/orientations_xyzw", q)
+            if (
+                q is not None
+                and c.shape(f"{base}/orientations_xyzw", q, (T, 4), f"(T={T}, 4)")
+                and c.kind(f"{base}/orientations_xyzw", q, "f", "float")
+                and c.finite(f"{base}/orientations_xyzw", q)
+            ):
+                _check_quaternions(c, f"{base}/orientations_xyzw", q)
             v = c.read(g, "vertices") if "vertices" in g else None
             n_vertices = None
-            if v is not None and c.shape(f"{base}/vertices", v, (None, 3), "(V, 3)") and c.kind(f"{base}/vertices", v, "f", "float"):
-                if c.finite(f"{base}/vertices", v, MAX_POSITION_M):
-                    n_vertices = len(v)
-                    if n_vertices < 4:
-                        c.add(f"{base}/vertices", f"{n_vertices} vertices", "a mesh with at least 4 vertices")
+            if (
+                v is not None
+                and c.shape(f"{base}/vertices", v, (None, 3), "(V, 3)")
+                and c.kind(f"{base}/vertices", v, "f", "float")
+                and c.finite(f"{base}/vertices", v, MAX_POSITION_M)
+            ):
+                n_vertices = len(v)
+                if n_vertices < 4:
+                    c.add(f"{base}/vertices", f"{n_vertices} vertices", "a mesh with at least 4 vertices")
             fc = c.read(g, "faces") if "faces" in g else None
-            if fc is not None and c.shape(f"{base}/faces", fc, (None, 3), "(F, 3)") and c.kind(f"{base}/faces", fc, "iu", "integer indices (uint32)"):
+            if (
+                fc is not None
+                and c.shape(f"{base}/faces", fc, (None, 3), "(F, 3)")
+                and c.kind(f"{base}/faces", fc, "iu", "integer indices (uint32)")
+            ):
                 if len(fc) == 0:
                     c.add(f"{base}/faces", "no faces", "at least one triangle")
                 elif n_vertices is not None and (fc.min() < 0 or fc.max() >= n_vertices):
-                    c.add(f"{base}/faces", f"indices in [{int(fc.min())}, {int(fc.max())}]", f"indices in [0, {n_vertices - 1}]")
+                    c.add(
+                        f"{base}/faces",
+                        f"indices in [{int(fc.min())}, {int(fc.max())}]",
+                        f"indices in [0, {n_vertices - 1}]",
+                    )
 
-    for key in f.keys():
+    for key in f:
         if key.startswith("articulation_"):
             parts = key.split("_")
             if len(parts) != 3 or not (parts[1].isdigit() and parts[2].isdigit()):
@@ -355,9 +410,14 @@ def _check_body(c: _Checker, f: h5py.File) -> None:
             if O is not None and (i >= O or j >= O or i == j):
                 c.add(key, f"joins objects {i} and {j}", f"two different objects among 0..{O - 1}")
             a = c.read(f, key)
-            if a is not None and c.shape(key, a, (T,), f"(T={T},)") and c.kind(key, a, "f", "float"):
-                if c.finite(key, a) and (np.abs(a) > MAX_ANGLE_RAD).any():
-                    c.add(key, f"angle {float(np.abs(a).max()):.3g} rad", f"hinge angles within {MAX_ANGLE_RAD:g} rad")
+            if (
+                a is not None
+                and c.shape(key, a, (T,), f"(T={T},)")
+                and c.kind(key, a, "f", "float")
+                and c.finite(key, a)
+                and (np.abs(a) > MAX_ANGLE_RAD).any()
+            ):
+                c.add(key, f"angle {float(np.abs(a).max()):.3g} rad", f"hinge angles within {MAX_ANGLE_RAD:g} rad")
 
     if "contacts" in f:
         _check_contacts(c, f, "contacts", "segment_names", T, H, O, 15)

@@ -194,7 +194,9 @@ def run_episodes(
         if hasattr(env, "set_eval_mode"):
             env.set_eval_mode(bool(had_eval))
     records = _records(env.num_frames, rows, ids) if rows["frame"] else []
-    run_trace = Trace(np.stack(tr_states), np.asarray(tr_frames), np.stack(tr_targets)) if trace and tr_targets else None
+    run_trace = (
+        Trace(np.stack(tr_states), np.asarray(tr_frames), np.stack(tr_targets)) if trace and tr_targets else None
+    )
     return EpisodeRun(records, run_trace, int(getattr(env, "unstable_count", 0) - unstable0))
 
 

@@ -34,9 +34,17 @@ POS_THRESHOLD = 0.10
 ROT_THRESHOLD = 1.00
 
 METRIC_KEYS = (
-    "progress", "success_rate", "obj_pos_err_m", "obj_rot_err_rad", "arm_err_rad", "finger_err_rad",
-    "contact_precision", "contact_recall", "contact_f1", "contact_pt_err_m",
-)  # fmt: skip
+    "progress",
+    "success_rate",
+    "obj_pos_err_m",
+    "obj_rot_err_rad",
+    "arm_err_rad",
+    "finger_err_rad",
+    "contact_precision",
+    "contact_recall",
+    "contact_f1",
+    "contact_pt_err_m",
+)
 """The JSON metric keys (docs/evaluation.md#json-output), in output order."""
 
 
@@ -196,12 +204,17 @@ def _summaries(table: dict[str, list[float | None]]) -> dict:
 
 def aggregate_results(results: list[dict], method: str = "") -> dict:
     """Mean and std over clips of per-clip results of :func:`aggregate` (``clip`` = "all")."""
-    out: dict = {"clip": "all", "method": method or (results[0]["method"] if results else ""),
-                 "episodes": int(sum(r["episodes"] for r in results))}  # fmt: skip
+    out: dict = {
+        "clip": "all",
+        "method": method or (results[0]["method"] if results else ""),
+        "episodes": int(sum(r["episodes"] for r in results)),
+    }
     return {**out, **_summaries({key: [r.get(key) for r in results] for key in METRIC_KEYS})}
 
 
-def format_metric(value: float | None, std: float | None = None, defined: int | None = None, total: int | None = None) -> str:
+def format_metric(
+    value: float | None, std: float | None = None, defined: int | None = None, total: int | None = None
+) -> str:
     """``0.8123 ± 0.0100``; ``n/a`` when undefined; ``(k of n)`` when only ``defined`` of ``total`` values were."""
     if value is None or not np.isfinite(value):
         return "n/a"

@@ -33,7 +33,10 @@ def replay_clip(clip_path: str | Path, nthread: int = 1, settings: EnvSettings |
     """The reference replay of one clip in a one-env MuJoCo env with the env ``settings`` (default: the
     defaults): its metrics JSON object (``method`` ``replay``) and ``unstable``, the physics instabilities it met."""
     base = settings or EnvSettings()
-    env = make_env(clip_path, dataclasses.replace(base.env_config(1, 0), sim=dataclasses.replace(base.sim, nthread=max(1, nthread))))
+    env = make_env(
+        clip_path,
+        dataclasses.replace(base.env_config(1, 0), sim=dataclasses.replace(base.sim, nthread=max(1, nthread))),
+    )
     try:
         run = reference_replay(env)
     finally:

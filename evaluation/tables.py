@@ -15,10 +15,13 @@ import numpy as np
 
 #: (metric key, column header, higher is better)
 COLUMNS = (
-    ("progress", "Progress ↑", True), ("obj_pos_err_m", "Obj pos (m) ↓", False),
-    ("obj_rot_err_rad", "Obj rot (rad) ↓", False), ("finger_err_rad", "Finger err (rad) ↓", False),
-    ("contact_f1", "Contact F1 ↑", True), ("contact_pt_err_m", "Contact pt (m) ↓", False),
-)  # fmt: skip
+    ("progress", "Progress ↑", True),
+    ("obj_pos_err_m", "Obj pos (m) ↓", False),
+    ("obj_rot_err_rad", "Obj rot (rad) ↓", False),
+    ("finger_err_rad", "Finger err (rad) ↓", False),
+    ("contact_f1", "Contact F1 ↑", True),
+    ("contact_pt_err_m", "Contact pt (m) ↓", False),
+)
 EXTRA_KEYS = ("success_rate", "arm_err_rad", "contact_precision", "contact_recall")
 
 
@@ -50,22 +53,36 @@ def _cell(mean: float, std: float, bold: bool, defined: int | None = None, runs:
 
 
 def markdown_table(
-    group: str, rows: list[str], table: dict[str, dict[str, float]], labels: dict[str, str] | None = None, what: str = "seeds x clips"
+    group: str,
+    rows: list[str],
+    table: dict[str, dict[str, float]],
+    labels: dict[str, str] | None = None,
+    what: str = "seeds x clips",
 ) -> list[str]:
     """One markdown table (title ``group``) of ``rows`` of an :func:`aggregate` table, best values in bold."""
     labels = labels or {}
-    lines = [f"## {group}", "", "| " + ("Variant" if what == "seeds x clips" else "Method") + " | " + " | ".join(c[1] for c in COLUMNS) + " |",
-             "|---|" + "---|" * len(COLUMNS)]  # fmt: skip
+    lines = [
+        f"## {group}",
+        "",
+        "| " + ("Variant" if what == "seeds x clips" else "Method") + " | " + " | ".join(c[1] for c in COLUMNS) + " |",
+        "|---|" + "---|" * len(COLUMNS),
+    ]
     best = {}
     for key, _, higher in COLUMNS:
         vals = [table[v][key] for v in rows if math.isfinite(table[v][key])]
         best[key] = (max(vals) if higher else min(vals)) if len(vals) > 1 else None
     for v in rows:
-        cells = [_cell(table[v][k], table[v][f"{k}_std"], best[k] is not None and table[v][k] == best[k],
-                       table[v].get(f"{k}_n"), int(table[v]["runs"])) for k, _, _ in COLUMNS]  # fmt: skip
+        cells = [
+            _cell(
+                table[v][k],
+                table[v][f"{k}_std"],
+                best[k] is not None and table[v][k] == best[k],
+                table[v].get(f"{k}_n"),
+                int(table[v]["runs"]),
+            )
+            for k, _, _ in COLUMNS
+        ]
         lines.append(f"| {labels.get(v, v)} | " + " | ".join(cells) + " |")
     runs = {table[v]["runs"] for v in rows}
     lines += ["", f"mean ± std over {'/'.join(str(int(r)) for r in sorted(runs))} runs ({what}) per row.", ""]
     return lines
-
-

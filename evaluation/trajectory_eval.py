@@ -81,9 +81,13 @@ def resimulate(env, q_target: np.ndarray, start_state: np.ndarray | None = None)
     qpos[:steps], _ = env.layout.joints(after)
     obj_pos[:steps], obj_quat[:steps] = env.layout.object_poses(after)
     return Resimulation(
-        record=run.records[0], qpos=qpos, object_pos=obj_pos, object_quat_xyzw=obj_quat,
-        final_state=run.trace.states[-1], unstable=run.unstable,
-    )  # fmt: skip
+        record=run.records[0],
+        qpos=qpos,
+        object_pos=obj_pos,
+        object_quat_xyzw=obj_quat,
+        final_state=run.trace.states[-1],
+        unstable=run.unstable,
+    )
 
 
 def resimulation_metrics(resim: Resimulation, clip: str, method: str) -> dict:
@@ -156,8 +160,10 @@ def stored_pose_mismatch(traj: Trajectory, resim: Resimulation) -> float:
     0.0 when the file's ``qpos`` / object poses are exactly what the replay produced; inf when it stores none.
     """
     pairs = [
-        (traj.qpos, resim.qpos), (traj.object_pos, resim.object_pos), (traj.object_quat_xyzw, resim.object_quat_xyzw),
-    ]  # fmt: skip
+        (traj.qpos, resim.qpos),
+        (traj.object_pos, resim.object_pos),
+        (traj.object_quat_xyzw, resim.object_quat_xyzw),
+    ]
     if any(stored is None for stored, _ in pairs):
         return float("inf")
     worst = 0.0

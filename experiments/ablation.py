@@ -11,8 +11,8 @@ The trade-off plot ``OUT/tradeoff.png`` places every variant in the plane of pro
 
 Runs go to ``OUT/runs/<variant>/<clip>/seed<S>/`` (a finished run with its ``eval.json`` and the same
 settings is reused and an interrupted run continues from its checkpoint, so an interrupted study continues;
-a run there with other settings is refused unless ``overwrite`` trains every run again); the table (mean +- std over seeds and clips of each run's metrics) goes
-to ``OUT/ablation.md`` and ``OUT/ablation.json``.
+a run there with other settings is refused unless ``overwrite`` trains every run again); the table (mean +- std
+over seeds and clips of each run's metrics) goes to ``OUT/ablation.md`` and ``OUT/ablation.json``.
 """
 
 from __future__ import annotations
@@ -34,10 +34,14 @@ from contrack.train.run_folder import config_differences
 from contrack.train.variants import variant_config, variant_overrides
 
 LABELS = {
-    "full": "Full (ours)", "fixed_task": "Fixed task", "fixed_equal": "Fixed 1:1",
-    "reset_start": "Reset from start", "reset_uniform": "Reset uniform",
-    "no_contact": "w/o contact reward", "no_contact_dist": "w/o contact distance reward",
-}  # fmt: skip
+    "full": "Full (ours)",
+    "fixed_task": "Fixed task",
+    "fixed_equal": "Fixed 1:1",
+    "reset_start": "Reset from start",
+    "reset_uniform": "Reset uniform",
+    "no_contact": "w/o contact reward",
+    "no_contact_dist": "w/o contact distance reward",
+}
 GROUPS = {
     "Adaptive vs. fixed task-style mixing": ("full", "fixed_task", "fixed_equal", "fixed_w=", "alpha="),
     "Reset library": ("full", "reset_start", "reset_uniform"),
@@ -115,11 +119,23 @@ def run_ablation(
                     log(f"[{i}/{total}] {variant} {Path(clip).stem} seed {seed}: training {cfg.run.updates} updates")
                     train_fn(clip, cfg, run_dir)
                     metrics = eval_fn(run_dir, episodes)
-                results.append({"variant": variant, "clip": str(clip), "seed": seed, "run": str(run_dir), "metrics": metrics})
+                results.append(
+                    {"variant": variant, "clip": str(clip), "seed": seed, "run": str(run_dir), "metrics": metrics}
+                )
     table = aggregate(results)
-    payload = {"variants": variants, "clips": [str(c) for c in clips], "seeds": seeds, "updates": base.run.updates,
-               "envs": base.env.num_envs, "episodes": episodes, "table": table, "runs": results}  # fmt: skip
-    title = f"Ablations: {len(clips)} clip(s) x {len(seeds)} seed(s), {base.run.updates} updates x {base.env.num_envs} envs"
+    payload = {
+        "variants": variants,
+        "clips": [str(c) for c in clips],
+        "seeds": seeds,
+        "updates": base.run.updates,
+        "envs": base.env.num_envs,
+        "episodes": episodes,
+        "table": table,
+        "runs": results,
+    }
+    title = (
+        f"Ablations: {len(clips)} clip(s) x {len(seeds)} seed(s), {base.run.updates} updates x {base.env.num_envs} envs"
+    )
     write_text_atomic(out_dir / "ablation.json", json.dumps(_jsonable(payload), indent=2) + "\n")
     write_text_atomic(out_dir / "ablation.md", format_tables(table, title) + "\n")
     plot_tradeoff(table, out_dir / "tradeoff.png")
@@ -139,8 +155,15 @@ def plot_tradeoff(table: dict[str, dict[str, float]], path: Path) -> Path | None
     fig, ax = plt.subplots(figsize=(5, 4))
     for v, t in points:
         fixed = v in ("fixed_task", "fixed_equal") or v.startswith("fixed_w=")
-        ax.errorbar(t["progress"], t["contact_f1"], xerr=t["progress_std"], yerr=t["contact_f1_std"],
-                    fmt="s" if fixed else "o", capsize=2, label=LABELS.get(v, v))  # fmt: skip
+        ax.errorbar(
+            t["progress"],
+            t["contact_f1"],
+            xerr=t["progress_std"],
+            yerr=t["contact_f1_std"],
+            fmt="s" if fixed else "o",
+            capsize=2,
+            label=LABELS.get(v, v),
+        )
     ax.set_xlabel("progress")
     ax.set_ylabel("contact F1")
     ax.set_title("task-style trade-off")

@@ -19,9 +19,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from contrack.baselines.config import SpiderConfig
 from contrack.baselines.spider import run_spider
@@ -37,8 +38,13 @@ from contrack.train.variants import variant_overrides
 
 TRAINED_METHODS = ("contrack", "maniptrans", "dexmachina")
 """Methods trained with ``contrack train`` (``--preset``); ablation variant names are accepted too."""
-LABELS = {"replay": "Reference replay", "contrack": "ConTrack (ours)", "maniptrans": "ManipTrans-like",
-          "dexmachina": "DexMachina-like", "spider": "SPIDER-like"}  # fmt: skip
+LABELS = {
+    "replay": "Reference replay",
+    "contrack": "ConTrack (ours)",
+    "maniptrans": "ManipTrans-like",
+    "dexmachina": "DexMachina-like",
+    "spider": "SPIDER-like",
+}
 
 
 @dataclass
@@ -62,7 +68,9 @@ class Report:
     def as_json(self) -> dict[str, Any]:
         return {
             "methods": self.table,
-            "per_clip": [{"method": r["method"], "clip": r["clip"], "source": r["source"], **r["metrics"]} for r in self.rows],
+            "per_clip": [
+                {"method": r["method"], "clip": r["clip"], "source": r["source"], **r["metrics"]} for r in self.rows
+            ],
             "missing": [{"method": m, "clip": c} for m, c in self.missing],
         }
 
@@ -70,8 +78,11 @@ class Report:
         methods = list(self.table)
         lines = markdown_table("Main comparison", methods, self.table, LABELS, what="clips")
         if self.missing:
-            lines += ["Missing (not on disk, not computed; left out of the means): "
-                      + ", ".join(f"{m} on {c}" for m, c in self.missing), ""]  # fmt: skip
+            lines += [
+                "Missing (not on disk, not computed; left out of the means): "
+                + ", ".join(f"{m} on {c}" for m, c in self.missing),
+                "",
+            ]
         return "\n".join(lines)
 
 
@@ -88,30 +99,49 @@ def _replay(clip: Path, out: Path) -> dict[str, Any]:
     return metrics
 
 
-def _trained(method: str, clip: Path, run: Path, budget: Budget, run_missing: bool, log: Callable[[str], None],
-             overwrite: bool = False) -> tuple[dict | None, str]:  # fmt: skip
+def _trained(
+    method: str,
+    clip: Path,
+    run: Path,
+    budget: Budget,
+    run_missing: bool,
+    log: Callable[[str], None],
+    overwrite: bool = False,
+) -> tuple[dict | None, str]:
     if checkpoint_path(run).is_file():
         state = load_checkpoint(checkpoint_path(run))
         if state["finished"]:
             if (run / "eval.json").is_file():
                 return _read_json(run / "eval.json"), "disk"
             return evaluate_run(run), "disk (evaluated now)"
-        log(f"report: {run} is unfinished (update {state['update']} of {state['config']['run']['updates']})"
-            + ("" if run_missing else ": left out (--run-missing continues it)"))  # fmt: skip
+        log(
+            f"report: {run} is unfinished (update {state['update']} of {state['config']['run']['updates']})"
+            + ("" if run_missing else ": left out (--run-missing continues it)")
+        )
     if not run_missing:
         return None, "missing"
     if method in TRAINED_METHODS:
         cfg = preset_config({("run", "preset"): method})
     else:  # an ablation variant of ConTrack, by name
         cfg = with_overrides(preset_config({}), variant_overrides(method))
-    cfg = with_overrides(cfg, {("run", "updates"): budget.updates, ("env", "num_envs"): budget.envs,
-                               ("run", "seed"): budget.seed, ("run", "progress_bar"): False, **budget.train_overrides})  # fmt: skip
+    cfg = with_overrides(
+        cfg,
+        {
+            ("run", "updates"): budget.updates,
+            ("env", "num_envs"): budget.envs,
+            ("run", "seed"): budget.seed,
+            ("run", "progress_bar"): False,
+            **budget.train_overrides,
+        },
+    )
     log(f"report: training {method} on {clip.stem} ({budget.updates} updates, {budget.envs} envs)")
     train_run(str(clip), cfg.validate(), run, overwrite=overwrite)
     return evaluate_run(run), "computed now"
 
 
-def _spider(clip: Path, traj: Path, budget: Budget, run_missing: bool, log: Callable[[str], None]) -> tuple[dict | None, str]:
+def _spider(
+    clip: Path, traj: Path, budget: Budget, run_missing: bool, log: Callable[[str], None]
+) -> tuple[dict | None, str]:
     metrics_path = traj.with_suffix("").with_suffix(".json")
     if traj.is_file():
         cached = _read_json(metrics_path)
@@ -121,9 +151,14 @@ def _spider(clip: Path, traj: Path, budget: Budget, run_missing: bool, log: Call
         return cached, "disk"
     if not run_missing:
         return None, "missing"
-    log(f"report: sampling spider on {clip.stem} ({budget.spider_samples} samples x {budget.spider_iterations} iterations)")
+    log(
+        f"report: sampling spider on {clip.stem} "
+        f"({budget.spider_samples} samples x {budget.spider_iterations} iterations)"
+    )
     base = SpiderConfig()
-    sampling = dataclasses.replace(base.sampling, num_samples=budget.spider_samples, max_iterations=budget.spider_iterations)
+    sampling = dataclasses.replace(
+        base.sampling, num_samples=budget.spider_samples, max_iterations=budget.spider_iterations
+    )
     cfg = dataclasses.replace(base, sampling=sampling, seed=budget.seed)
     result = run_spider(clip, cfg, out=traj, progress=False)
     write_text_atomic(metrics_path, json.dumps(result.metrics, indent=2) + "\n")
@@ -156,7 +191,9 @@ def build_report(
             elif method.startswith("spider"):
                 metrics, source = _spider(clip, results_dir / "spider" / f"{name}.traj.h5", budget, run_missing, log)
             else:
-                metrics, source = _trained(method, clip, results_dir / method / name, budget, run_missing, log, overwrite)
+                metrics, source = _trained(
+                    method, clip, results_dir / method / name, budget, run_missing, log, overwrite
+                )
             if metrics is None:
                 missing.append((method, name))
                 continue

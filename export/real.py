@@ -31,7 +31,6 @@ from contrack.core.errors import UserError
 from contrack.robot.mjcf import robot_spec
 from contrack.robot.spec import Side, joint_limits, urdf_joint_names
 
-
 LIMIT_RTOL = 1e-4
 """Relative tolerance of the limit checks: motion planned exactly at a limit (float rounding) passes."""
 
@@ -63,7 +62,10 @@ class LimitViolation:
 
     def __str__(self) -> str:
         unit = "rad/s" if self.kind == "velocity" else "N m"
-        return f"{self.side} {self.joint} needs {self.value:.3f} {unit} at t = {self.time_s:.2f} s ({self.kind} limit {self.limit:.3f} {unit})"
+        return (
+            f"{self.side} {self.joint} needs {self.value:.3f} {unit} at t = {self.time_s:.2f} s "
+            f"({self.kind} limit {self.limit:.3f} {unit})"
+        )
 
 
 @dataclass
@@ -127,7 +129,9 @@ def inverse_dynamics(rows: np.ndarray, period_s: float, side: Side) -> np.ndarra
     return np.stack([pin.rnea(model, data, q, v, a) for q, v, a in zip(rows, qd, qdd)])
 
 
-def check_limits(times: np.ndarray, rows: np.ndarray, sides: list[Side], cfg: ExportConfig) -> tuple[list[LimitViolation], float, float]:
+def check_limits(
+    times: np.ndarray, rows: np.ndarray, sides: list[Side], cfg: ExportConfig
+) -> tuple[list[LimitViolation], float, float]:
     """Worst violation per joint and kind, plus the largest velocity and effort ratios over all joints."""
     violations: list[LimitViolation] = []
     vel_ratio = eff_ratio = 0.0
@@ -148,7 +152,9 @@ def check_limits(times: np.ndarray, rows: np.ndarray, sides: list[Side], cfg: Ex
                 eff_ratio = max(eff_ratio, float(ratio.max()))
             for j in np.flatnonzero((ratio > 1.0 + LIMIT_RTOL).any(axis=0)):
                 k = int(np.argmax(ratio[:, j]))
-                violations.append(LimitViolation(kind, side, names[j], float(when[k]), float(value[k, j]), float(limit[j])))
+                violations.append(
+                    LimitViolation(kind, side, names[j], float(when[k]), float(value[k, j]), float(limit[j]))
+                )
     return violations, vel_ratio, eff_ratio
 
 
@@ -208,7 +214,8 @@ def export_joint_commands(
         "arms": [{"side": s, "csv": f.name, "joints": urdf_joint_names(s)} for s, f in zip(sides, files)],
         "config": asdict(cfg),
         "limits": {
-            s: {k: getattr(joint_limits(s), k).tolist() for k in ("lower", "upper", "velocity", "effort")} for s in dict.fromkeys(sides)
+            s: {k: getattr(joint_limits(s), k).tolist() for k in ("lower", "upper", "velocity", "effort")}
+            for s in dict.fromkeys(sides)
         },
         "limits_source": "release URDF xarm_xhand_{left,right}.urdf (contrack.robot.spec)",
         "clamped_values": clamped,

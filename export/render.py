@@ -139,7 +139,9 @@ def _add_ghosts(scene, model, meshes, pos: np.ndarray, quat_wxyz: np.ndarray) ->
             world_pos = pos[o] + rb @ gpos
             world_mat = rb @ geom_mat.reshape(3, 3)
             geom = scene.geoms[scene.ngeom]
-            mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_MESH, np.zeros(3), world_pos, world_mat.reshape(-1), GHOST_RGBA)
+            mujoco.mjv_initGeom(
+                geom, mujoco.mjtGeom.mjGEOM_MESH, np.zeros(3), world_pos, world_mat.reshape(-1), GHOST_RGBA
+            )
             geom.dataid = 2 * mesh_id  # MuJoCo's renderer indexes mesh data at 2 * id (regular mesh)
             geom.category = mujoco.mjtCatBit.mjCAT_DECOR
             scene.ngeom += 1
@@ -157,4 +159,3 @@ def video_frame_count(path: str | Path) -> tuple[int, float]:
         return n, float(frame.mean()) if ok else 0.0
     finally:
         cap.release()
-

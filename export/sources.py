@@ -40,20 +40,45 @@ def load_joint_source(path: str | Path, checkpoint: str = "last", clip: str | Pa
     path = Path(path)
     if path.is_dir():
         traj = run_trajectory(path, checkpoint, clip)
-        return JointSource(traj.q_target, traj.rate_hz, [side_of(v) for v in traj.is_rhand],
-                           {"source": "run (deterministic policy rollout in simulation, whole clip)", "run": str(path), "clip": traj.clip,
-                            "method": traj.method, "rollout": traj.params})  # fmt: skip
+        return JointSource(
+            traj.q_target,
+            traj.rate_hz,
+            [side_of(v) for v in traj.is_rhand],
+            {
+                "source": "run (deterministic policy rollout in simulation, whole clip)",
+                "run": str(path),
+                "clip": traj.clip,
+                "method": traj.method,
+                "rollout": traj.params,
+            },
+        )
     if clip is not None:
-        raise field_error(clip, "--clip", "given for a source that is not a run folder", "--clip only with a run folder")
+        raise field_error(
+            clip, "--clip", "given for a source that is not a run folder", "--clip only with a run folder"
+        )
     if is_trajectory_file(path):
         traj = read_trajectory(path)
-        return JointSource(traj.q_target, traj.rate_hz, [side_of(v) for v in traj.is_rhand],
-                           {"source": "trajectory", "trajectory": str(path), "clip": traj.clip, "method": traj.method,
-                            "trajectory_params": traj.params})  # fmt: skip
+        return JointSource(
+            traj.q_target,
+            traj.rate_hz,
+            [side_of(v) for v in traj.is_rhand],
+            {
+                "source": "trajectory",
+                "trajectory": str(path),
+                "clip": traj.clip,
+                "method": traj.method,
+                "trajectory_params": traj.params,
+            },
+        )
     if not path.exists():
         raise field_error(path, "<file>", "does not exist", "a run folder, a trajectory file or a clip file")
     clip = read_clip(path)
-    return JointSource(clip.qpos, clip.frame_rate, clip.sides, {"source": "clip reference qpos", "clip": str(path), "method": "reference"})
+    return JointSource(
+        clip.qpos,
+        clip.frame_rate,
+        clip.sides,
+        {"source": "clip reference qpos", "clip": str(path), "method": "reference"},
+    )
 
 
 @dataclass
@@ -69,9 +94,13 @@ def recorded_rollout(source: str | Path, checkpoint: str = "last", clip: str | P
     source = Path(source)
     if source.is_dir():
         r = policy_rollout(source, checkpoint, clip)
-        return RecordedRollout(r.env, r.recording, f"policy of {source} ({r.method}, {checkpoint} checkpoint, update {r.update})")
+        return RecordedRollout(
+            r.env, r.recording, f"policy of {source} ({r.method}, {checkpoint} checkpoint, update {r.update})"
+        )
     if clip is not None:
-        raise field_error(clip, "--clip", "given for a source that is not a run folder", "--clip only with a run folder")
+        raise field_error(
+            clip, "--clip", "given for a source that is not a run folder", "--clip only with a run folder"
+        )
     if is_trajectory_file(source):
         traj, traj_clip = load_trajectory(source)
         env = make_replay_env(traj_clip)

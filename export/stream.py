@@ -44,7 +44,9 @@ def stream_lines(times: np.ndarray, rows: np.ndarray, sides: list[Side], period_
     }
     yield json.dumps(header)
     for k, (t, q) in enumerate(zip(times, rows)):
-        yield json.dumps({"k": k, "t": round(float(t), 6), "q": {s: [round(float(v), 6) for v in q[h]] for h, s in enumerate(sides)}})
+        yield json.dumps(
+            {"k": k, "t": round(float(t), 6), "q": {s: [round(float(v), 6) for v in q[h]] for h, s in enumerate(sides)}}
+        )
     yield json.dumps({"end": True, "rows": int(len(times))})
 
 
@@ -63,7 +65,9 @@ def _connect(host: str, port: int, timeout_s: float) -> socket.socket:
     try:
         return socket.create_connection((host, port), timeout=timeout_s)
     except OSError as exc:
-        raise UserError(f"stream: cannot connect to {host}:{port} ({exc}) (expected a controller listening there)") from exc
+        raise UserError(
+            f"stream: cannot connect to {host}:{port} ({exc}) (expected a controller listening there)"
+        ) from exc
 
 
 def _reconnect(host: str, port: int, wait_s: float, connect_timeout_s: float) -> socket.socket | None:
@@ -122,8 +126,7 @@ def send_rows(
                 return sent
             except OSError as exc:
                 last = f"last t = {float(times[k - 1]):.3f} s" if k else "no row sent"
-                what = (f"stream: the connection to {host}:{port} was lost ({exc}) after {k} of {total} rows "
-                        f"({last})")  # fmt: skip
+                what = f"stream: the connection to {host}:{port} was lost ({exc}) after {k} of {total} rows ({last})"
                 sock.close()
                 if reconnect_s is None:
                     raise UserError(what + "; use --reconnect to wait for the controller and resume") from None

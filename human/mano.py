@@ -53,6 +53,8 @@ N_KEYPOINTS = 21
 N_BETAS = 10
 N_POSE = 45
 
+# Three joints per finger and row (the formatter would put each name on a line of its own).
+# fmt: off
 JOINT_NAMES: tuple[str, ...] = (
     "wrist",
     "index1", "index2", "index3",
@@ -60,8 +62,9 @@ JOINT_NAMES: tuple[str, ...] = (
     "pinky1", "pinky2", "pinky3",
     "ring1", "ring2", "ring3",
     "thumb1", "thumb2", "thumb3",
-)  # fmt: skip
+)
 """MANO joints (1 = proximal joint of the finger: MCP, or CMC for the thumb)."""
+# fmt: on
 
 PARENTS: tuple[int, ...] = (-1, 0, 1, 2, 0, 4, 5, 0, 7, 8, 0, 10, 11, 0, 13, 14)
 """Parent of each MANO joint (-1 for the wrist)."""
@@ -118,7 +121,9 @@ def load_mano_pickle(path: str | Path) -> dict[str, Any]:
     """
     path = Path(path)
     if not path.is_file():
-        raise field_error(path, "file", "MANO model file not found", "MANO_RIGHT.pkl / MANO_LEFT.pkl from the MANO site")
+        raise field_error(
+            path, "file", "MANO model file not found", "MANO_RIGHT.pkl / MANO_LEFT.pkl from the MANO site"
+        )
     raw = load_pickle(path, expected="a MANO model pickle")
     if not isinstance(raw, dict):
         raise field_error(path, "file", f"holds a {type(raw).__name__}", "a dict of MANO arrays")
@@ -256,11 +261,18 @@ def find_mano_file(location: str | Path, side: Side) -> Path:
     name = f"MANO_{side.upper()}.pkl"
     if location.is_file():
         return location
-    candidates = [location / name, location / "mano" / name, location / "models" / name, location / "models" / "mano" / name]
+    candidates = [
+        location / name,
+        location / "mano" / name,
+        location / "models" / name,
+        location / "models" / "mano" / name,
+    ]
     for cand in candidates:
         if cand.is_file():
             return cand
-    raise field_error(location, name, "MANO model file not found", f"{name} in this folder or its mano/ or models/ subfolder")
+    raise field_error(
+        location, name, "MANO model file not found", f"{name} in this folder or its mano/ or models/ subfolder"
+    )
 
 
 def load_mano(location: str | Path, side: Side | None = None, *, fix_left_shapedirs: bool = False) -> ManoModel:
@@ -529,7 +541,9 @@ def rest_wrist(model: ManoModel, betas: Any = None, v_template: Any = None) -> n
     return model.rest_joints(betas, v_template)[0]
 
 
-def transl_from_wrist(model: ManoModel, wrist_position: np.ndarray, betas: Any = None, v_template: Any = None) -> np.ndarray:
+def transl_from_wrist(
+    model: ManoModel, wrist_position: np.ndarray, betas: Any = None, v_template: Any = None
+) -> np.ndarray:
     """MANO ``transl`` that puts the posed wrist joint at ``wrist_position`` (..., 3)."""
     return np.asarray(wrist_position, np.float64) - rest_wrist(model, betas, v_template)
 

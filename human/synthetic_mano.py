@@ -43,7 +43,17 @@ from scipy.optimize import nnls
 
 from contrack.core.atomic import atomic_path
 from contrack.core.errors import field_error
-from contrack.human.mano import N_FACES, N_MANO_JOINTS, N_POSE, N_VERTICES, PARENTS, TIP_VERTEX_IDS, ManoModel, Side, mano_model_from_dict
+from contrack.human.mano import (
+    N_FACES,
+    N_MANO_JOINTS,
+    N_POSE,
+    N_VERTICES,
+    PARENTS,
+    TIP_VERTEX_IDS,
+    ManoModel,
+    Side,
+    mano_model_from_dict,
+)
 
 PAD_VERTEX_IDS: tuple[int, ...] = (766, 353, 467, 576, 695)
 """Finger-pad vertex of the generated model (thumb, index, middle, ring, pinky), on the palmar side of
@@ -90,13 +100,23 @@ _WRIST = np.array([0.090, 0.004, 0.000])
 _WRIST_HALF = (0.029, 0.0165)  # (z half-width, y half-thickness) of the wrist ring
 _THUMB_DIR = tuple(np.array([-0.62, -0.22, 0.75]) / np.linalg.norm([-0.62, -0.22, 0.75]))
 
+# One finger per row pair, columns aligned by hand (the formatter would put each field on a line of its own).
+# fmt: off
 _FINGERS: tuple[_Finger, ...] = (
-    _Finger("index", (1, 2, 3), (0.002, 0.004, 0.026), _spread(0.10), (0.040, 0.024, 0.022), (0.0090, 0.0085), (0.0070, 0.0062), (5, 4, 3)),
-    _Finger("middle", (4, 5, 6), (-0.002, 0.005, 0.005), _spread(0.0), (0.044, 0.028, 0.023), (0.0093, 0.0088), (0.0073, 0.0064), (5, 4, 3)),
-    _Finger("ring", (10, 11, 12), (0.004, 0.003, -0.015), _spread(-0.10), (0.041, 0.026, 0.022), (0.0088, 0.0082), (0.0069, 0.0060), (5, 4, 3)),
-    _Finger("pinky", (7, 8, 9), (0.014, 0.000, -0.033), _spread(-0.22), (0.032, 0.020, 0.020), (0.0078, 0.0072), (0.0061, 0.0054), (5, 4, 3)),
-    _Finger("thumb", (13, 14, 15), (0.066, -0.008, 0.024), _THUMB_DIR, (0.040, 0.032, 0.027), (0.0115, 0.0105), (0.0085, 0.0075), (3, 5, 4), 0.016),
-)  # fmt: skip
+    #       name      joints        base                    direction        lengths
+    #       r_base              r_tip               rings      base_offset
+    _Finger("index",  (1, 2, 3),    (0.002, 0.004, 0.026),  _spread(0.10),   (0.040, 0.024, 0.022),
+            (0.0090, 0.0085),   (0.0070, 0.0062),   (5, 4, 3)),
+    _Finger("middle", (4, 5, 6),    (-0.002, 0.005, 0.005), _spread(0.0),    (0.044, 0.028, 0.023),
+            (0.0093, 0.0088),   (0.0073, 0.0064),   (5, 4, 3)),
+    _Finger("ring",   (10, 11, 12), (0.004, 0.003, -0.015), _spread(-0.10),  (0.041, 0.026, 0.022),
+            (0.0088, 0.0082),   (0.0069, 0.0060),   (5, 4, 3)),
+    _Finger("pinky",  (7, 8, 9),    (0.014, 0.000, -0.033), _spread(-0.22),  (0.032, 0.020, 0.020),
+            (0.0078, 0.0072),   (0.0061, 0.0054),   (5, 4, 3)),
+    _Finger("thumb",  (13, 14, 15), (0.066, -0.008, 0.024), _THUMB_DIR,      (0.040, 0.032, 0.027),
+            (0.0115, 0.0105),   (0.0085, 0.0075),   (3, 5, 4), 0.016),
+)
+# fmt: on
 _BY_NAME = {f.name: f for f in _FINGERS}
 
 
@@ -157,7 +177,9 @@ class _Builder:
     param: list[float]
     param2: list[float]
 
-    def add(self, pts: np.ndarray, kind: str, param: float | np.ndarray, param2: float | np.ndarray = 0.0) -> np.ndarray:
+    def add(
+        self, pts: np.ndarray, kind: str, param: float | np.ndarray, param2: float | np.ndarray = 0.0
+    ) -> np.ndarray:
         pts = np.atleast_2d(pts)
         start = len(self.verts)
         self.verts.extend(pts)
@@ -213,7 +235,9 @@ def _finger_geometry(b: _Builder, f: _Finger) -> dict[str, Any]:
     for lo, hi in zip(rings[:-1], rings[1:]):
         b.tube(lo, hi)
     t_cap = t_tip - 0.3 * f.r_tip[0]
-    cap_pts = base + t_cap * d + np.outer(0.72 * rl[-1] * np.cos(theta), a_ax) + np.outer(0.72 * rd[-1] * np.sin(theta), b_ax)
+    cap_pts = (
+        base + t_cap * d + np.outer(0.72 * rl[-1] * np.cos(theta), a_ax) + np.outer(0.72 * rd[-1] * np.sin(theta), b_ax)
+    )
     cap = b.add(cap_pts, f.name, t_cap)
     b.tube(rings[-1], cap)
     apex = b.add(base + t_tip * d, f.name, t_tip)[0]
@@ -227,7 +251,14 @@ def _finger_geometry(b: _Builder, f: _Finger) -> dict[str, Any]:
     joint_rings = {f.joints[1]: rings[f.rings[0]], f.joints[2]: rings[f.rings[0] + f.rings[1]]}
     if f.base_offset == 0.0:
         joint_rings[f.joints[0]] = rings[0]
-    return {"base_ring": rings[0], "apex": int(apex), "pad": pad, "cap_order": cap_order, "joint_rings": joint_rings, "t_joint": t_joint}
+    return {
+        "base_ring": rings[0],
+        "apex": int(apex),
+        "pad": pad,
+        "cap_order": cap_order,
+        "joint_rings": joint_rings,
+        "t_joint": t_joint,
+    }
 
 
 def _build_mesh() -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
@@ -283,7 +314,9 @@ def _build_mesh() -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     def wrist_at(u: np.ndarray) -> np.ndarray:
         ang = psi[0] + 2 * np.pi * u
         hz, hy = _WRIST_HALF
-        return np.stack([np.full_like(ang, _WRIST[0]), _WRIST[1] + hy * np.sin(ang), _WRIST[2] + hz * np.cos(ang)], axis=1)
+        return np.stack(
+            [np.full_like(ang, _WRIST[0]), _WRIST[1] + hy * np.sin(ang), _WRIST[2] + hz * np.cos(ang)], axis=1
+        )
 
     u_w = np.arange(_WRIST_N) / _WRIST_N
     for i, p in zip(wrist_ids, wrist_at(u_w)):
@@ -376,7 +409,7 @@ def _skinning_weights(verts: np.ndarray, info: dict[str, Any]) -> np.ndarray:
 def _joint_regressor(verts: np.ndarray, info: dict[str, Any], J_design: np.ndarray) -> np.ndarray:
     R = np.zeros((N_MANO_JOINTS, len(verts)))
     R[0, info["wrist_ids"]] = 1.0 / _WRIST_N
-    for name, g in info["fingers"].items():
+    for g in info["fingers"].values():
         for j, ring in g["joint_rings"].items():
             R[j, ring] = 1.0 / len(ring)
     for j in range(N_MANO_JOINTS):
@@ -415,7 +448,13 @@ def dof_basis(side: Side = "right") -> np.ndarray:
 
     A full pose (flat-mean convention) is ``theta @ dof_basis(side)`` for DOF angles ``theta`` (rad).
     """
-    joint_of = {"index": (1, 2, 3), "middle": (4, 5, 6), "pinky": (7, 8, 9), "ring": (10, 11, 12), "thumb": (13, 14, 15)}
+    joint_of = {
+        "index": (1, 2, 3),
+        "middle": (4, 5, 6),
+        "pinky": (7, 8, 9),
+        "ring": (10, 11, 12),
+        "thumb": (13, 14, 15),
+    }
     rows = []
     for name in DOF_NAMES:
         finger_k, kind = name.split("_")
@@ -612,7 +651,9 @@ def write_mano_model(folder: str | Path, seed: int = 0, *, overwrite: bool = Tru
     if not overwrite:
         for path in targets.values():
             if path.exists():
-                raise field_error(path, "--out", "a MANO model file is already there", "a folder without MANO_*.pkl, or --force")
+                raise field_error(
+                    path, "--out", "a MANO model file is already there", "a folder without MANO_*.pkl, or --force"
+                )
     for side, data in generate_mano_dicts(seed).items():
         with atomic_path(targets[side]) as tmp:
             with tmp.open("wb") as fh:

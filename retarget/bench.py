@@ -55,16 +55,20 @@ def release_clip(name: str = DEFAULT_CLIP) -> Path:
     folder = shared_dir() / "reference" / "clips" / "xhand"
     hits = sorted(folder.glob(f"*{name}*.h5")) if folder.is_dir() else []
     if not hits:
-        raise UserError(f"{folder}: release clip '{name}' not found (the retarget bench reads "
-                        "../shared/reference/clips/xhand; set CONTRACK_SHARED to the shared folder)")
+        raise UserError(
+            f"{folder}: release clip '{name}' not found (the retarget bench reads "
+            "../shared/reference/clips/xhand; set CONTRACK_SHARED to the shared folder)"
+        )
     return hits[0]
 
 
 def release_hand_urdf(side: str) -> Path:
     path = shared_dir() / "reference" / "robots" / "contrack_release" / "urdf" / f"xhand_{side}.urdf"
     if not path.is_file():
-        raise UserError(f"{path}: release XHAND1 URDF not found (needed by the dex-retargeting peer; "
-                        "set CONTRACK_SHARED to the shared folder)")
+        raise UserError(
+            f"{path}: release XHAND1 URDF not found (needed by the dex-retargeting peer; "
+            "set CONTRACK_SHARED to the shared folder)"
+        )
     return path
 
 
@@ -137,9 +141,14 @@ def run_ours(work: HandWorkload, config: RetargetConfig | None = None, repeats: 
         fps.append(_timed_fps(solution.frame_seconds))
     assert solution is not None
     err = 1000 * np.linalg.norm(kin.fk(solution.qpos).tips[:, 0] - tips, axis=-1)
-    return {"fps": float(np.median(fps)), "fps_runs": fps, "tip_err_mm": float(np.median(err)),
-            "tip_err_mm_p95": float(np.percentile(err, 95)), "tip_err_mm_max": float(err.max()),
-            "iterations_mean": float(solution.iterations[1:].mean())}
+    return {
+        "fps": float(np.median(fps)),
+        "fps_runs": fps,
+        "tip_err_mm": float(np.median(err)),
+        "tip_err_mm_p95": float(np.percentile(err, 95)),
+        "tip_err_mm_max": float(err.max()),
+        "iterations_mean": float(solution.iterations[1:].mean()),
+    }
 
 
 class Peer:
@@ -161,9 +170,14 @@ class Peer:
 
     def config(self, normal_delta: float | None = None) -> dict[str, Any]:
         cfg: dict[str, Any] = {
-            "type": "position", "urdf_path": str(self.urdf), "add_dummy_free_joint": False,
-            "target_joint_names": self.joint_names, "target_link_names": self.tip_links,
-            "target_link_human_indices": [1, 2, 3, 4, 5], "scaling_factor": 1.0, "low_pass_alpha": 1.0,
+            "type": "position",
+            "urdf_path": str(self.urdf),
+            "add_dummy_free_joint": False,
+            "target_joint_names": self.joint_names,
+            "target_link_names": self.tip_links,
+            "target_link_human_indices": [1, 2, 3, 4, 5],
+            "scaling_factor": 1.0,
+            "low_pass_alpha": 1.0,
         }
         if normal_delta is not None:
             cfg["normal_delta"] = normal_delta
@@ -175,8 +189,9 @@ class Peer:
             retargeting.optimizer.opt.set_ftol_abs(ftol_abs)
         return retargeting
 
-    def run(self, work: HandWorkload, normal_delta: float | None = None, ftol_abs: float | None = None,
-            repeats: int = 3) -> dict[str, Any]:
+    def run(
+        self, work: HandWorkload, normal_delta: float | None = None, ftol_abs: float | None = None, repeats: int = 3
+    ) -> dict[str, Any]:
         """fps (median over repeats) and tip errors (mm, the peer's own FK, all frames)."""
         fps, out = [], None
         for _ in range(repeats):
@@ -199,8 +214,14 @@ class Peer:
             robot.compute_forward_kinematics(out[t])
             err[t] = np.linalg.norm(np.array([robot.get_link_pose(i)[:3, 3] for i in tips_idx]) - targets[t], axis=1)
         err *= 1000
-        return {"fps": float(np.median(fps)), "fps_runs": fps, "tip_err_mm": float(np.median(err)),
-                "tip_err_mm_p95": float(np.percentile(err, 95)), "normal_delta": normal_delta, "ftol_abs": ftol_abs}
+        return {
+            "fps": float(np.median(fps)),
+            "fps_runs": fps,
+            "tip_err_mm": float(np.median(err)),
+            "tip_err_mm_p95": float(np.percentile(err, 95)),
+            "normal_delta": normal_delta,
+            "ftol_abs": ftol_abs,
+        }
 
 
 def run_bimanual(clip_name: str = DEFAULT_CLIP, config: RetargetConfig | None = None) -> dict[str, Any]:
@@ -215,13 +236,23 @@ def run_bimanual(clip_name: str = DEFAULT_CLIP, config: RetargetConfig | None = 
     solution = ik.solve(targets)
     seconds = time.perf_counter() - tic
     err = 1000 * np.linalg.norm(kin.fk(solution.qpos).tips - fk.tips, axis=-1)
-    return {"frames": clip.num_frames, "hands": clip.num_hands, "seconds": seconds,
-            "solve_seconds": solution.seconds, "tip_err_mm": float(np.median(err)),
-            "sides": [side_of(f) for f in clip.is_rhand]}
+    return {
+        "frames": clip.num_frames,
+        "hands": clip.num_hands,
+        "seconds": seconds,
+        "solve_seconds": solution.seconds,
+        "tip_err_mm": float(np.median(err)),
+        "sides": [side_of(f) for f in clip.is_rhand],
+    }
 
 
-def run_bench(clip_name: str = DEFAULT_CLIP, side: str = "right", repeats: int = 3,
-              log: Any = None, bimanual_clip: str = DEFAULT_CLIP) -> dict[str, Any]:
+def run_bench(
+    clip_name: str = DEFAULT_CLIP,
+    side: str = "right",
+    repeats: int = 3,
+    log: Any = None,
+    bimanual_clip: str = DEFAULT_CLIP,
+) -> dict[str, Any]:
     """The whole comparison; returns the JSON record (see the module docstring).
 
     ``clip_name`` / ``side`` pick the hand of the fingertip comparison, ``bimanual_clip`` the clip of the
@@ -241,8 +272,10 @@ def run_bench(clip_name: str = DEFAULT_CLIP, side: str = "right", repeats: int =
         for ftol in PEER_FTOLS:
             trial = peer.run(work, normal_delta=0.0, ftol_abs=ftol, repeats=1)
             sweep.append({"ftol_abs": ftol, "fps": trial["fps"], "tip_err_mm": trial["tip_err_mm"]})
-            say(f"peer tightened, normal_delta 0, ftol_abs {ftol:g}: {trial['fps']:.0f} frames/s, "
-                f"median tip error {trial['tip_err_mm']:.5f} mm")
+            say(
+                f"peer tightened, normal_delta 0, ftol_abs {ftol:g}: {trial['fps']:.0f} frames/s, "
+                f"median tip error {trial['tip_err_mm']:.5f} mm"
+            )
             tight = trial
             if trial["tip_err_mm"] <= ours["tip_err_mm"]:
                 break

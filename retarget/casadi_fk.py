@@ -73,8 +73,11 @@ def hand_fk_function(side: Side, base: Sequence[float] = (0.0, 0.0, 0.0), name: 
         offset = ca.DM(np.r_[md.TIP_OFFSETS[side][finger], 1.0])
         tips.append(ca.mtimes(links[md.TIP_PARENTS[finger]], offset)[:3])
     return ca.Function(
-        name or f"fk_{side}", [q], [palm[:3, 3], palm[:3, :3], ca.horzcat(*tips)],
-        ["q"], ["palm_pos", "palm_rot", "tips"],
+        name or f"fk_{side}",
+        [q],
+        [palm[:3, 3], palm[:3, :3], ca.horzcat(*tips)],
+        ["q"],
+        ["palm_pos", "palm_rot", "tips"],
     )
 
 

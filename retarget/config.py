@@ -111,8 +111,15 @@ class RetargetConfig:
     def __post_init__(self) -> None:
         if self.solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS} (got {self.solver!r})")
-        for name in ("palm_position_cost", "palm_orientation_cost", "tip_cost", "arm_posture_cost",
-                     "hand_posture_cost", "damping", "velocity_limit_scale"):
+        for name in (
+            "palm_position_cost",
+            "palm_orientation_cost",
+            "tip_cost",
+            "arm_posture_cost",
+            "hand_posture_cost",
+            "damping",
+            "velocity_limit_scale",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
         if self.max_iterations < 1 or self.first_frame_iterations < 1:

@@ -62,9 +62,16 @@ class SceneKinematics:
         qfull = np.tile(m.qpos0, (T, 1))
         qfull[:, ids.qpos_adr.reshape(-1)] = q.reshape(T, -1)
         palm, tips, geoms = ids.palm_body, ids.tip_site.reshape(-1), ids.collision_geom.reshape(-1)
-        out = {k: np.empty(s) for k, s in (
-            ("palm_pos", (T, H, 3)), ("palm_rot", (T, H, 9)), ("tips", (T, tips.size, 3)),
-            ("geom_pos", (T, geoms.size, 3)), ("geom_rot", (T, geoms.size, 9)))}
+        out = {
+            k: np.empty(s)
+            for k, s in (
+                ("palm_pos", (T, H, 3)),
+                ("palm_rot", (T, H, 9)),
+                ("tips", (T, tips.size, 3)),
+                ("geom_pos", (T, geoms.size, 3)),
+                ("geom_rot", (T, geoms.size, 9)),
+            )
+        }
         for t in range(T):
             d.qpos[:] = qfull[t]
             mujoco.mj_kinematics(m, d)
@@ -73,8 +80,11 @@ class SceneKinematics:
             out["geom_pos"][t], out["geom_rot"][t] = d.geom_xpos[geoms], d.geom_xmat[geoms]
         G = ids.collision_geom.shape[1]
         return ScenePoses(
-            out["palm_pos"], out["palm_rot"].reshape(T, H, 3, 3), out["tips"].reshape(T, H, 5, 3),
-            out["geom_pos"].reshape(T, H, G, 3), out["geom_rot"].reshape(T, H, G, 3, 3),
+            out["palm_pos"],
+            out["palm_rot"].reshape(T, H, 3, 3),
+            out["tips"].reshape(T, H, 5, 3),
+            out["geom_pos"].reshape(T, H, G, 3),
+            out["geom_rot"].reshape(T, H, G, 3, 3),
         )
 
 
@@ -106,14 +116,18 @@ class RetargetDiagnostics:
         wo = np.degrees(self.wrist_orientation_error)
         pen = 1000 * self.penetration_depth
         return {
-            "tip_err_mm_median": float(np.median(tip)), "tip_err_mm_p95": float(np.percentile(tip, 95)),
+            "tip_err_mm_median": float(np.median(tip)),
+            "tip_err_mm_p95": float(np.percentile(tip, 95)),
             "tip_err_mm_max": float(tip.max()),
-            "wrist_pos_err_mm_median": float(np.median(wp)), "wrist_pos_err_mm_p95": float(np.percentile(wp, 95)),
+            "wrist_pos_err_mm_median": float(np.median(wp)),
+            "wrist_pos_err_mm_p95": float(np.percentile(wp, 95)),
             "wrist_pos_err_mm_max": float(wp.max()),
-            "wrist_rot_err_deg_median": float(np.median(wo)), "wrist_rot_err_deg_p95": float(np.percentile(wo, 95)),
+            "wrist_rot_err_deg_median": float(np.median(wo)),
+            "wrist_rot_err_deg_p95": float(np.percentile(wo, 95)),
             "wrist_rot_err_deg_max": float(wo.max()),
             "frames_with_joint_at_limit": int((self.joints_at_limit > 0).any(axis=1).sum()),
-            "penetration_mm_median": float(np.median(pen)), "penetration_mm_max": float(pen.max()),
+            "penetration_mm_median": float(np.median(pen)),
+            "penetration_mm_max": float(pen.max()),
             "frames_penetrating_over_5mm": int((pen > 5.0).any(axis=1).sum()),
             "ik_converged_fraction": float(np.mean(self.ik_converged)),
             "ik_iterations_mean": float(np.mean(self.ik_iterations)),
@@ -124,16 +138,21 @@ class RetargetDiagnostics:
 def format_summary(summary: dict[str, float]) -> str:
     """A few aligned lines for the terminal."""
     s = summary
-    return "\n".join([
-        f"fingertip error   median {s['tip_err_mm_median']:.2f} mm   p95 {s['tip_err_mm_p95']:.2f} mm   max {s['tip_err_mm_max']:.2f} mm",
-        f"wrist position    median {s['wrist_pos_err_mm_median']:.2f} mm   p95 {s['wrist_pos_err_mm_p95']:.2f} mm   max {s['wrist_pos_err_mm_max']:.2f} mm",
-        f"wrist rotation    median {s['wrist_rot_err_deg_median']:.2f} deg  p95 {s['wrist_rot_err_deg_p95']:.2f} deg  max {s['wrist_rot_err_deg_max']:.2f} deg",
-        f"penetration       median {s['penetration_mm_median']:.2f} mm   max {s['penetration_mm_max']:.2f} mm   "
-        f"frames > 5 mm: {s['frames_penetrating_over_5mm']}",
-        f"joint limits      frames with a joint at a limit: {s['frames_with_joint_at_limit']} of {s['frames']}",
-        f"IK                converged on {100 * s['ik_converged_fraction']:.1f} % of frames, "
-        f"{s['ik_iterations_mean']:.2f} steps per frame",
-    ])
+    return "\n".join(
+        [
+            f"fingertip error   median {s['tip_err_mm_median']:.2f} mm   p95 {s['tip_err_mm_p95']:.2f} mm   "
+            f"max {s['tip_err_mm_max']:.2f} mm",
+            f"wrist position    median {s['wrist_pos_err_mm_median']:.2f} mm   "
+            f"p95 {s['wrist_pos_err_mm_p95']:.2f} mm   max {s['wrist_pos_err_mm_max']:.2f} mm",
+            f"wrist rotation    median {s['wrist_rot_err_deg_median']:.2f} deg  "
+            f"p95 {s['wrist_rot_err_deg_p95']:.2f} deg  max {s['wrist_rot_err_deg_max']:.2f} deg",
+            f"penetration       median {s['penetration_mm_median']:.2f} mm   max {s['penetration_mm_max']:.2f} mm   "
+            f"frames > 5 mm: {s['frames_penetrating_over_5mm']}",
+            f"joint limits      frames with a joint at a limit: {s['frames_with_joint_at_limit']} of {s['frames']}",
+            f"IK                converged on {100 * s['ik_converged_fraction']:.1f} % of frames, "
+            f"{s['ik_iterations_mean']:.2f} steps per frame",
+        ]
+    )
 
 
 def rotation_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -163,12 +182,14 @@ def compute_diagnostics(
     penetration = np.zeros((T, H))
     if objects:
         G = poses.geom_pos.shape[2]
-        meter = PenetrationMeter(primitives_of(kin.model, kin.ids.collision_geom.reshape(-1)),
-                                 [(o.vertices, o.faces) for o in objects])
+        meter = PenetrationMeter(
+            primitives_of(kin.model, kin.ids.collision_geom.reshape(-1)), [(o.vertices, o.faces) for o in objects]
+        )
         obj_pos = np.stack([o.translations for o in objects], axis=1).astype(np.float64)
         obj_rot = np.stack([quat_to_matrix(o.orientations_xyzw.astype(np.float64)) for o in objects], axis=1)
-        depth = meter.depth(poses.geom_pos.reshape(T, H * G, 3), poses.geom_rot.reshape(T, H * G, 3, 3),
-                            obj_pos, obj_rot)
+        depth = meter.depth(
+            poses.geom_pos.reshape(T, H * G, 3), poses.geom_rot.reshape(T, H * G, 3, 3), obj_pos, obj_rot
+        )
         penetration = depth.reshape(T, H, G).max(axis=2)
     return RetargetDiagnostics(
         wrist_position_error=np.linalg.norm(poses.palm_pos - targets.palm_pos, axis=-1),

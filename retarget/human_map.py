@@ -169,5 +169,9 @@ def check_human_hand(name: str, keypoints: np.ndarray, wrist_pos: np.ndarray, wr
         bad = ~np.isfinite(a.reshape(T, -1)).all(axis=1)
         if bad.any():
             frames = np.flatnonzero(bad)
-            raise field_error(name, field, f"NaN/Inf on {len(frames)} frames, first frame {int(frames[0])}",
-                              "finite values on every frame")
+            raise field_error(
+                name,
+                field,
+                f"NaN/Inf on {len(frames)} frames, first frame {int(frames[0])}",
+                "finite values on every frame",
+            )

@@ -182,7 +182,7 @@ class FrameRetargeter(abc.ABC):
         """
         cfg = self.config
         T, H = targets.num_frames, targets.num_hands
-        if H != self.layout.n_hands:
+        if self.layout.n_hands != H:
             raise ValueError(f"targets have {H} hands, the retargeter {self.layout.n_hands}")
         self._neutral = neutral_pose(self.sides, self.layout.base_translation, targets.palm_pos[0])
         self._set_posture_target(self._neutral)
@@ -217,7 +217,7 @@ class FrameRetargeter(abc.ABC):
         qpos = clip_to_limits(self.sides, qpos.transpose(1, 0, 2)).transpose(1, 0, 2)
         return IKSolution(qpos, iterations, converged, frame_seconds)
 
-    def _set_posture_target(self, qpos: np.ndarray) -> None:
+    def _set_posture_target(self, qpos: np.ndarray) -> None:  # noqa: B027 - optional hook, a no-op by default
         """Backends with a posture task point it at ``qpos`` (H, 19)."""
 
     def _first_frame(self, q_start: np.ndarray | None) -> tuple[int, bool]:
@@ -300,10 +300,14 @@ class MinkRetargeter(FrameRetargeter):
         self._dofadr = self.ids.dof_adr.reshape(-1)
         H = self.layout.n_hands
 
-        self.palm_tasks = [] if hand_only else [
-            mink.FrameTask(int(b), "body", cfg.palm_position_cost, cfg.palm_orientation_cost)
-            for b in self.ids.palm_body
-        ]
+        self.palm_tasks = (
+            []
+            if hand_only
+            else [
+                mink.FrameTask(int(b), "body", cfg.palm_position_cost, cfg.palm_orientation_cost)
+                for b in self.ids.palm_body
+            ]
+        )
         for task in self.palm_tasks:
             task.set_target(mink.SE3.identity())
         self.tip_task = SitePositionsTask(self.model, self.ids.tip_site.reshape(-1), cfg.tip_cost)
@@ -375,4 +379,3 @@ def posture_costs(config: RetargetConfig, hand_only: bool) -> np.ndarray:
     """(19,) posture cost per joint, clip order (arm joints 0 when they are frozen)."""
     arm = 0.0 if hand_only else config.arm_posture_cost
     return np.r_[np.full(N_ARM, arm), np.full(N_ARM_HAND - N_ARM, config.hand_posture_cost)]
-

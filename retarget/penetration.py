@@ -158,8 +158,9 @@ class PenetrationMeter:
                 out[t, g] = max(out[t, g], d)
         return out
 
-    def _pair_depth(self, g: int, pos: np.ndarray, rot: np.ndarray, mesh: MeshCollider,
-                    obj_pos: np.ndarray, obj_rot: np.ndarray) -> float:
+    def _pair_depth(
+        self, g: int, pos: np.ndarray, rot: np.ndarray, mesh: MeshCollider, obj_pos: np.ndarray, obj_rot: np.ndarray
+    ) -> float:
         prim, core = self.primitives[g], self._cores[g]
         r = prim.radius
         core.setTransform(fcl.Transform(rot, pos))

@@ -107,16 +107,26 @@ def retarget_motion(
     keypoints = [hand.keypoints for hand in motion.hands]
     scale = cfg.hand_scale if cfg.hand_scale is not None else estimate_hand_scale(keypoints)
     alignment = [palm_alignment(hand.keypoints, hand.wrist_rotation) for hand in motion.hands]
-    targets = targets_from_human(keypoints, [h.wrist_position for h in motion.hands],
-                                 [h.wrist_rotation for h in motion.hands], scale, cfg.palm_offset, alignment)
+    targets = targets_from_human(
+        keypoints,
+        [h.wrist_position for h in motion.hands],
+        [h.wrist_rotation for h in motion.hands],
+        scale,
+        cfg.palm_offset,
+        alignment,
+    )
     targets = check_targets(targets, len(sides), where)
     placement = place_bases(is_rhand, targets.palm_pos, cfg.base_y, cfg.reach_min, cfg.reach_max)
     for h, moved in enumerate(placement.moved):
         if moved:
-            say(f"{sides[h]} arm base moved {placement.shift[h]:.3f} m to "
-                f"{np.round(placement.base_translation[h], 3).tolist()} so the wrist track is reachable")
-    say(f"hand scale {scale:.3f}; retargeting {motion.n_frames} frames at {motion.fps:g} fps "
-        f"({', '.join(sides)}) with {cfg.solver} ...")
+            say(
+                f"{sides[h]} arm base moved {placement.shift[h]:.3f} m to "
+                f"{np.round(placement.base_translation[h], 3).tolist()} so the wrist track is reachable"
+            )
+    say(
+        f"hand scale {scale:.3f}; retargeting {motion.n_frames} frames at {motion.fps:g} fps "
+        f"({', '.join(sides)}) with {cfg.solver} ..."
+    )
 
     ik = make_retargeter(is_rhand, placement.base_translation, motion.fps, cfg)
     solution = ik.solve(targets, progress=lambda t, T: say(f"  frame {t}/{T}") if t == T or t % 200 == 1 else None)
@@ -126,9 +136,11 @@ def retarget_motion(
     if smooth is not None:
         say("whole-clip smoothing (casadi / IPOPT) ...")
         smooth_result = smooth_clip(qpos, targets, sides, placement.base_translation, motion.fps, cfg, smooth)
-        say(f"smoothing: {smooth_result.status}, {smooth_result.iterations} iterations, "
+        say(
+            f"smoothing: {smooth_result.status}, {smooth_result.iterations} iterations, "
             f"{smooth_result.seconds:.1f} s, objective {smooth_result.objective_before:.4g} -> "
-            f"{smooth_result.objective_after:.4g}")
+            f"{smooth_result.objective_after:.4g}"
+        )
         if smooth_result.improved:
             qpos = smooth_result.qpos
         else:
@@ -136,8 +148,9 @@ def retarget_motion(
     qpos = clip_to_limits(sides, qpos.transpose(1, 0, 2)).transpose(1, 0, 2)
 
     objects = _objects(motion)
-    diagnostics = compute_diagnostics(qpos, targets, is_rhand, placement.base_translation, objects,
-                                      solution.iterations, solution.converged)
+    diagnostics = compute_diagnostics(
+        qpos, targets, is_rhand, placement.base_translation, objects, solution.iterations, solution.converged
+    )
     robot: dict[str, np.ndarray] = {
         "joint_names": np.array([urdf_joint_names(side_of(f)) for f in is_rhand], dtype="S"),
         "model_joint_names": np.array([model_joint_names(side_of(f)) for f in is_rhand], dtype="S"),
@@ -148,8 +161,11 @@ def retarget_motion(
         "targets/tips": targets.tips.astype(np.float32),
         **diagnostics.as_arrays(),
     }
-    meta = ClipMeta(source_dataset=motion.source, sequence_id=motion.sequence_id,
-                    frame_range=(int(motion.frame_range[0]), int(motion.frame_range[1])))
+    meta = ClipMeta(
+        source_dataset=motion.source,
+        sequence_id=motion.sequence_id,
+        frame_range=(int(motion.frame_range[0]), int(motion.frame_range[1])),
+    )
     clip = Clip(
         qpos=qpos.astype(np.float32),
         base_translation=placement.base_translation,

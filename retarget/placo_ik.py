@@ -71,13 +71,13 @@ class PlacoRetargeter(FrameRetargeter):
         if not hand_only:
             for frame in self.palm_frames:
                 task = self.solver.add_frame_task(frame, np.eye(4))
-                task.configure(frame, "soft", cfg.palm_position_cost ** 2, cfg.palm_orientation_cost ** 2)
+                task.configure(frame, "soft", cfg.palm_position_cost**2, cfg.palm_orientation_cost**2)
                 self.palm_tasks.append(task)
         self.tip_tasks = []
         for frames in self.tip_frames:
             for frame in frames:
                 task = self.solver.add_position_task(frame, np.zeros(3))
-                task.configure(frame, "soft", cfg.tip_cost ** 2)
+                task.configure(frame, "soft", cfg.tip_cost**2)
                 self.tip_tasks.append(task)
         costs = posture_costs(cfg, hand_only)
         self._posture_groups = []
@@ -102,8 +102,14 @@ class PlacoRetargeter(FrameRetargeter):
 
     def _set_posture_target(self, qpos: np.ndarray) -> None:
         for task, lo, hi, _, _ in self._posture_groups:
-            task.set_joints({n: float(qpos[h, j]) for h, names in enumerate(self.joint_names)
-                             for j, n in enumerate(names) if lo <= j < hi})
+            task.set_joints(
+                {
+                    n: float(qpos[h, j])
+                    for h, names in enumerate(self.joint_names)
+                    for j, n in enumerate(names)
+                    if lo <= j < hi
+                }
+            )
 
     def _set_targets(self, palm_pos: np.ndarray, palm_rot: np.ndarray, palm_quat: np.ndarray, tips: np.ndarray) -> None:
         for h, task in enumerate(self.palm_tasks):

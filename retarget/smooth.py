@@ -26,10 +26,9 @@ import casadi as ca
 import numpy as np
 
 from contrack.retarget.casadi_fk import hand_fk_function
-from contrack.retarget.config import HESSIANS, RetargetConfig, SmoothConfig
+from contrack.retarget.config import RetargetConfig, SmoothConfig
 from contrack.retarget.targets import HandTargets
 from contrack.robot.spec import N_ARM_HAND, joint_limits
-
 
 OBJECTIVE_SCALE = 1e6
 """The objective is evaluated in mm^2 (tracking) so that its values are of order one for IPOPT."""
@@ -108,9 +107,13 @@ def smooth_clip(
     args["x0"] = np.clip(args["x0"], args["lbx"], args["ubx"])
 
     opts = {
-        "ipopt.print_level": scfg.print_level, "print_time": False, "ipopt.sb": "yes",
-        "ipopt.max_iter": scfg.max_iterations, "ipopt.tol": scfg.tolerance,
-        "ipopt.acceptable_tol": scfg.acceptable_tolerance, "ipopt.acceptable_iter": 3,
+        "ipopt.print_level": scfg.print_level,
+        "print_time": False,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": scfg.max_iterations,
+        "ipopt.tol": scfg.tolerance,
+        "ipopt.acceptable_tol": scfg.acceptable_tolerance,
+        "ipopt.acceptable_iter": 3,
         "ipopt.acceptable_obj_change_tol": 1e-4,
         "ipopt.hessian_approximation": "limited-memory" if scfg.hessian == "limited-memory" else "exact",
     }
@@ -120,8 +123,12 @@ def smooth_clip(
         lam_f = ca.MX.sym("lam_f")
         lam_g = ca.MX.sym("lam_g", nlp["g"].shape[0] if "g" in nlp else 0)
         opts["hess_lag"] = ca.Function(
-            "hess_gn", [x, ca.MX.sym("p", 0), lam_f, lam_g], [lam_f * ca.triu(2 * ca.mtimes(jac.T, jac))],
-            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+            "hess_gn",
+            [x, ca.MX.sym("p", 0), lam_f, lam_g],
+            [lam_f * ca.triu(2 * ca.mtimes(jac.T, jac))],
+            ["x", "p", "lam_f", "lam_g"],
+            ["triu_hess_gamma_x_x"],
+        )
         opts["ipopt.hessian_approximation"] = "exact"
     opts.update({f"ipopt.{k}": v for k, v in scfg.ipopt_options})
     tic = time.perf_counter()
@@ -132,5 +139,6 @@ def smooth_clip(
     stats = solver.stats()
     q = np.asarray(sol["x"]).reshape(T, H, N_ARM_HAND)
     q = np.clip(q, lower.reshape(H, N_ARM_HAND), upper.reshape(H, N_ARM_HAND))
-    return SmoothResult(q, str(stats.get("return_status", "")), int(stats.get("iter_count", 0)),
-                        f0, float(sol["f"]), seconds)
+    return SmoothResult(
+        q, str(stats.get("return_status", "")), int(stats.get("iter_count", 0)), f0, float(sol["f"]), seconds
+    )

@@ -87,7 +87,9 @@ def check_targets(targets: HandTargets, n_hands: int, source: str = "targets") -
         if bad.any():
             frames = np.flatnonzero(bad)
             raise field_error(
-                source, name, f"NaN/Inf on {len(frames)} frames, first frame {int(frames[0])}",
+                source,
+                name,
+                f"NaN/Inf on {len(frames)} frames, first frame {int(frames[0])}",
                 "finite targets on every frame",
             )
     rot = arrays["palm_rot"][0]

@@ -40,26 +40,27 @@ def _link(name: str, inertial: md.InertialData | None = None) -> str:
     ixx, iyy, izz, ixy, ixz, iyz = inertial.inertia
     return (
         f"  <link name={quoteattr(name)}>\n"
-        f"    <inertial><origin xyz=\"{_vec(inertial.com)}\" rpy=\"0 0 0\"/><mass value=\"{inertial.mass!r}\"/>"
-        f"<inertia ixx=\"{ixx!r}\" ixy=\"{ixy!r}\" ixz=\"{ixz!r}\" iyy=\"{iyy!r}\" iyz=\"{iyz!r}\" izz=\"{izz!r}\"/></inertial>\n"
+        f'    <inertial><origin xyz="{_vec(inertial.com)}" rpy="0 0 0"/><mass value="{inertial.mass!r}"/>'
+        f'<inertia ixx="{ixx!r}" ixy="{ixy!r}" ixz="{ixz!r}" iyy="{iyy!r}" iyz="{iyz!r}" izz="{izz!r}"/></inertial>\n'
         f"  </link>"
     )
 
 
 def _fixed(name: str, parent: str, child: str, xyz: Sequence[float], rpy: Sequence[float] = (0, 0, 0)) -> str:
     return (
-        f"  <joint name={quoteattr(name)} type=\"fixed\"><parent link={quoteattr(parent)}/>"
-        f"<child link={quoteattr(child)}/><origin xyz=\"{_vec(xyz)}\" rpy=\"{_vec(rpy)}\"/></joint>"
+        f'  <joint name={quoteattr(name)} type="fixed"><parent link={quoteattr(parent)}/>'
+        f'<child link={quoteattr(child)}/><origin xyz="{_vec(xyz)}" rpy="{_vec(rpy)}"/></joint>'
     )
 
 
-def _revolute(name: str, parent: str, child: str, jd: md.JointData, lower: float, upper: float,
-              effort: float, velocity: float) -> str:
+def _revolute(
+    name: str, parent: str, child: str, jd: md.JointData, lower: float, upper: float, effort: float, velocity: float
+) -> str:
     return (
-        f"  <joint name={quoteattr(name)} type=\"revolute\"><parent link={quoteattr(parent)}/>"
-        f"<child link={quoteattr(child)}/><origin xyz=\"{_vec(jd.xyz)}\" rpy=\"{_vec(jd.rpy)}\"/>"
-        f"<axis xyz=\"{_vec(jd.axis)}\"/><limit lower=\"{float(lower)!r}\" upper=\"{float(upper)!r}\" "
-        f"effort=\"{float(effort)!r}\" velocity=\"{float(velocity)!r}\"/></joint>"
+        f'  <joint name={quoteattr(name)} type="revolute"><parent link={quoteattr(parent)}/>'
+        f'<child link={quoteattr(child)}/><origin xyz="{_vec(jd.xyz)}" rpy="{_vec(jd.rpy)}"/>'
+        f'<axis xyz="{_vec(jd.axis)}"/><limit lower="{float(lower)!r}" upper="{float(upper)!r}" '
+        f'effort="{float(effort)!r}" velocity="{float(velocity)!r}"/></joint>'
     )
 
 
@@ -72,20 +73,42 @@ def arm_hand_urdf_elements(side: Side, base: Sequence[float], parent: str = WORL
     """URDF ``<link>``/``<joint>`` elements of one arm + hand whose base sits at ``base`` in ``parent``."""
     lim = joint_limits(side)
     names = model_joint_names(side)
-    out = [_link(f"{side}_{md.ARM_BASE_LINK}", md.ARM_INERTIALS[md.ARM_BASE_LINK]),
-           _fixed(f"{side}_base_joint", parent, f"{side}_{md.ARM_BASE_LINK}", base)]
+    out = [
+        _link(f"{side}_{md.ARM_BASE_LINK}", md.ARM_INERTIALS[md.ARM_BASE_LINK]),
+        _fixed(f"{side}_base_joint", parent, f"{side}_{md.ARM_BASE_LINK}", base),
+    ]
     for i, jd in enumerate(md.ARM_JOINTS):
         out.append(_link(f"{side}_{jd.child}", md.ARM_INERTIALS[jd.child]))
-        out.append(_revolute(names[i], f"{side}_{jd.parent}", f"{side}_{jd.child}", jd,
-                             lim.lower[i], lim.upper[i], lim.effort[i], lim.velocity[i]))
+        out.append(
+            _revolute(
+                names[i],
+                f"{side}_{jd.parent}",
+                f"{side}_{jd.child}",
+                jd,
+                lim.lower[i],
+                lim.upper[i],
+                lim.effort[i],
+                lim.velocity[i],
+            )
+        )
     palm = f"{side}_{md.PALM}"
     out.append(_link(palm, md.HAND_INERTIALS[side][md.PALM]))
     out.append(_fixed(f"{side}_hand_mount_joint", f"{side}_link7", palm, MOUNT_XYZ, MOUNT_RPY[side]))
     for k, jd in enumerate(md.HAND_JOINTS[side]):
         i = N_ARM + k
         out.append(_link(f"{side}_{jd.child}", md.HAND_INERTIALS[side][jd.child]))
-        out.append(_revolute(names[i], f"{side}_{jd.parent}", f"{side}_{jd.child}", jd,
-                             lim.lower[i], lim.upper[i], lim.effort[i], lim.velocity[i]))
+        out.append(
+            _revolute(
+                names[i],
+                f"{side}_{jd.parent}",
+                f"{side}_{jd.child}",
+                jd,
+                lim.lower[i],
+                lim.upper[i],
+                lim.effort[i],
+                lim.velocity[i],
+            )
+        )
     for finger in FINGERS:
         tip = tip_frame_name(side, finger)
         out.append(_link(tip))

@@ -70,9 +70,11 @@ def fk_report(frame: RobotFrame) -> dict:
     out = RobotKinematics(frame.is_rhand, frame.base_translation).fk(frame.qpos[None])
     hands = []
     for h, flag in enumerate(frame.is_rhand):
-        hands.append({
-            "side": side_of(flag),
-            "palm": [float(v) for v in out.palm_pos[0, h]],
-            "tips": {f: [float(v) for v in out.tips[0, h, i]] for i, f in enumerate(FINGERS)},
-        })
+        hands.append(
+            {
+                "side": side_of(flag),
+                "palm": [float(v) for v in out.palm_pos[0, h]],
+                "tips": {f: [float(v) for v in out.tips[0, h, i]] for i, f in enumerate(FINGERS)},
+            }
+        )
     return {"hands": hands}

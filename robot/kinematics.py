@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 
 from contrack.robot.mjcf import RobotModelConfig
-from contrack.robot.scene import BoundLayout, RobotLayout, build_robot_spec
+from contrack.robot.scene import BoundLayout, build_robot_spec
 from contrack.robot.spec import N_ARM_HAND
 
 

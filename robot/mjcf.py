@@ -187,16 +187,25 @@ def add_arm_hand(
         body = bodies[jd.parent].add_body(name=arm_body_name(side, jd.child), pos=jd.xyz, quat=rpy_to_quat(jd.rpy))
         _set_inertial(body, md.ARM_INERTIALS[jd.child], cfg.gravcomp)
         body.add_joint(
-            name=names[i], type=mujoco.mjtJoint.mjJNT_HINGE, axis=jd.axis,
-            range=[limits.lower[i], limits.upper[i]], armature=cfg.arm_armature,
-            damping=cfg.arm_damping, frictionloss=cfg.arm_frictionloss, actgravcomp=cfg.gravcomp > 0,
+            name=names[i],
+            type=mujoco.mjtJoint.mjJNT_HINGE,
+            axis=jd.axis,
+            range=[limits.lower[i], limits.upper[i]],
+            armature=cfg.arm_armature,
+            damping=cfg.arm_damping,
+            frictionloss=cfg.arm_frictionloss,
+            actgravcomp=cfg.gravcomp > 0,
         )
         bodies[jd.child] = body
     if cfg.arm_visuals:
         for link, (lo, hi) in md.ARM_VISUAL_BOXES.items():
             bodies[link].add_geom(
-                name=f"{arm_body_name(side, link)}_visual", **_longest_axis_capsule(lo, hi),
-                contype=0, conaffinity=0, group=VISUAL_GROUP, rgba=[0.85, 0.85, 0.87, 1.0],
+                name=f"{arm_body_name(side, link)}_visual",
+                **_longest_axis_capsule(lo, hi),
+                contype=0,
+                conaffinity=0,
+                group=VISUAL_GROUP,
+                rgba=[0.85, 0.85, 0.87, 1.0],
             )
 
     palm = bodies["link7"].add_body(
@@ -225,20 +234,26 @@ def _add_hand(palm: mujoco.MjsBody, side: Side, cfg: RobotModelConfig) -> None:
     bodies = {md.PALM: palm}
     for k, jd in enumerate(md.HAND_JOINTS[side]):
         i = N_ARM + k
-        body = bodies[jd.parent].add_body(
-            name=hand_body_name(side, jd.child), pos=jd.xyz, quat=rpy_to_quat(jd.rpy)
-        )
+        body = bodies[jd.parent].add_body(name=hand_body_name(side, jd.child), pos=jd.xyz, quat=rpy_to_quat(jd.rpy))
         _set_inertial(body, inertials[jd.child], cfg.gravcomp)
         body.add_joint(
-            name=names[i], type=mujoco.mjtJoint.mjJNT_HINGE, axis=jd.axis,
-            range=[limits.lower[i], limits.upper[i]], armature=cfg.hand_armature,
-            damping=cfg.hand_damping, frictionloss=cfg.hand_frictionloss, actgravcomp=cfg.gravcomp > 0,
+            name=names[i],
+            type=mujoco.mjtJoint.mjJNT_HINGE,
+            axis=jd.axis,
+            range=[limits.lower[i], limits.upper[i]],
+            armature=cfg.hand_armature,
+            damping=cfg.hand_damping,
+            frictionloss=cfg.hand_frictionloss,
+            actgravcomp=cfg.gravcomp > 0,
         )
         bodies[jd.child] = body
 
     for finger, site in zip(FINGERS, tip_site_names(side)):
         bodies[md.TIP_PARENTS[finger]].add_site(
-            name=site, pos=md.TIP_OFFSETS[side][finger], size=[0.003, 0.0, 0.0], group=VISUAL_GROUP,
+            name=site,
+            pos=md.TIP_OFFSETS[side][finger],
+            size=[0.003, 0.0, 0.0],
+            group=VISUAL_GROUP,
             rgba=[0.9, 0.2, 0.2, 1.0],
         )
     palm.add_site(name=f"{side}_hand_ee_link", pos=md.EE_OFFSET, size=[0.003, 0.0, 0.0], group=VISUAL_GROUP)
@@ -247,9 +262,14 @@ def _add_hand(palm: mujoco.MjsBody, side: Side, cfg: RobotModelConfig) -> None:
     for link in COLLISION_LINK_SUFFIXES:
         lo, hi, kind = boxes[link]
         bodies[link].add_geom(
-            name=collision_geom_name(side, link), **_fit_primitive(lo, hi, kind),
-            contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY, group=COLLISION_GROUP,
-            condim=cfg.condim, friction=cfg.friction, rgba=[0.2, 0.2, 0.22, 1.0],
+            name=collision_geom_name(side, link),
+            **_fit_primitive(lo, hi, kind),
+            contype=ROBOT_CONTYPE,
+            conaffinity=ROBOT_CONAFFINITY,
+            group=COLLISION_GROUP,
+            condim=cfg.condim,
+            friction=cfg.friction,
+            rgba=[0.2, 0.2, 0.22, 1.0],
         )
 
 

@@ -64,6 +64,8 @@ def mirror_joint(joint: JointData) -> JointData:
     return replace(joint, xyz=(x, -y, z), axis=(-ax + 0.0, ay, -az + 0.0), rpy=(-r + 0.0, p, -yaw + 0.0))
 
 
+# The tables below keep one joint / link per row (hand-aligned); the formatter would spread each over 5-8 lines.
+# fmt: off
 # ---- xArm7 ----------------------------------------------------------------------------------------
 
 ARM_BASE_LINK = "link_base"
@@ -275,6 +277,7 @@ HAND_COLLISION_BOXES_RIGHT: dict[str, tuple[Vec3, Vec3, str]] = {
     "hand_pinky_link1": ((-0.0082, -0.0121, -0.0666), (0.0080, 0.0111, 0.0080), "capsule-z"),
     "hand_pinky_link2": ((-0.0086, -0.0080, -0.0424), (0.0084, 0.0106, 0.0080), "capsule-z"),
 }
+# fmt: on
 
 
 def hand_collision_boxes(side: str) -> dict[str, tuple[Vec3, Vec3, str]]:

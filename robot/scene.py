@@ -165,8 +165,11 @@ def build_robot_spec(
     set_physics_options(spec, opts)
     if ground:
         spec.worldbody.add_geom(
-            name=GROUND_NAME, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0.0, 0.0, 0.05],
-            rgba=[0.55, 0.55, 0.5, 1.0], **object_contact_kwargs(),
+            name=GROUND_NAME,
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[0.0, 0.0, 0.05],
+            rgba=[0.55, 0.55, 0.5, 1.0],
+            **object_contact_kwargs(),
         )
     for side, pos in zip(sides, base):
         add_arm_hand(spec, spec.worldbody, side, pos, config)
@@ -197,4 +200,3 @@ def add_free_body(
     body = spec.worldbody.add_body(name=name, pos=list(pos), quat=list(quat))
     body.add_freejoint(name=f"{name}_free")
     return body
-

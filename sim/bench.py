@@ -50,9 +50,9 @@ def bench_sim(
     decim = env.config.sim.decimation
     init = env.reference_states()[starts]
     ctrl = np.stack([env.reference.qpos[np.minimum(starts + k, t_last)].reshape(num_envs, -1) for k in range(steps)], 1)
-    if env._ctrl_index is not None:  # noqa: SLF001 - same module family
+    if env._ctrl_index is not None:
         full = np.empty((num_envs, steps, env.model.nu))
-        full[..., env._ctrl_index] = ctrl  # noqa: SLF001
+        full[..., env._ctrl_index] = ctrl
         ctrl = full
     raw_ctrl = np.ascontiguousarray(np.repeat(ctrl, decim, axis=1))
 

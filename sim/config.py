@@ -187,22 +187,46 @@ class EnvSettings:
             (s.decimation >= 1, "sim.decimation", s.decimation, ">= 1"),
             (s.nthread >= 0 and s.chunk_size >= 0, "sim.nthread / sim.chunk_size", (s.nthread, s.chunk_size), ">= 0"),
             (s.solver_iterations >= 1, "sim.solver_iterations", s.solver_iterations, ">= 1"),
-            (min(s.max_joint_speed, s.max_object_speed, s.max_object_angular_speed) > 0, "sim.max_*_speed",
-             (s.max_joint_speed, s.max_object_speed, s.max_object_angular_speed), "> 0"),
-            (self.scene.density > 0 and self.scene.condim in (1, 3, 4, 6), "scene.density / scene.condim",
-             (self.scene.density, self.scene.condim), "density > 0, condim 1, 3, 4 or 6"),
+            (
+                min(s.max_joint_speed, s.max_object_speed, s.max_object_angular_speed) > 0,
+                "sim.max_*_speed",
+                (s.max_joint_speed, s.max_object_speed, s.max_object_angular_speed),
+                "> 0",
+            ),
+            (
+                self.scene.density > 0 and self.scene.condim in (1, 3, 4, 6),
+                "scene.density / scene.condim",
+                (self.scene.density, self.scene.condim),
+                "density > 0, condim 1, 3, 4 or 6",
+            ),
             (self.scene.contact_slots >= 1, "scene.contact_slots", self.scene.contact_slots, ">= 1"),
-            (min(t.pos_threshold, t.rot_threshold, t.final_pos_threshold, t.final_rot_threshold) > 0,
-             "termination thresholds", (t.pos_threshold, t.rot_threshold), "> 0"),
-            (0 < t.ema_alpha <= 1 and t.sr_low < t.sr_high, "termination.ema_alpha / sr_low / sr_high",
-             (t.ema_alpha, t.sr_low, t.sr_high), "ema_alpha in (0, 1], sr_low < sr_high"),
+            (
+                min(t.pos_threshold, t.rot_threshold, t.final_pos_threshold, t.final_rot_threshold) > 0,
+                "termination thresholds",
+                (t.pos_threshold, t.rot_threshold),
+                "> 0",
+            ),
+            (
+                0 < t.ema_alpha <= 1 and t.sr_low < t.sr_high,
+                "termination.ema_alpha / sr_low / sr_high",
+                (t.ema_alpha, t.sr_low, t.sr_high),
+                "ema_alpha in (0, 1], sr_low < sr_high",
+            ),
             (o.num_future >= 0, "obs.num_future", o.num_future, ">= 0"),
             (0 <= lo <= hi, "obs.delay_steps", f"{lo},{hi}", "0 <= first <= second"),
-            (o.qpos_noise_std >= 0 and o.qvel_noise_std >= 0, "obs.qpos_noise_std / qvel_noise_std",
-             (o.qpos_noise_std, o.qvel_noise_std), ">= 0"),
-            (v.damping_ratio >= 0 and v.max_linear_accel > 0 and v.max_angular_accel > 0, "virtual_object",
-             (v.damping_ratio, v.max_linear_accel, v.max_angular_accel), "damping_ratio >= 0, accelerations > 0"),
-        ]  # fmt: skip
+            (
+                o.qpos_noise_std >= 0 and o.qvel_noise_std >= 0,
+                "obs.qpos_noise_std / qvel_noise_std",
+                (o.qpos_noise_std, o.qvel_noise_std),
+                ">= 0",
+            ),
+            (
+                v.damping_ratio >= 0 and v.max_linear_accel > 0 and v.max_angular_accel > 0,
+                "virtual_object",
+                (v.damping_ratio, v.max_linear_accel, v.max_angular_accel),
+                "damping_ratio >= 0, accelerations > 0",
+            ),
+        ]
         for ok, name, value, expected in checks:
             if not ok:
                 raise UserError(f"{prefix}{name}: {value} (expected {expected})")

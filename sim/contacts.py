@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from contrack.sim.scene import CONTACT_SLOT_SIZE, TrackingScene
 from contrack.core.rotations import quat_to_matrix
+from contrack.sim.scene import CONTACT_SLOT_SIZE, TrackingScene
 
 
 class ContactReader:
@@ -39,9 +39,7 @@ class ContactReader:
         for k in range(self.slots):
             self._slot_sum[CONTACT_SLOT_SIZE * k + 1 + np.arange(3), np.arange(3)] = 1.0
 
-    def read(
-        self, sensordata: np.ndarray, obj_pos: np.ndarray, obj_quat: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def read(self, sensordata: np.ndarray, obj_pos: np.ndarray, obj_quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Flags (N, O, H, L) bool and object-frame points (N, O, H, L, 3) from sensordata (N, nsensordata)."""
         n = len(sensordata)
         h, o, links, k = self.num_hands, self.num_objects, self.num_links, self.slots

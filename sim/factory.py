@@ -44,9 +44,12 @@ def make_env(
     cfg = config or EnvConfig()
     if kind == "toy":
         env: TrackingEnvAPI = PointMassTrackingEnv(
-            cfg.num_envs, toy_frames, seed=cfg.seed, reward_weights=point_mass_weights(cfg),
+            cfg.num_envs,
+            toy_frames,
+            seed=cfg.seed,
+            reward_weights=point_mass_weights(cfg),
             curriculum=cfg.termination.curriculum,
-        )  # fmt: skip
+        )
     elif kind == "mujoco":
         env = TrackingEnv(clip, cfg)
     else:

@@ -84,10 +84,8 @@ def fit_hinge(
     rotvec = Rotation.from_matrix(r_rel).as_rotvec()
     norms = np.linalg.norm(rotvec, axis=1)
     k = int(np.argmax(norms))
-    if norms[k] < 1e-9:
-        axis = np.array([0.0, 0.0, 1.0])  # no relative motion: any axis, zero range
-    else:
-        axis = rotvec[k] / norms[k]
+    # with no relative motion any axis will do (zero range)
+    axis = np.array([0.0, 0.0, 1.0]) if norms[k] < 1e-9 else rotvec[k] / norms[k]
     angles = rotvec @ axis
 
     # x - R_rel(t) y = p_rel(t), stacked over frames: A (3T, 6) [x; y] = b (3T,)

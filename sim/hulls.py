@@ -81,22 +81,31 @@ def _isolated_coacd(vertices: np.ndarray, faces: np.ndarray, config: HullConfig)
     """coacd on one mesh, in a child Python process: coacd aborts the whole process (a C++ assertion) on some
     degenerate meshes, which becomes one UserError line here instead of killing the command."""
     params = {
-        "threshold": config.threshold, "max_convex_hull": config.max_hulls,
-        "preprocess_resolution": config.preprocess_resolution, "resolution": config.resolution,
-        "mcts_iterations": config.mcts_iterations, "decimate": True, "max_ch_vertex": config.max_hull_vertices,
+        "threshold": config.threshold,
+        "max_convex_hull": config.max_hulls,
+        "preprocess_resolution": config.preprocess_resolution,
+        "resolution": config.resolution,
+        "mcts_iterations": config.mcts_iterations,
+        "decimate": True,
+        "max_ch_vertex": config.max_hull_vertices,
         "seed": config.seed,
-    }  # fmt: skip
+    }
     with tempfile.TemporaryDirectory(prefix="contrack-coacd-") as folder:
         src, dst = Path(folder) / "mesh.npz", Path(folder) / "hulls.npz"
         np.savez(src, vertices=vertices, faces=faces)
-        proc = subprocess.run([sys.executable, "-c", _COACD_CHILD, str(src), str(dst), json.dumps(params)],
-                              capture_output=True, text=True, check=False)  # fmt: skip
+        proc = subprocess.run(
+            [sys.executable, "-c", _COACD_CHILD, str(src), str(dst), json.dumps(params)],
+            capture_output=True,
+            text=True,
+            check=False,
+        )
         if proc.returncode != 0 or not dst.is_file():
             how = f"killed by signal {-proc.returncode}" if proc.returncode < 0 else f"exit {proc.returncode}"
             last = (proc.stderr.strip().splitlines() or [""])[-1][:200]
             raise UserError(
                 f"object mesh ({len(vertices)} vertices, {len(faces)} faces): the convex decomposition (coacd) failed "
-                f"({how}{': ' + last if last else ''}) (expected a mesh coacd can decompose: a corrupted or degenerate mesh?)"
+                f"({how}{': ' + last if last else ''}) "
+                "(expected a mesh coacd can decompose: a corrupted or degenerate mesh?)"
             )
         with np.load(dst) as z:
             return [(z[f"v{i}"], z[f"f{i}"]) for i in range(int(z["count"]))]
@@ -135,7 +144,6 @@ def convex_hulls(
         arrays: dict[str, np.ndarray] = {"count": np.array(len(hulls))}
         for i, (v, f) in enumerate(hulls):
             arrays[f"v{i}"], arrays[f"f{i}"] = v, f
-        with atomic_path(path, suffix=".npz") as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, **arrays)
+        with atomic_path(path, suffix=".npz") as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
     return hulls

@@ -23,6 +23,7 @@ time did not advance by ``substeps * dt`` or whose state is not finite.
 
 from __future__ import annotations
 
+import contextlib
 import os
 from dataclasses import dataclass
 from typing import Protocol
@@ -85,9 +86,7 @@ class MujocoRolloutBackend:
 
     supports_xfrc = True
 
-    def __init__(
-        self, model: mujoco.MjModel, num_envs: int, substeps: int = 2, nthread: int = 0, chunk_size: int = 0
-    ):
+    def __init__(self, model: mujoco.MjModel, num_envs: int, substeps: int = 2, nthread: int = 0, chunk_size: int = 0):
         self.model = model
         self.num_envs = int(num_envs)
         self.substeps = int(substeps)
@@ -127,10 +126,8 @@ class MujocoRolloutBackend:
             self._pool = None
 
     def __del__(self) -> None:  # pragma: no cover - best effort
-        try:
+        with contextlib.suppress(Exception):  # a destructor must not raise (e.g. at interpreter exit)
             self.close()
-        except Exception:
-            pass
 
     def set_states(self, env_ids: np.ndarray, states: np.ndarray) -> None:
         self.states[env_ids] = states
@@ -160,8 +157,16 @@ class MujocoRolloutBackend:
             models = self._models[:n]
         start_time = init[:, 0].copy()
         self._pool.rollout(
-            models, self._datas, init, control, control_spec=spec, skip_checks=True,
-            nstep=self.substeps, state=self._traj, sensordata=self._sens, chunk_size=self._chunk(n),
+            models,
+            self._datas,
+            init,
+            control,
+            control_spec=spec,
+            skip_checks=True,
+            nstep=self.substeps,
+            state=self._traj,
+            sensordata=self._sens,
+            chunk_size=self._chunk(n),
         )
         final = self._traj[:, -1]
         prev = self._traj[:, -2] if self.substeps > 1 else init.copy()
@@ -196,7 +201,14 @@ class MujocoRolloutBackend:
         traj = np.empty((n, nstep, self.nstate))
         sens = np.empty((n, nstep, self.nsensordata))
         self._pool.rollout(
-            [self.model] * n, self._datas, np.ascontiguousarray(states), np.ascontiguousarray(ctrl),
-            control_spec=CTRL_SPEC, skip_checks=True, nstep=nstep, state=traj, sensordata=sens,
+            [self.model] * n,
+            self._datas,
+            np.ascontiguousarray(states),
+            np.ascontiguousarray(ctrl),
+            control_spec=CTRL_SPEC,
+            skip_checks=True,
+            nstep=nstep,
+            state=traj,
+            sensordata=sens,
         )
         return traj[:, -1].copy()

@@ -17,7 +17,8 @@ every term x 1/60,
 termination and time-out, the threshold curriculum (:meth:`update_curriculum`), full state capture and
 restore, a seeded process-noise RNG and :meth:`state_dict` / :meth:`load_state_dict` for the rest.
 ``info`` carries the per-step quantities :mod:`contrack.evaluation.metrics` reads (the keys of
-:class:`contrack.sim.env.TrackingEnv`, one object, one hand, two contact links). Cheap: thousands of env steps per millisecond.
+:class:`contrack.sim.env.TrackingEnv`, one object, one hand, two contact links). Cheap: thousands of env steps
+per millisecond.
 """
 
 from __future__ import annotations
@@ -57,11 +58,16 @@ def point_mass_weights(settings: EnvSettings) -> dict[str, float]:
     rewards = settings.rewards
     honoured = {("rewards", n) for n in (*DEFAULT_WEIGHTS, "tracking_obj_rot")} | {("termination", "curriculum")}
     default = EnvSettings()
-    other = [config_tree.dotted(("env", *p)) for p, _, _ in config_tree.leaves(EnvSettings)
-             if p not in honoured and config_tree.get(settings, p) != config_tree.get(default, p)]  # fmt: skip
+    other = [
+        config_tree.dotted(("env", *p))
+        for p, _, _ in config_tree.leaves(EnvSettings)
+        if p not in honoured and config_tree.get(settings, p) != config_tree.get(default, p)
+    ]
     if other:
-        raise UserError(f"--env toy: the toy env does not model {', '.join(other)} (it takes only the weights of "
-                        f"its terms {', '.join(DEFAULT_WEIGHTS)} and env.termination.curriculum)")  # fmt: skip
+        raise UserError(
+            f"--env toy: the toy env does not model {', '.join(other)} (it takes only the weights of "
+            f"its terms {', '.join(DEFAULT_WEIGHTS)} and env.termination.curriculum)"
+        )
     weights = {name: float(getattr(rewards, name)) for name in DEFAULT_WEIGHTS}
     weights["tracking_obj_pos"] = float(rewards.tracking_obj_pos + rewards.tracking_obj_rot)
     return weights
@@ -140,7 +146,12 @@ class PointMassTrackingEnv:
         if states is None:
             states = self.reference_states()[frames]
         states = np.asarray(states, dtype=np.float64)
-        self.q[ids], self.qd[ids], self.p[ids], self.v[ids] = states[:, :4], states[:, 4:8], states[:, 8:10], states[:, 10:12]
+        self.q[ids], self.qd[ids], self.p[ids], self.v[ids] = (
+            states[:, :4],
+            states[:, 4:8],
+            states[:, 8:10],
+            states[:, 10:12],
+        )
         self.frame[ids] = frames
         return self.observations()[0][ids]
 

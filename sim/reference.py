@@ -151,7 +151,9 @@ def reference_from_clip(clip: Clip, fps: float = ACTION_RATE_HZ) -> Reference:
         missing = [n for n in names if n not in links.names]
         if missing:
             where = clip.source_path if clip.source_path is not None else clip.name
-            raise field_error(where, "link_contacts/link_names", f"missing {missing}", f"the {n_links} link groups {names}")
+            raise field_error(
+                where, "link_contacts/link_names", f"missing {missing}", f"the {n_links} link groups {names}"
+            )
         index = [list(links.names).index(n) for n in names]
         for o, track in enumerate(links.per_object[: clip.num_objects]):
             c = resample_nearest(track.is_contact, src, fps)[..., index] != 0

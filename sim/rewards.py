@@ -26,9 +26,9 @@ action step (or the reset state's velocity on an episode's first step) and ``acc
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Callable
 from dataclasses import dataclass, field, make_dataclass
-import operator
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
@@ -36,6 +36,7 @@ import numpy as np
 
 from contrack.core.rotations import quat_angle as quat_angle_err
 from contrack.robot.spec import ARM_SLICE, HAND_SLICE
+
 
 def _mean_sq(x: np.ndarray) -> np.ndarray:
     """mse over every axis but the first: ``||x||^2 / m``."""
@@ -136,6 +137,8 @@ def _fin(a: np.ndarray) -> np.ndarray:
     return a[..., HAND_SLICE]
 
 
+# One reward term per row (hand-aligned); the formatter would put each field on a line of its own.
+# fmt: off
 TERMS: tuple[RewardTerm, ...] = (
     RewardTerm("tracking_obj_pos", "rg", 500.0, 0.05, "exp", "obj_pos",  # m
                lambda x, s, dt: tracking_obj_pos(x["obj_pos"], x["obj_pos_ref"], s)),
@@ -165,15 +168,20 @@ TERMS: tuple[RewardTerm, ...] = (
                lambda x, s, dt: acceleration_penalty(x["obj_linvel"], x["obj_linvel_prev"], dt, s)),
     RewardTerm("qacc_penalty_obj_rot", "rp", -10.0, 50.0, "penalty", "obj_angacc",
                lambda x, s, dt: acceleration_penalty(x["obj_angvel"], x["obj_angvel_prev"], dt, s)),
-)  # fmt: skip
+)
 """The paper's reward table, weights and widths as the release (appendix "Reward Specification")."""
+# fmt: on
 
 TERM_NAMES: tuple[str, ...] = tuple(t.name for t in TERMS)
 TERM_BY_NAME: dict[str, RewardTerm] = {t.name: t for t in TERMS}
 GROUPS: dict[str, tuple[str, ...]] = {g: tuple(t.name for t in TERMS if t.group == g) for g in ("rg", "rs", "rp")}
 """Group -> the names of its terms, in table order."""
 _SETTINGS = ("sigma", "dt_scale", "acc_dt")
-if len(TERM_BY_NAME) != len(TERMS) or set(TERM_BY_NAME) & set(_SETTINGS) or sum(map(len, GROUPS.values())) != len(TERMS):
+if (
+    len(TERM_BY_NAME) != len(TERMS)
+    or set(TERM_BY_NAME) & set(_SETTINGS)
+    or sum(map(len, GROUPS.values())) != len(TERMS)
+):
     raise ValueError("reward table: term names must be unique, not sigma / dt_scale / acc_dt, groups rg / rs / rp")
 
 
@@ -191,20 +199,30 @@ def _check_config(cfg: Any) -> None:
 def _config_classes() -> tuple[type, type]:
     """:class:`RewardWidths` and :class:`RewardConfig`, one field per row of :data:`TERMS`."""
     widths = make_dataclass(
-        "RewardWidths", [(t.name, float, field(default=t.width)) for t in TERMS if t.width is not None], frozen=True,
+        "RewardWidths",
+        [(t.name, float, field(default=t.width)) for t in TERMS if t.width is not None],
+        frozen=True,
         namespace={"__doc__": "Kernel width sigma per reward term (m, rad, rad/s, rad/s^2 as the term's error)."},
-    )  # fmt: skip
+    )
     config = make_dataclass(
         "RewardConfig",
         [(t.name, float, field(default=t.weight)) for t in TERMS]
-        + [("sigma", widths, field(default_factory=widths)), ("dt_scale", float, field(default=1.0 / 60.0)),
-           ("acc_dt", float, field(default=1.0 / 60.0))],
+        + [
+            ("sigma", widths, field(default_factory=widths)),
+            ("dt_scale", float, field(default=1.0 / 60.0)),
+            ("acc_dt", float, field(default=1.0 / 60.0)),
+        ],
         frozen=True,
-        namespace={"__post_init__": _check_config, "__doc__": (
-            "The reward settings, keyed by term name: ``<term>`` its weight (0 switches it off), ``sigma.<term>`` "
-            "its kernel width, ``dt_scale`` the factor of every term (1/60, as the release) and ``acc_dt`` the time "
-            "base of the acceleration finite difference (one action step, 1/60 s). Defaults: :data:`TERMS`.")},
-    )  # fmt: skip
+        namespace={
+            "__post_init__": _check_config,
+            "__doc__": (
+                "The reward settings, keyed by term name: ``<term>`` its weight (0 switches it off), "
+                "``sigma.<term>`` its kernel width, ``dt_scale`` the factor of every term (1/60, as the release) and "
+                "``acc_dt`` the time base of the acceleration finite difference (one action step, 1/60 s). "
+                "Defaults: :data:`TERMS`."
+            ),
+        },
+    )
     for cls in (widths, config):
         cls.__module__ = __name__
     return widths, config
@@ -225,8 +243,9 @@ if TYPE_CHECKING:
         dt_scale: float
         acc_dt: float
 
-        def __init__(self, *, sigma: RewardWidths = ..., dt_scale: float = ..., acc_dt: float = ...,
-                     **weights: float) -> None: ...  # fmt: skip
+        def __init__(
+            self, *, sigma: RewardWidths = ..., dt_scale: float = ..., acc_dt: float = ..., **weights: float
+        ) -> None: ...
         def __getattr__(self, name: str) -> float: ...
 
 else:
@@ -326,10 +345,15 @@ def reward_terms(
     # objects: (N, 3 O) per family -> per-object squared norms (N, O)
     lin = obj_linvel.reshape(n, -1)
     ang = obj_angvel.reshape(n, -1)
-    ofam = np.concatenate([
-        (obj_pos - obj_pos_ref).reshape(n, -1), lin, ang,
-        (lin - obj_linvel_prev.reshape(n, -1)) * inv_dt, (ang - obj_angvel_prev.reshape(n, -1)) * inv_dt,
-    ])  # (5N, 3 O)  # fmt: skip
+    ofam = np.concatenate(
+        [
+            (obj_pos - obj_pos_ref).reshape(n, -1),
+            lin,
+            ang,
+            (lin - obj_linvel_prev.reshape(n, -1)) * inv_dt,
+            (ang - obj_angvel_prev.reshape(n, -1)) * inv_dt,
+        ]
+    )  # (5N, 3 O)
     ofam *= ofam
     per_obj = (ofam @ sel["objects"]).reshape(5, n, n_obj)
     om = per_obj.sum(axis=2) * (1.0 / (3 * n_obj)) if n_obj > 1 else per_obj[..., 0] * (1.0 / 3)
@@ -340,10 +364,19 @@ def reward_terms(
 
     # the squared error each exp / penalty kernel reads (RewardTerm.error)
     errors = {
-        "obj_pos": om[0], "obj_rot": theta * theta, "arm_pos": jm[0, :, 0], "finger_pos": jm[0, :, 1],
-        "arm_vel": jm[1, :, 0], "finger_vel": jm[1, :, 1], "obj_linvel": om[1], "obj_angvel": om[2],
-        "arm_acc": jm[2, :, 0], "finger_acc": jm[2, :, 1], "obj_linacc": om[3], "obj_angacc": om[4],
-    }  # fmt: skip
+        "obj_pos": om[0],
+        "obj_rot": theta * theta,
+        "arm_pos": jm[0, :, 0],
+        "finger_pos": jm[0, :, 1],
+        "arm_vel": jm[1, :, 0],
+        "finger_vel": jm[1, :, 1],
+        "obj_linvel": om[1],
+        "obj_angvel": om[2],
+        "arm_acc": jm[2, :, 0],
+        "finger_acc": jm[2, :, 1],
+        "obj_linacc": om[3],
+        "obj_angacc": om[4],
+    }
     exponent = np.stack(_EXP_ERRORS(errors))
     exponent *= neg_inv_sigma2
     k = np.exp(exponent)

@@ -50,9 +50,7 @@ from contrack.sim.config import SceneConfig, SimConfig
 from contrack.sim.hinge import HingeFit, fit_hinge
 from contrack.sim.hulls import convex_hulls
 
-CONTACT_DATASPEC = (1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)) | (
-    1 << int(mujoco.mjtConDataField.mjCONDATA_POS)
-)
+CONTACT_DATASPEC = (1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)) | (1 << int(mujoco.mjtConDataField.mjCONDATA_POS))
 """Contact-sensor fields: per slot ``[found, x, y, z]`` (found = number of matching contacts; world pos)."""
 CONTACT_SLOT_SIZE = 4
 
@@ -164,7 +162,9 @@ def build_scene(
         fit = child_of.get(i)
         if fit is None:
             body = add_free_body(
-                spec, name, pos=track.translations[0].astype(float),
+                spec,
+                name,
+                pos=track.translations[0].astype(float),
                 quat=xyzw_to_wxyz(track.orientations_xyzw[0].astype(float)),
             )
         else:
@@ -173,8 +173,12 @@ def build_scene(
             if upper - lower < 1e-6:
                 lower, upper = lower - 1e-6, upper + 1e-6
             body.add_joint(
-                name=f"{name}_hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=fit.axis,
-                pos=fit.anchor_child, range=[lower, upper], damping=cfg.hinge_damping,
+                name=f"{name}_hinge",
+                type=mujoco.mjtJoint.mjJNT_HINGE,
+                axis=fit.axis,
+                pos=fit.anchor_child,
+                range=[lower, upper],
+                damping=cfg.hinge_damping,
             )
             spec.add_exclude(bodyname1=object_body_name(fit.parent), bodyname2=name)
         bodies[i] = body
@@ -184,9 +188,15 @@ def build_scene(
             mesh.userface = faces.reshape(-1).astype(np.int32)
             mesh.maxhullvert = cfg.hulls.max_hull_vertices
             body.add_geom(
-                name=f"{name}_hull{k}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh.name,
-                density=cfg.density, friction=friction, condim=cfg.condim,
-                rgba=[0.8, 0.5, 0.2, 1.0], **object_contact_kwargs(), **object_contact_distances(cfg),
+                name=f"{name}_hull{k}",
+                type=mujoco.mjtGeom.mjGEOM_MESH,
+                meshname=mesh.name,
+                density=cfg.density,
+                friction=friction,
+                condim=cfg.condim,
+                rgba=[0.8, 0.5, 0.2, 1.0],
+                **object_contact_kwargs(),
+                **object_contact_distances(cfg),
             )
 
     links = link_names()
@@ -195,9 +205,12 @@ def build_scene(
         for o in range(clip.num_objects):
             for link, body_name in zip(links, link_bodies):
                 sensor = spec.add_sensor(
-                    name=contact_sensor_name(h, o, link), type=mujoco.mjtSensor.mjSENS_CONTACT,
-                    objtype=mujoco.mjtObj.mjOBJ_BODY, objname=body_name,
-                    reftype=mujoco.mjtObj.mjOBJ_BODY, refname=object_body_name(o),
+                    name=contact_sensor_name(h, o, link),
+                    type=mujoco.mjtSensor.mjSENS_CONTACT,
+                    objtype=mujoco.mjtObj.mjOBJ_BODY,
+                    objname=body_name,
+                    reftype=mujoco.mjtObj.mjOBJ_BODY,
+                    refname=object_body_name(o),
                 )
                 sensor.intprm = np.array([CONTACT_DATASPEC, 0, cfg.contact_slots], dtype=np.int32)
 
@@ -210,19 +223,33 @@ def build_scene(
         geoms = np.arange(model.body_geomadr[body_id], model.body_geomadr[body_id] + model.body_geomnum[body_id])
         objects.append(
             SceneObject(
-                index=i, body_name=object_body_name(i), body_id=body_id, geom_ids=geoms,
-                qpos_adr=int(model.jnt_qposadr[jnt]), dof_adr=int(model.jnt_dofadr[jnt]), hinge=child_of.get(i),
+                index=i,
+                body_name=object_body_name(i),
+                body_id=body_id,
+                geom_ids=geoms,
+                qpos_adr=int(model.jnt_qposadr[jnt]),
+                dof_adr=int(model.jnt_dofadr[jnt]),
+                hinge=child_of.get(i),
             )
         )
     sensor_adr = np.array(
         [
-            [[model.sensor_adr[model.sensor(contact_sensor_name(h, o, link)).id] for link in links]
-             for o in range(clip.num_objects)]
+            [
+                [model.sensor_adr[model.sensor(contact_sensor_name(h, o, link)).id] for link in links]
+                for o in range(clip.num_objects)
+            ]
             for h in range(layout.n_hands)
         ],
         dtype=np.int64,
     ).reshape(layout.n_hands, clip.num_objects, len(links))
     return TrackingScene(
-        model=model, layout=layout, ids=ids, objects=objects, link_names=links, sensor_adr=sensor_adr,
-        contact_slots=cfg.contact_slots, ground_geom=model.geom(GROUND_NAME).id, hinges=hinges,
+        model=model,
+        layout=layout,
+        ids=ids,
+        objects=objects,
+        link_names=links,
+        sensor_adr=sensor_adr,
+        contact_slots=cfg.contact_slots,
+        ground_geom=model.geom(GROUND_NAME).id,
+        hinges=hinges,
     )

@@ -68,8 +68,12 @@ class StateLayout:
         self.free_angvel = self.free_linvel + 3
         self.hinges = [
             _Hinge(
-                obj=o.index, parent=o.hinge.parent, angle=self.qpos0 + o.qpos_adr, rate=self.qvel0 + o.dof_adr,
-                axis=np.asarray(o.hinge.axis, float), x=np.asarray(o.hinge.anchor_parent, float),
+                obj=o.index,
+                parent=o.hinge.parent,
+                angle=self.qpos0 + o.qpos_adr,
+                rate=self.qvel0 + o.dof_adr,
+                axis=np.asarray(o.hinge.axis, float),
+                x=np.asarray(o.hinge.anchor_parent, float),
                 y=np.asarray(o.hinge.anchor_child, float),
             )
             for o in scene.objects

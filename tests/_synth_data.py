@@ -5,14 +5,14 @@ from __future__ import annotations
 import atexit
 import shutil
 import tempfile
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 _ROOT = Path(tempfile.mkdtemp(prefix="contrack-synth-tests-"))
 atexit.register(shutil.rmtree, _ROOT, ignore_errors=True)
 
 
-@lru_cache(maxsize=None)
+@cache
 def grab_dir() -> Path:
     from contrack.datasets.synth_grab import write_grab
 
@@ -20,7 +20,7 @@ def grab_dir() -> Path:
     return _ROOT / "grab"
 
 
-@lru_cache(maxsize=None)
+@cache
 def arctic_dir() -> Path:
     from contrack.datasets.synth_arctic import write_arctic
 

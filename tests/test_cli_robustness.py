@@ -170,21 +170,35 @@ def test_every_float_flag_refuses_nan_and_inf_in_one_line(capsys):
             with pytest.raises(SystemExit) as exit_:
                 parse_args(parser, [*command, f"{flag}={bad}"])
             assert exit_.value.code == 1
-            line = _one_line_error(capsys, f"contrack {' '.join(command)}: error: argument {flag}", "not a finite number")
+            line = _one_line_error(
+                capsys, f"contrack {' '.join(command)}: error: argument {flag}", "not a finite number"
+            )
             assert f"see 'contrack {' '.join(command)} --help'" in line
 
 
 @pytest.mark.parametrize(
     "argv, needle",
     [
-        (["train", "{clip}", "--out", "{tmp}/run", "--learning-rate", "nan"], "contrack train: error: argument --learning-rate"),
-        (["retarget", "keypoints", "{clip}", "--out", "{tmp}/x.h5", "--base-y", "nan"], "contrack retarget keypoints: error: argument --base-y"),
-        (["export-real", "{clip}", "--out", "{tmp}/csv", "--period", "nan"], "contrack export-real: error: argument --period"),
+        (
+            ["train", "{clip}", "--out", "{tmp}/run", "--learning-rate", "nan"],
+            "contrack train: error: argument --learning-rate",
+        ),
+        (
+            ["retarget", "keypoints", "{clip}", "--out", "{tmp}/x.h5", "--base-y", "nan"],
+            "contrack retarget keypoints: error: argument --base-y",
+        ),
+        (
+            ["export-real", "{clip}", "--out", "{tmp}/csv", "--period", "nan"],
+            "contrack export-real: error: argument --period",
+        ),
         (["export-real", "{clip}", "--out", "{tmp}/csv", "--period", "0"], "--period: 0 (expected a number > 0)"),
         (["stream", "{clip}", "--port", "0"], "argument --port: 0 (expected a port number 1-65535)"),
         (["stream", "{clip}", "--port", "70000"], "argument --port: 70000 (expected a port number 1-65535)"),
         (["stream", "{clip}", "--port", "http"], "argument --port: 'http' is not a port number"),
-        (["train", "{clip}", "--out", "{tmp}/run", "--bogus"], "contrack train: error: unrecognized arguments: --bogus"),
+        (
+            ["train", "{clip}", "--out", "{tmp}/run", "--bogus"],
+            "contrack train: error: unrecognized arguments: --bogus",
+        ),
         (["bench", "sim", "{clip}", "--bogus"], "contrack bench sim: error: unrecognized arguments: --bogus"),
         (["bench", "X"], "contrack bench: error: argument BENCH: invalid choice: 'X'"),
         (["retarget", "grab"], "contrack retarget grab: error: the following arguments are required"),
@@ -312,7 +326,9 @@ def test_a_closed_pipe_ends_quietly(toy_clip):
 
     proc = subprocess.Popen(
         [sys.executable, "-m", "contrack.cli.main", "stats", str(toy_clip)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     proc.stdout.close()  # no reader: the first write fails with EPIPE
     err = proc.stderr.read()

@@ -99,12 +99,34 @@ def _synthetic_clip(T: int = 12, H: int = 2) -> Clip:
     flags = (rng.random((T, H, 15)) < 0.3).astype(np.uint8)
     points = np.where(flags[..., None] == 1, rng.normal(size=(T, H, 15, 3)), np.nan).astype(np.float32)
     box_v = np.array([[x, y, z] for x in (-0.04, 0.04) for y in (-0.04, 0.04) for z in (-0.04, 0.04)], np.float32)
-    box_f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]], np.uint32)  # fmt: skip
+    box_f = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+        ],
+        np.uint32,
+    )
     quat = np.tile([0.0, 0.0, 0.0, 1.0], (T, 1))
     trans = np.stack([np.linspace(0, 0.3, T), np.zeros(T), np.full(T, 0.04)], axis=1)
-    objects = [ObjectTrack(trans, quat, box_v, box_f, "object/cube"), ObjectTrack(trans, quat, box_v * 0.5, box_f, "object/lid")]
-    contacts = ContactSet(list(SEGMENT_NAMES), [ContactTrack(flags, points), ContactTrack(np.zeros_like(flags), np.full_like(points, np.nan))], 0.005)
+    objects = [
+        ObjectTrack(trans, quat, box_v, box_f, "object/cube"),
+        ObjectTrack(trans, quat, box_v * 0.5, box_f, "object/lid"),
+    ]
+    contacts = ContactSet(
+        list(SEGMENT_NAMES),
+        [ContactTrack(flags, points), ContactTrack(np.zeros_like(flags), np.full_like(points, np.nan))],
+        0.005,
+    )
     meta = ClipMeta(source_dataset="synthetic", sequence_id="s0_cube", frame_range=(10, 10 + T))
     clip = Clip(
         qpos=qpos,
@@ -114,7 +136,10 @@ def _synthetic_clip(T: int = 12, H: int = 2) -> Clip:
         objects=objects,
         contacts=contacts,
         articulations={(0, 1): np.linspace(0, 1, T)},
-        human={"0/keypoints": rng.normal(size=(T, 21, 3)).astype(np.float32), "vertex_segment": np.arange(778, dtype=np.int8) % 15},
+        human={
+            "0/keypoints": rng.normal(size=(T, 21, 3)).astype(np.float32),
+            "vertex_segment": np.arange(778, dtype=np.int8) % 15,
+        },
         robot={"joint_names": np.array([b"joint1", b"joint2"]), "diagnostics/tip_err_m": rng.random((T, H, 5))},
         meta=meta,
     )

@@ -10,20 +10,43 @@ import json
 import numpy as np
 import pytest
 import torch
-
 from _cli_checks import one_line_error
+
 from contrack.cli.main import main
 from contrack.core import config_tree
 from contrack.core.errors import UserError
 from contrack.datasets.clip import write_clip
 from contrack.datasets.toy import make_toy_clip
 from contrack.train.config import (
-    FLAGS, TrainConfig, add_config_arguments, config_from_dict, config_to_dict, flag_of, given_overrides, with_overrides,
-)  # fmt: skip
+    FLAGS,
+    TrainConfig,
+    add_config_arguments,
+    config_from_dict,
+    config_to_dict,
+    flag_of,
+    given_overrides,
+    with_overrides,
+)
 from contrack.train.runner import Trainer, checkpoint_path, load_checkpoint
 
-SMALL = ["--envs", "4", "--steps-per-env", "4", "--num-epochs", "1", "--num-minibatches", "1", "--actor-hidden", "16",
-         "--critic-hidden", "16", "--no-plots", "--no-progress-bar", "--seed", "2"]  # fmt: skip
+SMALL = [
+    "--envs",
+    "4",
+    "--steps-per-env",
+    "4",
+    "--num-epochs",
+    "1",
+    "--num-minibatches",
+    "1",
+    "--actor-hidden",
+    "16",
+    "--critic-hidden",
+    "16",
+    "--no-plots",
+    "--no-progress-bar",
+    "--seed",
+    "2",
+]
 
 
 def _parse(argv: list[str]) -> dict:
@@ -46,14 +69,37 @@ def test_set_reaches_every_leaf_of_the_train_config():
 
 
 def test_set_values_and_flags_land_on_their_paths():
-    got = _parse(["--set", "env.rewards.contact_reward=0.5", "--set", "ppo.learning_rate=3e-4", "--actor", "compact",
-                  "--set", "env.obs.delay_steps=0,2", "--set", "env.rewards.sigma.tracking_arm=0.3", "--no-curriculum",
-                  "--no-contact-distance-reward", "--set", "ppo.actor_hidden=64,32", "--env-threads", "2"])  # fmt: skip
-    assert got == {("env", "rewards", "contact_reward"): 0.5, ("ppo", "learning_rate"): 3e-4,
-                   ("env", "obs", "actor"): "compact", ("env", "obs", "delay_steps"): (0, 2),
-                   ("env", "rewards", "sigma", "tracking_arm"): 0.3, ("env", "termination", "curriculum"): False,
-                   ("env", "rewards", "contact_distance_reward"): 0.0, ("ppo", "actor_hidden"): (64, 32),
-                   ("env", "sim", "nthread"): 2}  # fmt: skip
+    got = _parse(
+        [
+            "--set",
+            "env.rewards.contact_reward=0.5",
+            "--set",
+            "ppo.learning_rate=3e-4",
+            "--actor",
+            "compact",
+            "--set",
+            "env.obs.delay_steps=0,2",
+            "--set",
+            "env.rewards.sigma.tracking_arm=0.3",
+            "--no-curriculum",
+            "--no-contact-distance-reward",
+            "--set",
+            "ppo.actor_hidden=64,32",
+            "--env-threads",
+            "2",
+        ]
+    )
+    assert got == {
+        ("env", "rewards", "contact_reward"): 0.5,
+        ("ppo", "learning_rate"): 3e-4,
+        ("env", "obs", "actor"): "compact",
+        ("env", "obs", "delay_steps"): (0, 2),
+        ("env", "rewards", "sigma", "tracking_arm"): 0.3,
+        ("env", "termination", "curriculum"): False,
+        ("env", "rewards", "contact_distance_reward"): 0.0,
+        ("ppo", "actor_hidden"): (64, 32),
+        ("env", "sim", "nthread"): 2,
+    }
     cfg = with_overrides(TrainConfig(), got).validate()
     assert config_from_dict(TrainConfig, json.loads(json.dumps(config_to_dict(cfg)))) == cfg
     env = cfg.env.env_config(8, 3)
@@ -73,12 +119,14 @@ def test_set_values_and_flags_land_on_their_paths():
         ("run.plots=maybe", "--set run.plots=maybe: not a valid bool (expected true or false)"),
         ("env.obs.actor=half", "--set env.obs.actor=half: not a valid choice (expected one of full, compact)"),
         ("env.obs.delay_steps=1", "--set env.obs.delay_steps=1: not a valid tuple (expected 2 comma-separated values"),
-        ("env.rewards.contact_rewrd=0", "--set env.rewards.contact_rewrd: unknown setting (did you mean "
-                                        "env.rewards.contact_reward"),
+        (
+            "env.rewards.contact_rewrd=0",
+            "--set env.rewards.contact_rewrd: unknown setting (did you mean env.rewards.contact_reward",
+        ),
         ("lr=1", "--set lr: unknown setting (settings start with one of dual, env, guidance, ppo, reset, run)"),
         ("ppo.learning_rate", "--set ppo.learning_rate: expected PATH=VALUE"),
     ],
-)  # fmt: skip
+)
 def test_bad_settings_are_one_line_naming_path_and_type(item, message):
     with pytest.raises(UserError) as err:
         _parse(["--set", item])
@@ -99,10 +147,22 @@ def test_conflicts_and_refused_values():
 def test_recorded_config_is_read_strictly():
     good = config_to_dict(TrainConfig())
     old = json.loads(json.dumps(good))
-    old["env"] = {"kind": "mujoco", "num_envs": 64, "contact_reward": True, "contact_distance_reward": True,
-                  "curriculum": True, "env_threads": 0, "toy_frames": 90}  # a run from before the env was recorded
-    cases = [(old, "env: missing scene, sim, rewards, termination, obs, virtual_object; unknown contact_distance_reward, "
-                   "contact_reward, curriculum, env_threads (written by another version of contrack")]
+    old["env"] = {
+        "kind": "mujoco",
+        "num_envs": 64,
+        "contact_reward": True,
+        "contact_distance_reward": True,
+        "curriculum": True,
+        "env_threads": 0,
+        "toy_frames": 90,
+    }  # a run from before the env was recorded
+    cases = [
+        (
+            old,
+            "env: missing scene, sim, rewards, termination, obs, virtual_object; unknown contact_distance_reward, "
+            "contact_reward, curriculum, env_threads (written by another version of contrack",
+        )
+    ]
     bad = json.loads(json.dumps(good))
     bad["run"]["colour"] = "blue"
     cases.append((bad, "run: unknown key(s) colour (expected updates, max_minutes"))
@@ -143,7 +203,9 @@ def test_compact_actor_without_contact_reward_runs_records_and_resumes(toy_clip,
     assert first.shape[1] == meta["env"]["obs_dim"]  # the actor network takes the compact vector
 
     capfd.readouterr()
-    assert main(["train", str(toy_clip), "--out", str(run), "--resume", "--updates", "2", "--actor", "full", *SMALL]) == 1
+    assert (
+        main(["train", str(toy_clip), "--out", str(run), "--resume", "--updates", "2", "--actor", "full", *SMALL]) == 1
+    )
     one_line_error(capfd, "--actor cannot change on --resume")
     assert main(["train", str(toy_clip), "--out", str(run), "--resume", "--updates", "2", *SMALL]) == 0
     resumed = Trainer.resume(run)
@@ -177,9 +239,11 @@ def test_toy_env_takes_the_table_weights_and_refuses_what_it_lacks(tmp_path, cap
     assert point_mass_weights(cfg) == DEFAULT_WEIGHTS  # obj pos carries pos + rot: 500 + 500
     assert point_mass_weights(with_overrides(cfg, {("rewards", "tracking_obj_rot"): 0.0}))["tracking_obj_pos"] == 500.0
     toy = ["train", "toy", "--env", "toy", "--out", str(tmp_path / "r"), "--updates", "1", *SMALL]
-    for extra, needle in [(["--actor", "compact"], "env.obs.actor"),
-                          (["--set", "env.rewards.qvel_penalty_finger=-2"], "env.rewards.qvel_penalty_finger"),
-                          (["--set", "env.rewards.sigma.tracking_arm=0.3"], "env.rewards.sigma.tracking_arm")]:  # fmt: skip
+    for extra, needle in [
+        (["--actor", "compact"], "env.obs.actor"),
+        (["--set", "env.rewards.qvel_penalty_finger=-2"], "env.rewards.qvel_penalty_finger"),
+        (["--set", "env.rewards.sigma.tracking_arm=0.3"], "env.rewards.sigma.tracking_arm"),
+    ]:
         capfd.readouterr()
         assert main([*toy, *extra]) == 1
         one_line_error(capfd, "--env toy: the toy env does not model", needle)
@@ -193,21 +257,58 @@ def test_other_commands_share_the_mechanism(toy_clip, tmp_path, capfd):
     sub = parser.add_subparsers()
     spider_cmd.register(sub)
     retarget_cmd.register(sub)
-    args = parser.parse_args(["spider", str(toy_clip), "--out", "t.h5", "--samples", "8", "--set", "sampling.temperature=0.2",
-                              "--set", "cost.obj_rot=0.5", "--no-guidance"])  # fmt: skip
+    args = parser.parse_args(
+        [
+            "spider",
+            str(toy_clip),
+            "--out",
+            "t.h5",
+            "--samples",
+            "8",
+            "--set",
+            "sampling.temperature=0.2",
+            "--set",
+            "cost.obj_rot=0.5",
+            "--no-guidance",
+        ]
+    )
     cfg = spider_cmd.config_from_args(args)
-    assert (cfg.sampling.num_samples, cfg.sampling.temperature, cfg.cost.obj_rot, cfg.guidance.gain) == (8, 0.2, 0.5, 0.0)
-    args = parser.parse_args(["retarget", "keypoints", "k.npz", "--out", "c.h5", "--solver", "placo", "--set", "tip_cost=2",
-                              "--set", "smooth.acceleration_cost=1e-4"])  # fmt: skip
+    assert (cfg.sampling.num_samples, cfg.sampling.temperature, cfg.cost.obj_rot, cfg.guidance.gain) == (
+        8,
+        0.2,
+        0.5,
+        0.0,
+    )
+    args = parser.parse_args(
+        [
+            "retarget",
+            "keypoints",
+            "k.npz",
+            "--out",
+            "c.h5",
+            "--solver",
+            "placo",
+            "--set",
+            "tip_cost=2",
+            "--set",
+            "smooth.acceleration_cost=1e-4",
+        ]
+    )
     ik, smooth = retarget_cmd._config_from_args(args)
     assert (ik.solver, ik.tip_cost, smooth.acceleration_cost) == ("placo", 2.0, 1e-4)
-    assert retarget_cmd._config_from_args(parser.parse_args(["retarget", "keypoints", "k.npz", "--out", "c.h5"]))[1] is None
+    assert (
+        retarget_cmd._config_from_args(parser.parse_args(["retarget", "keypoints", "k.npz", "--out", "c.h5"]))[1]
+        is None
+    )
 
     capfd.readouterr()
     assert main(["replay", str(toy_clip), "--json", "--set", "env.scene.object_friction=2"]) == 0
     assert json.loads(capfd.readouterr().out)["settings"] == {"env.scene.object_friction": 2.0}
     assert main(["replay", str(toy_clip), "--set", "env.scene.friction=2"]) == 1
     one_line_error(capfd, "--set env.scene.friction: unknown setting (did you mean env.scene.")
-    assert main(["export-real", str(toy_clip), "--out", str(tmp_path / "csv"), "--force", "--set", "velocity_scale=0.8"]) == 0
+    assert (
+        main(["export-real", str(toy_clip), "--out", str(tmp_path / "csv"), "--force", "--set", "velocity_scale=0.8"])
+        == 0
+    )
     assert json.loads((tmp_path / "csv" / "export.json").read_text())["config"]["velocity_scale"] == 0.8
     assert np.isfinite(json.loads((tmp_path / "csv" / "export.json").read_text())["config"]["period_s"])

@@ -22,6 +22,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from conftest import release_clip
 from scipy.optimize import minimize_scalar
 from scipy.spatial import ConvexHull
 
@@ -32,7 +33,6 @@ from contrack.sim.config import EnvConfig, SceneConfig, SimConfig
 from contrack.sim.env import TrackingEnv
 from contrack.sim.physics import FULLPHYSICS
 from contrack.sim.scene import object_contact_distances, scene_physics_options
-from conftest import release_clip
 
 TOL = 1e-4  # m
 SENSING = SceneConfig().sensing_distance
@@ -62,9 +62,12 @@ def _synthetic_model(probe: str, cfg: SceneConfig) -> mujoco.MjModel:
     mesh = spec.add_mesh(name="hull")
     mesh.uservert = _hull_points().reshape(-1)
     spec.worldbody.add_body(name="object").add_geom(
-        name="hull", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="hull",
-        **object_contact_kwargs(), **object_contact_distances(cfg),
-    )  # fmt: skip
+        name="hull",
+        type=mujoco.mjtGeom.mjGEOM_MESH,
+        meshname="hull",
+        **object_contact_kwargs(),
+        **object_contact_distances(cfg),
+    )
     body = spec.worldbody.add_body(name="probe", pos=[0.0, 0.0, 0.3])
     body.add_freejoint()
     gtype, size = PROBES[probe]
@@ -110,7 +113,7 @@ def _point_triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.
     foot = p - h[:, None] * n
     inside = np.ones(len(a), bool)
     edge = np.full(len(a), np.inf)
-    for s, e, o in ((a, b, c), (b, c, a), (c, a, b)):
+    for s, e in ((a, b), (b, c), (c, a)):
         side = np.einsum("ij,ij->i", np.cross(e - s, foot - s), n) >= 0.0
         inside &= side
         t = np.clip(np.einsum("ij,ij->i", p - s, e - s) / np.einsum("ij,ij->i", e - s, e - s), 0.0, 1.0)
@@ -131,8 +134,9 @@ def _exact_distance(m: mujoco.MjModel, d: mujoco.MjData, probe: str) -> float:
     if probe == "sphere":
         return _polytope_sdf(pts, c) - r
     axis = d.geom_xmat[1].reshape(3, 3)[:, 2] * m.geom_size[1][1]
-    res = minimize_scalar(lambda s: _polytope_sdf(pts, c + s * axis), bounds=(-1.0, 1.0), method="bounded",
-                          options={"xatol": 1e-10})  # fmt: skip
+    res = minimize_scalar(
+        lambda s: _polytope_sdf(pts, c + s * axis), bounds=(-1.0, 1.0), method="bounded", options={"xatol": 1e-10}
+    )
     return float(min(res.fun, _polytope_sdf(pts, c - axis), _polytope_sdf(pts, c + axis))) - r
 
 
@@ -206,7 +210,8 @@ def _check_scene_state(env: TrackingEnv, d: mujoco.MjData, where: str) -> tuple[
             if abs(nearest - SENSING) > TOL:
                 name = env.scene.link_names[l]
                 assert bool(flags[0, o, h, l]) == (nearest < SENSING), (
-                    f"{where}: hand {h} {name} vs object {o} at {nearest * 1e3:.3f} mm, sensed={bool(flags[0, o, h, l])}"
+                    f"{where}: hand {h} {name} vs object {o} at {nearest * 1e3:.3f} mm, "
+                    f"sensed={bool(flags[0, o, h, l])}"
                 )
             sensed += bool(flags[0, o, h, l])
     return checked, sensed

@@ -135,7 +135,14 @@ def test_resample_indices_known_cases():
     # 30 -> 60: halves round up, as floor(t + 0.5)
     np.testing.assert_array_equal(resample_indices(3, 30, 60), [0, 1, 1, 2, 2])
     # release lengths (docs/clip_format.md#release-clips)
-    for T, fps, T_act in ((360, 120, 180), (720, 120, 360), (123, 30, 245), (300, 30, 599), (100, 20, 298), (40, 20, 118)):
+    for T, fps, T_act in (
+        (360, 120, 180),
+        (720, 120, 360),
+        (123, 30, 245),
+        (300, 30, 599),
+        (100, 20, 298),
+        (40, 20, 118),
+    ):
         assert num_resampled_frames(T, fps) == T_act
         idx = resample_indices(T, np.float32(fps))
         assert len(idx) == T_act and idx[0] == 0 and T - 1 - fps / 60 <= idx[-1] <= T - 1 and np.all(np.diff(idx) >= 0)

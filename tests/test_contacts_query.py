@@ -92,7 +92,12 @@ def test_point_triangle_kernel_regions():
     got = point_triangle_sq_distance(p, np.tile(a, (n, 1)), np.tile(b, (n, 1)), np.tile(c, (n, 1)))
     np.testing.assert_allclose(got, list(cases.values()), rtol=0, atol=1e-15)
     # A zero-area triangle is measured as its edges (here the segment from (0,0,0) to (2,0,0)).
-    seg = point_triangle_sq_distance(np.array([[1.0, 1.0, 0.0], [3.0, 0.0, 0.0]]), np.zeros((2, 3)), np.tile([1.0, 0, 0], (2, 1)), np.tile([2.0, 0, 0], (2, 1)))
+    seg = point_triangle_sq_distance(
+        np.array([[1.0, 1.0, 0.0], [3.0, 0.0, 0.0]]),
+        np.zeros((2, 3)),
+        np.tile([1.0, 0, 0], (2, 1)),
+        np.tile([2.0, 0, 0], (2, 1)),
+    )
     np.testing.assert_allclose(seg, [1.0, 1.0], rtol=0, atol=1e-15)
 
 

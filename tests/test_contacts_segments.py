@@ -67,7 +67,9 @@ def make_clip(objects: list[ObjectTrack], hands_world: list[np.ndarray], fps: fl
 def test_world_to_object_inverts_the_pose():
     track = box_track(4, seed=0)
     local = np.random.default_rng(1).normal(size=(4, 7, 3))
-    np.testing.assert_allclose(world_to_object(to_world(local, track), track.translations, track.orientations_xyzw), local, atol=1e-12)
+    np.testing.assert_allclose(
+        world_to_object(to_world(local, track), track.translations, track.orientations_xyzw), local, atol=1e-12
+    )
 
 
 def test_points_land_at_the_mean_of_contacting_vertices_in_object_frame():
@@ -77,7 +79,13 @@ def test_points_land_at_the_mean_of_contacting_vertices_in_object_frame():
     k = first_vertex("index_distal")
     # frame 0: index_distal has 3 vertices 4.9 mm outside +x, 1 vertex 4.9 mm inside, 1 vertex at 5.1 mm (out)
     x_in, x_inside, x_out = HALF[0] + 0.0049, HALF[0] - 0.0049, HALF[0] + 0.0051
-    local[0, k : k + 5] = [[x_in, 0.001, 0.002], [x_in, -0.01, 0.02], [x_in, 0.015, -0.03], [x_inside, 0.0, 0.0], [x_out, 0.0, 0.0]]
+    local[0, k : k + 5] = [
+        [x_in, 0.001, 0.002],
+        [x_in, -0.01, 0.02],
+        [x_in, 0.015, -0.03],
+        [x_inside, 0.0, 0.0],
+        [x_out, 0.0, 0.0],
+    ]
     # frame 0: a palm vertex in contact flags nothing
     local[0, 500] = [0.0, 0.0, HALF[2] + 0.001]
     # frame 1: thumb_proximal, one vertex 4.9 mm beyond the +y+z edge; index_distal 5.1 mm off -z only
@@ -131,7 +139,9 @@ def _random_hand_clip(T: int = 40, seed: int = 5) -> Clip:
     seg = vertex_segment()
     hands = []
     for _ in range(2):
-        surf, _ = trimesh.sample.sample_surface(trimesh.creation.box(extents=2 * HALF), T * V, seed=int(rng.integers(1 << 30)))
+        surf, _ = trimesh.sample.sample_surface(
+            trimesh.creation.box(extents=2 * HALF), T * V, seed=int(rng.integers(1 << 30))
+        )
         near = rng.random((T, 16)) < 0.5  # per frame and segment (palm = last column)
         scale = np.where(near[:, seg], rng.uniform(0.9, 1.15, size=(T, V)), 20.0)
         hands.append(to_world(np.asarray(surf).reshape(T, V, 3) * scale[..., None], parts[0]))
@@ -162,7 +172,11 @@ def test_stage_writes_valid_clip_with_links_and_provenance(tmp_path):
     assert back.link_contacts.names[:3] == ["index_link1", "index_link2", "middle_link1"]
     assert back.link_contacts.per_object[0].is_contact.shape == (40, 2, 10)
     stage = back.meta.stages[-1]
-    assert stage.name == "contacts" and stage.params["source"] == "mano" and stage.params["threshold"] == pytest.approx(0.005)
+    assert (
+        stage.name == "contacts"
+        and stage.params["source"] == "mano"
+        and stage.params["threshold"] == pytest.approx(0.005)
+    )
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -204,10 +218,24 @@ def test_user_errors_name_the_field(tmp_path):
     bare = Clip(clip.qpos, clip.base_translation, clip.is_rhand, clip.fps, clip.objects)
     with pytest.raises(UserError, match="human/<h>/vertices"):
         annotate_clip(bare)
-    no_seg = Clip(clip.qpos, clip.base_translation, clip.is_rhand, clip.fps, clip.objects, human={k: v for k, v in clip.human.items() if k != "vertex_segment"})
+    no_seg = Clip(
+        clip.qpos,
+        clip.base_translation,
+        clip.is_rhand,
+        clip.fps,
+        clip.objects,
+        human={k: v for k, v in clip.human.items() if k != "vertex_segment"},
+    )
     with pytest.raises(UserError, match="human/vertex_segment"):
         annotate_clip(no_seg)
-    one_hand = Clip(clip.qpos, clip.base_translation, clip.is_rhand, clip.fps, clip.objects, human={"0/vertices": clip.human["0/vertices"], "vertex_segment": vertex_segment()})
+    one_hand = Clip(
+        clip.qpos,
+        clip.base_translation,
+        clip.is_rhand,
+        clip.fps,
+        clip.objects,
+        human={"0/vertices": clip.human["0/vertices"], "vertex_segment": vertex_segment()},
+    )
     with pytest.raises(UserError, match="human/1/vertices"):
         annotate_clip(one_hand)
     with pytest.raises(UserError, match="--threshold"):

@@ -15,11 +15,11 @@ finger segments it placed on the surface then.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 
 from contrack.datasets.clip import read_clip
+
 
 def test_synthetic_grab_contacts_match_generator(tmp_path):
     from contrack.cli.main import main
@@ -46,13 +46,17 @@ def test_synthetic_grab_contacts_match_generator(tmp_path):
             got = flags[:, h].any(axis=1)
             agreement = float(np.mean(got == want))
             assert agreement >= 0.95, f"{name} {side}: per-frame contact agreement {agreement:.3f}"
-            assert abs(got.mean() - want.mean()) <= 0.05, f"{name} {side}: occupancy {got.mean():.3f} vs {want.mean():.3f}"
+            assert abs(got.mean() - want.mean()) <= 0.05, (
+                f"{name} {side}: occupancy {got.mean():.3f} vs {want.mean():.3f}"
+            )
             if want.any():
                 seg_idx = [names.index(s) for s in placed["segments"]]
                 on_placed = flags[want][:, h][:, seg_idx].mean(axis=0)
                 assert np.all(on_placed >= 0.9), f"{name} {side}: placed segments flagged {on_placed.round(2).tolist()}"
                 others = [i for i in range(len(names)) if i not in seg_idx]
                 stray = flags[:, h][:, others].any(axis=1).mean()
-                assert stray <= 0.05, f"{name} {side}: segments the generator did not place touch in {stray:.1%} of frames"
+                assert stray <= 0.05, (
+                    f"{name} {side}: segments the generator did not place touch in {stray:.1%} of frames"
+                )
             checked += 1
     assert checked > 0

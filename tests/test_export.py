@@ -96,7 +96,9 @@ def test_inverse_dynamics_gravity_and_effort_check(tmp_path):
     fast[:, 0, 3] = 0.5
     fast[:, 0, 13] = 0.9 + 0.9 * np.sign(np.sin(2 * np.pi * 2.5 * t))  # mid_joint2 bang-bang
     with pytest.raises(UserError, match="effort limit"):
-        export_joint_commands(fast, 60.0, ["left"], tmp_path / "x", {}, ExportConfig(period_s=0.01, velocity_scale=100.0))
+        export_joint_commands(
+            fast, 60.0, ["left"], tmp_path / "x", {}, ExportConfig(period_s=0.01, velocity_scale=100.0)
+        )
 
 
 def test_stream_round_trip(toy_clip_path, tmp_path):

@@ -1,7 +1,8 @@
 """Fuzzing: seeded random byte flips and truncations of a release clip copy, of a synthetic GRAB ``.npz`` (the
 file as written, and its ``.npy`` members re-zipped so the flips get past the zip checksums), of an ARCTIC
-``.npy`` and of a keypoint ``.npz`` (about 350 cases) never give a traceback through ``inspect``, ``contacts``, ``retarget`` and ``replay``: every case ends
-with exit 0, or exit 1 and one ``error:`` line (``inspect``: its list of violations)."""
+``.npy`` and of a keypoint ``.npz`` (about 350 cases) never give a traceback through ``inspect``, ``contacts``,
+``retarget`` and ``replay``: every case ends with exit 0, or exit 1 and one ``error:`` line (``inspect``: its
+list of violations)."""
 
 from __future__ import annotations
 
@@ -14,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from _synth_data import arctic_dir, grab_dir
+
 from contrack.cli.main import main
 
 SEQ = "s1/cubesmall_pass_1"
@@ -160,8 +161,17 @@ def test_fuzz_arctic_npy(tmp_path):
         for i in range(cases):
             mutated, what = mutate(data, rng)
             target.write_bytes(mutated)
-            run(f"{target.name} case {i} ({what})", target, "retarget", "arctic", raw / "box_use_01.mano.npy",
-                "--frames", "0:3", "--out", tmp_path / "clip.h5")  # fmt: skip
+            run(
+                f"{target.name} case {i} ({what})",
+                target,
+                "retarget",
+                "arctic",
+                raw / "box_use_01.mano.npy",
+                "--frames",
+                "0:3",
+                "--out",
+                tmp_path / "clip.h5",
+            )
         target.write_bytes(data)
     run.check()
 
@@ -188,7 +198,24 @@ def test_coacd_abort_is_one_error(tmp_path):
     from contrack.sim.config import HullConfig
     from contrack.sim.hulls import decompose
 
-    faces = np.array([[0, 6, 4], [0, 2, 6], [1, 7, 3], [1, 5, 7], [0, 5, 1], [0, 4, 5],
-                      [2, 7, 6], [2, 3, 7], [0, 3, 2], [0, 1, 3], [4, 7, 5], [4, 6, 7]])  # fmt: skip
-    with pytest.raises(UserError, match=r"object mesh \(8 vertices, 12 faces\): the convex decomposition \(coacd\) failed \(killed by signal"):
+    faces = np.array(
+        [
+            [0, 6, 4],
+            [0, 2, 6],
+            [1, 7, 3],
+            [1, 5, 7],
+            [0, 5, 1],
+            [0, 4, 5],
+            [2, 7, 6],
+            [2, 3, 7],
+            [0, 3, 2],
+            [0, 1, 3],
+            [4, 7, 5],
+            [4, 6, 7],
+        ]
+    )
+    with pytest.raises(
+        UserError,
+        match=r"object mesh \(8 vertices, 12 faces\): the convex decomposition \(coacd\) failed \(killed by signal",
+    ):
         decompose(np.zeros((8, 3)), faces, HullConfig())

@@ -6,9 +6,9 @@ import shutil
 
 import numpy as np
 import pytest
+from _synth_data import arctic_dir, grab_dir
 from scipy.spatial.transform import Rotation
 
-from _synth_data import arctic_dir, grab_dir
 from contrack.core.errors import UserError
 from contrack.datasets.arctic import read_arctic
 from contrack.datasets.grab import load_grab_npz, read_grab
@@ -37,7 +37,13 @@ def _quat_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def test_grab_round_trip(handover, handover_scene):
     scene, states = handover_scene
     m = handover
-    assert (m.source, m.sequence_id, m.fps, m.frame_range, m.sides) == ("grab", HANDOVER, 120.0, (0, 360), ["left", "right"])
+    assert (m.source, m.sequence_id, m.fps, m.frame_range, m.sides) == (
+        "grab",
+        HANDOVER,
+        120.0,
+        (0, 360),
+        ["left", "right"],
+    )
     np.testing.assert_allclose(m.world_offset, [0.0, 0.0, -GRAB_TABLE_Z], atol=1e-12)
     obj, part = m.objects[0], scene.parts[0]
     assert obj.name == "cubesmall"
@@ -55,8 +61,13 @@ def test_grab_round_trip(handover, handover_scene):
         np.testing.assert_allclose(hand.mano_params["fullpose"], st.fullpose, atol=1e-9)
         assert hand.mano_params["hand_pose"].shape == (360, 24) and bool(hand.mano_params["flat_hand_mean"])
         # The stored parameters reproduce the hand in our frame.
-        again = hand.mano_model.forward(global_orient=hand.mano_params["global_orient"], hand_pose=hand.mano_params["fullpose"],
-                                        transl=hand.mano_params["transl"], v_template=hand.mano_params["v_template"], flat_hand_mean=True)  # fmt: skip
+        again = hand.mano_model.forward(
+            global_orient=hand.mano_params["global_orient"],
+            hand_pose=hand.mano_params["fullpose"],
+            transl=hand.mano_params["transl"],
+            v_template=hand.mano_params["v_template"],
+            flat_hand_mean=True,
+        )
         np.testing.assert_allclose(again.vertices, hand.vertices, atol=1e-12)
     labels = m.meta["contact_object_labels"]
     assert labels.shape == (360, len(obj.vertices)) and set(np.unique(labels)) <= {0, *range(21, 56)}
@@ -70,7 +81,9 @@ def test_grab_transposed_object_rotation(handover):
     for k in (0, 120, 250):
         R = Rotation.from_rotvec(go[k]).as_matrix()
         grab_world = obj.vertices @ R + t[k]  # GRAB: row vectors times R, i.e. R^T v + t
-        np.testing.assert_allclose(obj.world_vertices(slice(k, k + 1))[0] - handover.world_offset, grab_world, atol=1e-12)
+        np.testing.assert_allclose(
+            obj.world_vertices(slice(k, k + 1))[0] - handover.world_offset, grab_world, atol=1e-12
+        )
     assert np.abs(go[150]).max() > 0.5  # the roll makes the transpose matter
 
 
@@ -82,7 +95,9 @@ def test_grab_frame_range_and_ground(handover):
     table = read_grab(grab_dir() / "grab" / f"{HANDOVER}.npz", ground="table", with_vertices=False)
     np.testing.assert_allclose(table.world_offset, handover.world_offset, atol=1e-9)
     raw = read_grab(HANDOVER, root=grab_dir() / "grab", ground="none", with_vertices=False)
-    np.testing.assert_allclose(raw.objects[0].translations, handover.objects[0].translations + [0, 0, GRAB_TABLE_Z], atol=1e-12)
+    np.testing.assert_allclose(
+        raw.objects[0].translations, handover.objects[0].translations + [0, 0, GRAB_TABLE_Z], atol=1e-12
+    )
 
 
 def test_arctic_round_trip():
@@ -105,7 +120,9 @@ def test_arctic_round_trip():
     for hand in m.hands:
         np.testing.assert_allclose(hand.vertices, states[hand.side].vertices, atol=1e-9)
         assert hand.mano_params["betas"].shape == (10,) and not bool(hand.mano_params["flat_hand_mean"])
-    sub = read_arctic(arctic_dir() / "data/arctic_data/data/raw_seqs/s01/box_use_01.mano.npy", frames=(30, 60), with_vertices=False)
+    sub = read_arctic(
+        arctic_dir() / "data/arctic_data/data/raw_seqs/s01/box_use_01.mano.npy", frames=(30, 60), with_vertices=False
+    )
     np.testing.assert_allclose(sub.hands[0].keypoints, m.hands[0].keypoints[30:60], atol=1e-12)
 
 
@@ -114,7 +131,9 @@ def test_keypoint_file_round_trip(handover, tmp_path):
         path = write_keypoints(tmp_path / f"kp_{order}.npz", handover, keypoint_order=order)
         with np.load(path) as raw:
             if order == "openpose":
-                np.testing.assert_array_equal(raw["keypoints_right"], handover.hand("right").keypoints[:, list(OPENPOSE_FROM_MANO)])
+                np.testing.assert_array_equal(
+                    raw["keypoints_right"], handover.hand("right").keypoints[:, list(OPENPOSE_FROM_MANO)]
+                )
         back = read_keypoints(path)
         assert back.sides == handover.sides and back.fps == 120.0 and back.sequence_id == HANDOVER
         for a, b in zip(back.hands, handover.hands):
@@ -144,7 +163,9 @@ def test_grab_bad_inputs(tmp_path):
         read_grab("s1/nope", root=root)
     with pytest.raises(UserError, match="MANO_LEFT.pkl: MANO model file not found"):
         read_grab(HANDOVER, root=root, mano=tmp_path)
-    with pytest.raises(UserError, match=r"frames: range \[300, 400\) out of bounds \(expected 0 <= start < end <= 360\)"):
+    with pytest.raises(
+        UserError, match=r"frames: range \[300, 400\) out of bounds \(expected 0 <= start < end <= 360\)"
+    ):
         read_grab(HANDOVER, root=root, frames=(300, 400))
 
     def wrong_shape(d):

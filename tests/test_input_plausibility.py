@@ -10,8 +10,8 @@ import shutil
 import h5py
 import numpy as np
 import pytest
-
 from _synth_data import arctic_dir, grab_dir, scratch
+
 from contrack.cli.main import main
 from contrack.core.safe_pickle import load_npy
 from contrack.datasets.arctic import read_arctic
@@ -95,7 +95,9 @@ def test_hands_far_apart_are_refused_unless_forced(capsys, tmp_path, grab_varian
     path = grab_variant("apart_pass_1", apart)
     out = tmp_path / "clip.h5"
     rc, err = _cli(capsys, "retarget", "grab", path, "--frames", "0:3", "--out", out)
-    assert rc == 1 and re.search(r"apart_pass_1.npz: left hand / right hand: \d\.\d+ m apart at frame 0 \(expected within 3 m", err)
+    assert rc == 1 and re.search(
+        r"apart_pass_1.npz: left hand / right hand: \d\.\d+ m apart at frame 0 \(expected within 3 m", err
+    )
     rc, err = _cli(capsys, "retarget", "grab", path, "--frames", "0:3", "--out", out, "--force")
     assert rc == 0 and validate_clip_file(out) == []
 
@@ -113,12 +115,18 @@ def test_hands_far_apart_are_refused_unless_forced(capsys, tmp_path, grab_varian
     ],
 )
 def test_grab_framerates(capsys, tmp_path, grab_variant, framerate, message, forceable):
-    path = grab_variant("rate_" + re.sub(r"\W", "_", str(framerate)) + "_1", lambda d: d.__setitem__("framerate", framerate))
+    path = grab_variant(
+        "rate_" + re.sub(r"\W", "_", str(framerate)) + "_1", lambda d: d.__setitem__("framerate", framerate)
+    )
     out = tmp_path / "clip.h5"
     for force in ((), ("--force",)):
         rc, err = _cli(capsys, "retarget", "grab", path, "--frames", "0:3", "--out", out, *force)
         if force and forceable:
-            assert rc == 0 and validate_clip_file(out) == [] and read_clip(out).frame_rate == pytest.approx(float(framerate))
+            assert (
+                rc == 0
+                and validate_clip_file(out) == []
+                and read_clip(out).frame_rate == pytest.approx(float(framerate))
+            )
         else:
             assert rc == 1 and len(err.splitlines()) == 1, err
             assert err.startswith(f"error: {path}: ") and re.search(message, err), err
@@ -128,7 +136,13 @@ def test_keypoint_file_checks(capsys, tmp_path):
     motion = read_grab(SEQ, root=grab_dir(), with_vertices=False, frames=(0, 5))
     good = dict(np.load(write_keypoints(tmp_path / "kp.npz", motion)))
     np.savez(tmp_path / "fast.npz", **{**good, "fps": np.array(2000.0)})
-    np.savez(tmp_path / "mm.npz", **{**good, **{k: v * 1000 for k, v in good.items() if k.startswith(("keypoints_", "wrist_pos_", "object_0_tr"))}})
+    np.savez(
+        tmp_path / "mm.npz",
+        **{
+            **good,
+            **{k: v * 1000 for k, v in good.items() if k.startswith(("keypoints_", "wrist_pos_", "object_0_tr"))},
+        },
+    )
     for name, expected in (("fast", "fps: 2000 Hz"), ("mm", "m from the origin at frame 0")):
         rc, err = _cli(capsys, "retarget", "keypoints", tmp_path / f"{name}.npz", "--out", tmp_path / "o.h5")
         assert rc == 1 and expected in err and "--force accepts it" in err and len(err.splitlines()) == 1
@@ -148,7 +162,9 @@ def test_arctic_object_in_metres_is_refused(capsys, tmp_path):
     assert rc == 1 and len(err.splitlines()) == 1
     assert "box_use_01.object.npy: object translation: looks like metres" in err
     assert "(expected millimetres, as ARCTIC stores it; --force accepts it)" in err and not out.exists()
-    rc, _ = _cli(capsys, "retarget", "arctic", "s01/box_use_01", "--root", root, "--frames", "0:5", "--out", out, "--force")
+    rc, _ = _cli(
+        capsys, "retarget", "arctic", "s01/box_use_01", "--root", root, "--frames", "0:5", "--out", out, "--force"
+    )
     assert rc == 0
 
 
@@ -169,6 +185,8 @@ def test_unknown_urdf_name_is_refused(capsys, tmp_path, release_clips):
     for command in ("replay", "contacts"):
         rc, err = _cli(capsys, command, bad)
         assert rc == 1 and "urdf_name[0]" in err and "Traceback" not in err
-    swapped = _with_urdf_names(src, tmp_path / "swapped.h5", ["xarm7_xhand_right_hand.urdf", "xarm7_xhand_left_hand.urdf"])
+    swapped = _with_urdf_names(
+        src, tmp_path / "swapped.h5", ["xarm7_xhand_right_hand.urdf", "xarm7_xhand_left_hand.urdf"]
+    )
     problems = [str(v) for v in validate_clip_file(swapped)]
     assert any("urdf_name[0]: 'xarm7_xhand_right_hand.urdf' is a right arm but is_rhand[0] = 0" in p for p in problems)

@@ -10,9 +10,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from conftest import release_clip
 
 from contrack.cli.main import main
-from conftest import release_clip
 
 SOURCE = "dexterhand-Cuboid_01"  # small: 40 frames, one hand, one object
 
@@ -103,12 +103,31 @@ CASES: list[tuple[str, Callable[[Path], None], list[str]]] = [
     ("missing_key", _missing_key, ["qpos: missing (expected required key)"]),
     ("wrong_shape", _wrong_shape, ["qpos: shape (40, 1, 18) (expected (T, H, 19))"]),
     ("wrong_dtype", _wrong_dtype, ["object_tracks/0/faces: dtype float32 (expected integer indices (uint32))"]),
-    ("non_unit_quaternion", _non_unit_quat, ["object_tracks/0/orientations_xyzw: 1 non-unit quaternions, first at frame 7", "expected unit norm"]),
-    ("nan_translation", _nan_translation, ["object_tracks/0/translations: 1 non-finite values (NaN/Inf), first at index (5, 1)"]),
+    (
+        "non_unit_quaternion",
+        _non_unit_quat,
+        ["object_tracks/0/orientations_xyzw: 1 non-unit quaternions, first at frame 7", "expected unit norm"],
+    ),
+    (
+        "nan_translation",
+        _nan_translation,
+        ["object_tracks/0/translations: 1 non-finite values (NaN/Inf), first at index (5, 1)"],
+    ),
     ("inf_qpos", _inf_qpos, ["qpos: 1 non-finite values (NaN/Inf), first at index (3, 0, 10)"]),
-    ("point_without_contact", _point_where_no_contact, ["contacts/0/points: 1 points not NaN where is_contact == 0", "expected NaN exactly where is_contact == 0"]),
+    (
+        "point_without_contact",
+        _point_where_no_contact,
+        ["contacts/0/points: 1 points not NaN where is_contact == 0", "expected NaN exactly where is_contact == 0"],
+    ),
     ("nan_with_contact", _nan_where_contact, ["contacts/0/points: 1 non-finite points where is_contact == 1"]),
-    ("outside_joint_limits", _outside_limits, ["qpos[:, 0, 11]: left_hand_index_joint1 (left) outside its limits on 1 frames, first frame 4, worst 2.5000", "expected [0.0000, 1.9190] rad"]),
+    (
+        "outside_joint_limits",
+        _outside_limits,
+        [
+            "qpos[:, 0, 11]: left_hand_index_joint1 (left) outside its limits on 1 frames, first frame 4, worst 2.5000",
+            "expected [0.0000, 1.9190] rad",
+        ],
+    ),
     ("frame_mismatch", _frame_mismatch, ["object_tracks/0/translations: shape (37, 3) (expected (T=40, 3))"]),
 ]
 

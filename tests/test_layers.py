@@ -9,8 +9,9 @@ function-level import counts like any other (one that dodged a cycle would still
 from __future__ import annotations
 
 import ast
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -63,7 +64,9 @@ def _layer(module: str) -> str:
     return "core" if len(parts) == 1 else parts[1]  # the root `contrack` belongs to core
 
 
-def _imports(module: str, source: str, modules: dict[str, Path], is_package: bool = False) -> list[tuple[str, int, bool]]:
+def _imports(
+    module: str, source: str, modules: dict[str, Path], is_package: bool = False
+) -> list[tuple[str, int, bool]]:
     """``(target module, line, inside a function)`` of every contrack import in the source of ``module``."""
     found: list[tuple[str, int, bool]] = []
 
@@ -71,7 +74,9 @@ def _imports(module: str, source: str, modules: dict[str, Path], is_package: boo
         for child in ast.iter_child_nodes(node):
             inner = in_function or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
             if isinstance(child, ast.Import):
-                found.extend((a.name, child.lineno, in_function) for a in child.names if a.name.split(".")[0] == "contrack")
+                found.extend(
+                    (a.name, child.lineno, in_function) for a in child.names if a.name.split(".")[0] == "contrack"
+                )
             elif isinstance(child, ast.ImportFrom):
                 base = child.module or ""
                 if child.level:
@@ -142,9 +147,11 @@ def test_the_walker_sees_the_code():
         "def f():\n    from contrack.train.runner import Trainer\n"
     )
     assert _imports("contrack.sim.factory", source, modules) == [
-        ("contrack.sim.env", 1, False), ("contrack.sim.config", 2, False), ("contrack.sim.api", 3, False),
+        ("contrack.sim.env", 1, False),
+        ("contrack.sim.config", 2, False),
+        ("contrack.sim.api", 3, False),
         ("contrack.train.runner", 6, True),
-    ]  # fmt: skip
+    ]
 
 
 def test_imports_follow_the_layers():
@@ -156,8 +163,10 @@ def test_imports_follow_the_layers():
             if target not in modules:
                 bad.append(f"{modules[module].relative_to(ROOT)}:{line}: imports {target}, which does not exist")
             elif rank[_layer(target)] > rank[_layer(module)]:
-                bad.append(f"{modules[module].relative_to(ROOT)}:{line}: {_layer(module)} imports {target} "
-                           f"({_layer(target)} is above it)")  # fmt: skip
+                bad.append(
+                    f"{modules[module].relative_to(ROOT)}:{line}: {_layer(module)} imports {target} "
+                    f"({_layer(target)} is above it)"
+                )
     assert not bad, "\n".join(bad)
 
 
@@ -182,7 +191,10 @@ def test_cycle_finder_finds_a_cycle():
 
 def test_no_function_level_import_outside_the_allowlist():
     modules, imports = _graph()
-    bad = [f"{modules[m].relative_to(ROOT)}:{line}: imports {target} inside a function"
-           for m, found in imports.items() for target, line, in_function in found
-           if in_function and not any(m.startswith(prefix) for prefix in FUNCTION_LEVEL_ALLOWED)]  # fmt: skip
+    bad = [
+        f"{modules[m].relative_to(ROOT)}:{line}: imports {target} inside a function"
+        for m, found in imports.items()
+        for target, line, in_function in found
+        if in_function and not any(m.startswith(prefix) for prefix in FUNCTION_LEVEL_ALLOWED)
+    ]
     assert not bad, "\n".join(bad)

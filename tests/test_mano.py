@@ -26,7 +26,13 @@ from contrack.human.mano import (
     mano_model_from_dict,
 )
 from contrack.human.segments import SEGMENT_NAMES, segment_vertex_ids, vertex_segments
-from contrack.human.synthetic_mano import PAD_VERTEX_IDS, dof_basis, generate_mano_dicts, synthetic_mano, write_mano_model
+from contrack.human.synthetic_mano import (
+    PAD_VERTEX_IDS,
+    dof_basis,
+    generate_mano_dicts,
+    synthetic_mano,
+    write_mano_model,
+)
 
 MIRROR = np.array([-1.0, 1.0, 1.0])
 
@@ -53,7 +59,9 @@ def _reference_lbs(model, go, hand_full, betas, transl):
     """Per-frame loop implementation written out from the MANO equations (for cross-checking)."""
     v = model.v_template + np.tensordot(model.shapedirs, betas, axes=([2], [0]))
     J = model.J_regressor @ v
-    rots = [Rotation.from_rotvec(go).as_matrix()] + [Rotation.from_rotvec(hand_full[3 * i : 3 * i + 3]).as_matrix() for i in range(15)]
+    rots = [Rotation.from_rotvec(go).as_matrix()] + [
+        Rotation.from_rotvec(hand_full[3 * i : 3 * i + 3]).as_matrix() for i in range(15)
+    ]
     feat = np.concatenate([(r - np.eye(3)).ravel() for r in rots[1:]])
     v = v + np.tensordot(model.posedirs, feat, axes=([2], [0]))
     G = [None] * 16
@@ -91,7 +99,9 @@ def test_generated_model_layout():
         edges, counts = np.unique(np.sort(mesh.edges, axis=1), axis=0, return_counts=True)
         assert set(counts.tolist()) == {1, 2} and len(np.unique(edges[counts == 1])) == 16
         assert abs(np.abs(m["shapedirs"]).max()) < 0.01 and 0 < np.abs(m["posedirs"]).max() < 0.01
-    assert generate_mano_dicts(0)["right"]["v_template"].tobytes() == d["right"]["v_template"].tobytes()  # deterministic
+    assert (
+        generate_mano_dicts(0)["right"]["v_template"].tobytes() == d["right"]["v_template"].tobytes()
+    )  # deterministic
 
 
 def test_zero_pose_is_template(right):
@@ -135,7 +145,12 @@ def test_global_orient_pivots_about_the_rest_wrist(right):
 
 def test_matches_per_frame_reference(right):
     rng = np.random.default_rng(3)
-    go, pose, betas, tr = rng.normal(size=(3, 3)), rng.normal(0, 0.5, (3, 45)), rng.normal(size=(3, 10)), rng.normal(0, 0.1, (3, 3))
+    go, pose, betas, tr = (
+        rng.normal(size=(3, 3)),
+        rng.normal(0, 0.5, (3, 45)),
+        rng.normal(size=(3, 10)),
+        rng.normal(0, 0.1, (3, 3)),
+    )
     out = mano_forward(right, global_orient=go, hand_pose=pose, betas=betas, transl=tr, flat_hand_mean=False)
     for t in range(3):
         v_ref, j_ref = _reference_lbs(right, go[t], pose[t] + right.hands_mean, betas[t], tr[t])
@@ -166,7 +181,14 @@ def test_left_right_mirror_consistency(right, left):
     left_fixed = fix_left_shapedirs(left, right)
     for flat in (True, False):
         r = mano_forward(right, global_orient=go, hand_pose=pose, betas=betas, transl=tr, flat_hand_mean=flat)
-        lo = mano_forward(left_fixed, global_orient=mirror_aa(go), hand_pose=mirror_aa(pose), betas=betas, transl=tr * MIRROR, flat_hand_mean=flat)
+        lo = mano_forward(
+            left_fixed,
+            global_orient=mirror_aa(go),
+            hand_pose=mirror_aa(pose),
+            betas=betas,
+            transl=tr * MIRROR,
+            flat_hand_mean=flat,
+        )
         np.testing.assert_allclose(lo.vertices, r.vertices * MIRROR, atol=1e-12)
         np.testing.assert_allclose(lo.keypoints, r.keypoints * MIRROR, atol=1e-12)
     # PCA coefficients mean the mirrored pose on the left model.
@@ -204,7 +226,14 @@ def test_keypoints_and_orders(right):
 
 def test_segments(right):
     assert SEGMENT_NAMES[:3] == ("index_proximal", "index_middle", "index_distal")
-    assert SEGMENT_NAMES[6:12] == ("pinky_proximal", "pinky_middle", "pinky_distal", "ring_proximal", "ring_middle", "ring_distal")
+    assert SEGMENT_NAMES[6:12] == (
+        "pinky_proximal",
+        "pinky_middle",
+        "pinky_distal",
+        "ring_proximal",
+        "ring_middle",
+        "ring_distal",
+    )
     seg = vertex_segments(right)
     assert seg.shape == (778,) and seg.min() == -1 and seg.max() == 14
     groups = segment_vertex_ids(right)
@@ -259,7 +288,9 @@ def test_plain_pickle_round_trip_and_folder_lookup(tmp_path):
     for location in (tmp_path / "mano", tmp_path):
         left = load_mano(location, "left")
         assert left.side == "left" and left.path.name == "MANO_LEFT.pkl"
-    np.testing.assert_array_equal(load_mano(tmp_path / "mano" / "MANO_RIGHT.pkl").v_template, synthetic_mano("right").v_template)
+    np.testing.assert_array_equal(
+        load_mano(tmp_path / "mano" / "MANO_RIGHT.pkl").v_template, synthetic_mano("right").v_template
+    )
 
 
 def test_bad_model_files(tmp_path):
@@ -285,12 +316,23 @@ def test_bad_model_files(tmp_path):
 def test_batches_across_chunks(right):
     rng = np.random.default_rng(5)
     T = 600
-    go, pose, betas, tr = rng.normal(size=(T, 3)), rng.normal(0, 0.4, (T, 45)), rng.normal(size=(T, 10)), rng.normal(0, 0.1, (T, 3))
+    go, pose, betas, tr = (
+        rng.normal(size=(T, 3)),
+        rng.normal(0, 0.4, (T, 45)),
+        rng.normal(size=(T, 10)),
+        rng.normal(0, 0.1, (T, 3)),
+    )
     out = mano_forward(right, global_orient=go, hand_pose=pose, betas=betas, transl=tr, flat_hand_mean=True, chunk=256)
     for t in (0, 255, 256, 599):
-        one = mano_forward(right, global_orient=go[t], hand_pose=pose[t], betas=betas[t], transl=tr[t], flat_hand_mean=True)
+        one = mano_forward(
+            right, global_orient=go[t], hand_pose=pose[t], betas=betas[t], transl=tr[t], flat_hand_mean=True
+        )
         np.testing.assert_allclose(out.vertices[t], one.vertices[0], atol=1e-12)
         np.testing.assert_allclose(out.joint_rotations[t], one.joint_rotations[0], atol=1e-12)
-    shared = mano_forward(right, hand_pose=pose[:3], betas=betas[0], v_template=right.v_template * 1.01, flat_hand_mean=True)
-    one = mano_forward(right, hand_pose=pose[2], betas=betas[0], v_template=right.v_template * 1.01, flat_hand_mean=True)
+    shared = mano_forward(
+        right, hand_pose=pose[:3], betas=betas[0], v_template=right.v_template * 1.01, flat_hand_mean=True
+    )
+    one = mano_forward(
+        right, hand_pose=pose[2], betas=betas[0], v_template=right.v_template * 1.01, flat_hand_mean=True
+    )
     np.testing.assert_allclose(shared.vertices[2], one.vertices[0], atol=1e-12)

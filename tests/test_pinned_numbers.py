@@ -24,10 +24,34 @@ CLIPS = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "c
 CUBOID = CLIPS / "dexterhand-Cuboid_01-fps_20-xarm7_xhand-7824_7864.h5"
 GRAB = CLIPS / "grab-s1_cubemedium_offhand_1-xarm7_xhand-180_540.h5"
 
-METRICS = ("progress", "obj_pos_err_m", "obj_rot_err_rad", "arm_err_rad", "finger_err_rad",
-           "contact_precision", "contact_recall", "contact_f1", "contact_pt_err_m")  # fmt: skip
-LOG_COLUMNS = ("w_task", "lambda", "J", "J_star", "policy_loss", "value_loss", "entropy", "kl", "learning_rate",
-               "action_std", "reward_rg", "reward_rs", "reward_rp", "episode_count", "reset_frame_mean")  # fmt: skip
+METRICS = (
+    "progress",
+    "obj_pos_err_m",
+    "obj_rot_err_rad",
+    "arm_err_rad",
+    "finger_err_rad",
+    "contact_precision",
+    "contact_recall",
+    "contact_f1",
+    "contact_pt_err_m",
+)
+LOG_COLUMNS = (
+    "w_task",
+    "lambda",
+    "J",
+    "J_star",
+    "policy_loss",
+    "value_loss",
+    "entropy",
+    "kl",
+    "learning_rate",
+    "action_std",
+    "reward_rg",
+    "reward_rs",
+    "reward_rp",
+    "episode_count",
+    "reset_frame_mean",
+)
 TRAIN_FLAGS = ["--torch-threads", "1", "--no-plots", "--no-progress-bar"]
 REL_TOL = 1e-6  # the refactor should be bit-exact; this only absorbs printing / summation-order noise
 
@@ -59,22 +83,74 @@ def compute(tmp: Path) -> dict[str, dict[str, float]]:
     from contrack.cli.main import main
 
     with redirect_stdout(io.StringIO()):
-        assert main(["train", str(CUBOID), "--out", str(run), "--updates", "4", "--envs", "16", "--seed", "3",
-                     "--eval-every", "2", *TRAIN_FLAGS]) == 0  # fmt: skip
+        assert (
+            main(
+                [
+                    "train",
+                    str(CUBOID),
+                    "--out",
+                    str(run),
+                    "--updates",
+                    "4",
+                    "--envs",
+                    "16",
+                    "--seed",
+                    "3",
+                    "--eval-every",
+                    "2",
+                    *TRAIN_FLAGS,
+                ]
+            )
+            == 0
+        )
     out["train_cuboid_log"] = _last_log_row(run)
     res = _run_json(["eval", str(run), "--json"])
     out["train_cuboid_eval"] = {k: res[k] for k in METRICS}
 
     run = tmp / "run_grab_dexmachina"
     with redirect_stdout(io.StringIO()):
-        assert main(["train", str(GRAB), "--out", str(run), "--updates", "2", "--envs", "8", "--seed", "5",
-                     "--preset", "dexmachina", "--eval-every", "2", *TRAIN_FLAGS]) == 0  # fmt: skip
+        assert (
+            main(
+                [
+                    "train",
+                    str(GRAB),
+                    "--out",
+                    str(run),
+                    "--updates",
+                    "2",
+                    "--envs",
+                    "8",
+                    "--seed",
+                    "5",
+                    "--preset",
+                    "dexmachina",
+                    "--eval-every",
+                    "2",
+                    *TRAIN_FLAGS,
+                ]
+            )
+            == 0
+        )
     out["train_grab_dexmachina_log"] = _last_log_row(run)
     res = _run_json(["eval", str(run), "--json"])
     out["train_grab_dexmachina_eval"] = {k: res[k] for k in METRICS}
 
-    res = _run_json(["spider", str(CUBOID), "--out", str(tmp / "spider.h5"), "--samples", "16", "--iterations", "2",
-                     "--seed", "1", "--json", "--no-progress"])  # fmt: skip
+    res = _run_json(
+        [
+            "spider",
+            str(CUBOID),
+            "--out",
+            str(tmp / "spider.h5"),
+            "--samples",
+            "16",
+            "--iterations",
+            "2",
+            "--seed",
+            "1",
+            "--json",
+            "--no-progress",
+        ]
+    )
     out["spider_cuboid"] = {k: res[k] for k in METRICS}
     res = _run_json(["eval", str(tmp / "spider.h5"), "--json"])
     out["spider_cuboid_eval"] = {k: res[k] for k in METRICS}

@@ -36,9 +36,15 @@ def test_render_frame_count_and_content(tmp_path):
     assert len(states) == len(frames) == len(targets) and frames[0] == 0
     ref = env.reference
     info = render_rollout(
-        env.model, states, 60.0, [o.body_id for o in env.scene.objects], ref.obj_pos[frames],
-        xyzw_to_wxyz(ref.obj_quat[frames]), tmp_path / "v.mp4", RenderConfig(width=160, height=120, fps=30.0),
-    )  # fmt: skip
+        env.model,
+        states,
+        60.0,
+        [o.body_id for o in env.scene.objects],
+        ref.obj_pos[frames],
+        xyzw_to_wxyz(ref.obj_quat[frames]),
+        tmp_path / "v.mp4",
+        RenderConfig(width=160, height=120, fps=30.0),
+    )
     video = _frames(tmp_path / "v.mp4")
     assert info["frames"] == len(video) == len(range(0, len(states), 2))
     assert video[0].shape == (120, 160, 3)

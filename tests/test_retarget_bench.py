@@ -12,8 +12,16 @@ from contrack.retarget import bench
 
 pytestmark = pytest.mark.filterwarnings("ignore:Please update your .hppfcl. imports:DeprecationWarning")
 
-KEYS = ("ours_fps", "ours_tip_err_mm", "peer_fps", "peer_tip_err_mm", "peer_default_fps",
-        "peer_default_tip_err_mm", "bimanual_frames", "bimanual_seconds")
+KEYS = (
+    "ours_fps",
+    "ours_tip_err_mm",
+    "peer_fps",
+    "peer_tip_err_mm",
+    "peer_default_fps",
+    "peer_default_tip_err_mm",
+    "bimanual_frames",
+    "bimanual_seconds",
+)
 
 
 @pytest.mark.skipif(importlib.util.find_spec("dex_retargeting") is None, reason="dex_retargeting not installed")

@@ -42,8 +42,20 @@ def synth_grab(tmp_path_factory) -> Path:
 def grab_clip(synth_grab, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("clip") / "handover.h5"
     seq = synth_grab / "grab" / "s1" / "cubesmall_pass_1.npz"
-    assert run("retarget", "grab", str(seq), "--mano-dir", str(synth_grab / "mano"), "--out", str(out),
-               "--frames", "40:200") == 0
+    assert (
+        run(
+            "retarget",
+            "grab",
+            str(seq),
+            "--mano-dir",
+            str(synth_grab / "mano"),
+            "--out",
+            str(out),
+            "--frames",
+            "40:200",
+        )
+        == 0
+    )
     return out
 
 
@@ -121,7 +133,16 @@ def test_arctic_and_keypoints_with_placo_and_smooth(tmp_path, capsys):
 def test_bad_arguments_give_one_clear_error(synth_grab, tmp_path, extra, message):
     seq = synth_grab / "grab" / "s1" / "cubesmall_pass_1.npz"
     with pytest.raises(UserError) as err:
-        run("retarget", "grab", str(seq), "--mano-dir", str(synth_grab / "mano"), "--out", str(tmp_path / "x.h5"), *extra)
+        run(
+            "retarget",
+            "grab",
+            str(seq),
+            "--mano-dir",
+            str(synth_grab / "mano"),
+            "--out",
+            str(tmp_path / "x.h5"),
+            *extra,
+        )
     assert message in str(err.value) and "\n" not in str(err.value)
     assert not (tmp_path / "x.h5").exists()
 

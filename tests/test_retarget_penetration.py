@@ -18,10 +18,20 @@ BOX = trimesh.creation.box(extents=[0.1, 0.1, 0.1])  # top face at z = 0.05
 LYING = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # geom z axis -> world y
 
 
-def _depth(primitive: Primitive, pos, rot, mesh=BOX, obj_pos=np.zeros(3), obj_rot=np.eye(3)) -> float:
+ORIGIN = np.zeros(3)
+IDENTITY = np.eye(3)
+
+
+def _depth(primitive: Primitive, pos, rot, mesh=BOX, obj_pos=ORIGIN, obj_rot=IDENTITY) -> float:
     meter = PenetrationMeter([primitive], [(mesh.vertices, mesh.faces)])
-    return float(meter.depth(np.asarray(pos, float)[None, None], np.asarray(rot, float)[None, None],
-                             obj_pos[None, None], obj_rot[None, None])[0, 0])
+    return float(
+        meter.depth(
+            np.asarray(pos, float)[None, None],
+            np.asarray(rot, float)[None, None],
+            obj_pos[None, None],
+            obj_rot[None, None],
+        )[0, 0]
+    )
 
 
 @pytest.mark.parametrize("depth_mm", [0.5, 3.0, 6.0, 12.0])
@@ -67,7 +77,8 @@ def test_palm_pressed_into_an_object_reports_its_depth():
     track = ObjectTrack(
         translations=(palm_p + palm_r @ centre_local)[None],
         orientations_xyzw=Rotation.from_matrix(palm_r).as_quat()[None],
-        vertices=slab.vertices, faces=slab.faces,
+        vertices=slab.vertices,
+        faces=slab.faces,
     )
     diag = compute_diagnostics(q[:, :, :], targets_from_fk(fk), [1], np.zeros((1, 3)), [track])
     assert diag.penetration_depth[0, 0] == pytest.approx(0.004, abs=2e-4)

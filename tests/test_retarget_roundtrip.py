@@ -9,7 +9,7 @@ must agree on the same targets.
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +31,7 @@ PALM_MEDIAN_MM = 1.0
 PALM_MEDIAN_DEG = 1.0
 
 
-@lru_cache(maxsize=None)
+@cache
 def _round_trip(path: Path, solver: str = "mink"):
     clip = read_clip(path)
     kin = RobotKinematics(clip.is_rhand, clip.base_translation)
@@ -40,12 +40,16 @@ def _round_trip(path: Path, solver: str = "mink"):
     ik = make_retargeter(clip.is_rhand, clip.base_translation, clip.frame_rate, RetargetConfig(solver=solver))
     solution = ik.solve(targets)
     got = kin.fk(solution.qpos)
-    return clip, solution, {
-        "tip_mm": 1000 * np.linalg.norm(got.tips - truth.tips, axis=-1),
-        "palm_mm": 1000 * np.linalg.norm(got.palm_pos - truth.palm_pos, axis=-1),
-        "palm_deg": np.degrees(rotation_angle(got.palm_rot, truth.palm_rot)),
-        "tips": got.tips,
-    }
+    return (
+        clip,
+        solution,
+        {
+            "tip_mm": 1000 * np.linalg.norm(got.tips - truth.tips, axis=-1),
+            "palm_mm": 1000 * np.linalg.norm(got.palm_pos - truth.palm_pos, axis=-1),
+            "palm_deg": np.degrees(rotation_angle(got.palm_rot, truth.palm_rot)),
+            "tips": got.tips,
+        },
+    )
 
 
 def test_round_trip_all_release_clips(release_clips):
@@ -56,13 +60,17 @@ def test_round_trip_all_release_clips(release_clips):
         tip, palm, deg = err["tip_mm"], err["palm_mm"], err["palm_deg"]
         row = (path.name[:44], np.median(tip), np.percentile(tip, 95), np.median(palm), np.median(deg))
         rows.append(row)
-        if not (row[1] <= TIP_MEDIAN_MM and row[2] <= TIP_P95_MM and row[3] <= PALM_MEDIAN_MM and row[4] <= PALM_MEDIAN_DEG):
+        if not (
+            row[1] <= TIP_MEDIAN_MM and row[2] <= TIP_P95_MM and row[3] <= PALM_MEDIAN_MM and row[4] <= PALM_MEDIAN_DEG
+        ):
             failures.append(row)
         for h, side in enumerate(clip.sides):
             lim = joint_limits(side)
             q = solution.qpos[:, h]
             assert (q >= lim.lower).all() and (q <= lim.upper).all(), f"{path.name}: hand {h} outside its limits"
-    table = "\n".join(f"{n:44s} tip median {a:.4f} p95 {b:.3f} mm, palm median {c:.4f} mm {d:.4f} deg" for n, a, b, c, d in rows)
+    table = "\n".join(
+        f"{n:44s} tip median {a:.4f} p95 {b:.3f} mm, palm median {c:.4f} mm {d:.4f} deg" for n, a, b, c, d in rows
+    )
     print("\n" + table)
     assert not failures, "round trip thresholds missed:\n" + table
 

@@ -8,8 +8,8 @@ import pytest
 from contrack.retarget.casadi_fk import evaluate_fk, hand_fk_function
 from contrack.retarget.config import RetargetConfig
 from contrack.retarget.ik import MinkRetargeter
-from contrack.retarget.solvers import make_retargeter
 from contrack.retarget.smooth import SmoothConfig, acceleration_norm, smooth_clip
+from contrack.retarget.solvers import make_retargeter
 from contrack.retarget.targets import targets_from_fk
 from contrack.robot.kinematics import RobotKinematics
 from contrack.robot.spec import FINGERS, joint_limits, model_joint_names
@@ -80,10 +80,15 @@ def test_smooth_reduces_acceleration_and_keeps_tracking(release_clips):
     targets = targets_from_fk(truth)
     config = RetargetConfig()
     per_frame = make_retargeter(clip.is_rhand, clip.base_translation, clip.frame_rate, config).solve(targets)
-    result = smooth_clip(per_frame.qpos, targets, clip.sides, clip.base_translation, clip.frame_rate, config, SmoothConfig())
+    result = smooth_clip(
+        per_frame.qpos, targets, clip.sides, clip.base_translation, clip.frame_rate, config, SmoothConfig()
+    )
     assert result.improved
     before, after = kin.fk(per_frame.qpos), kin.fk(result.qpos)
-    acc_before, acc_after = acceleration_norm(per_frame.qpos, clip.frame_rate), acceleration_norm(result.qpos, clip.frame_rate)
+    acc_before, acc_after = (
+        acceleration_norm(per_frame.qpos, clip.frame_rate),
+        acceleration_norm(result.qpos, clip.frame_rate),
+    )
     assert acc_after < 0.5 * acc_before
     tip_after = 1000 * np.linalg.norm(after.tips - truth.tips, axis=-1)
     palm_before = 1000 * np.linalg.norm(before.palm_pos - truth.palm_pos, axis=-1)

@@ -45,9 +45,7 @@ class PinocchioFK:
         self.pin = pin
         self.model = pin.buildModelFromUrdf(str(urdf))
         self.data = self.model.createData()
-        self.q_index = np.array(
-            [self.model.joints[self.model.getJointId(n)].idx_q for n in rs.urdf_joint_names(side)]
-        )
+        self.q_index = np.array([self.model.joints[self.model.getJointId(n)].idx_q for n in rs.urdf_joint_names(side)])
         names = [rs.PALM_LINK.format(side=side)] + [rs.TIP_LINKS[f].format(side=side) for f in rs.FINGERS]
         self.frame_ids = [self.model.getFrameId(n) for n in names]
         assert all(i < self.model.nframes for i in self.frame_ids)

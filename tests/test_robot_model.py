@@ -55,8 +55,13 @@ def compile_scene(name: str, config: RobotModelConfig | None = None):
 
 
 def robot_geom_ids(model: mujoco.MjModel) -> np.ndarray:
-    return np.array([g for g in range(model.ngeom) if model.geom(g).name != "ground"
-                     and (model.geom_contype[g] or model.geom_conaffinity[g])])
+    return np.array(
+        [
+            g
+            for g in range(model.ngeom)
+            if model.geom(g).name != "ground" and (model.geom_contype[g] or model.geom_conaffinity[g])
+        ]
+    )
 
 
 # ---- structure ------------------------------------------------------------------------------------
@@ -77,9 +82,7 @@ def test_scene_compiles_with_expected_layout(name):
         assert [model.actuator(a).name for a in ids.actuator_id[h]] == rs.model_joint_names(side)
         np.testing.assert_array_equal(model.actuator_trnid[ids.actuator_id[h], 0], ids.joint_id[h])
         assert model.body(ids.palm_body[h]).name == f"{side}_hand_link"
-        assert [model.site(s).name for s in ids.tip_site[h]] == [
-            rs.TIP_LINKS[f].format(side=side) for f in rs.FINGERS
-        ]
+        assert [model.site(s).name for s in ids.tip_site[h]] == [rs.TIP_LINKS[f].format(side=side) for f in rs.FINGERS]
         base_body = model.body(f"{side}_link_base")
         np.testing.assert_allclose(model.body_pos[base_body.id], LAYOUTS[name][1][h])
         np.testing.assert_allclose(model.body_quat[base_body.id], [1, 0, 0, 0])
@@ -114,8 +117,13 @@ def test_zero_pose_frames_match_notes(side):
     sign = 1.0 if side == "right" else -1.0
     tips_palm = (out.tips[0, 0] - out.palm_pos[0, 0]) @ out.palm_rot[0, 0]
     thumb = [0.15684, 0.02211, -0.02872] if side == "right" else [0.15660, -0.02210, -0.02872]
-    expected = [thumb, [0.0265, 0.0065 * sign, -0.20575], [0.004, 0.0065 * sign, -0.20625],
-                [-0.016, 0.0065 * sign, -0.20325], [-0.036, 0.0065 * sign, -0.20025]]
+    expected = [
+        thumb,
+        [0.0265, 0.0065 * sign, -0.20575],
+        [0.004, 0.0065 * sign, -0.20625],
+        [-0.016, 0.0065 * sign, -0.20325],
+        [-0.036, 0.0065 * sign, -0.20025],
+    ]
     np.testing.assert_allclose(tips_palm, expected, atol=2e-5)
     if side == "right":
         np.testing.assert_allclose(out.tips[0, 0, 2], [0.2122, -0.0040, -0.0928], atol=1e-4)
@@ -145,15 +153,18 @@ def test_no_robot_robot_contact_possible():
     assert not ((contype[:, None] & conaff[None, :]) | (contype[None, :] & conaff[:, None])).any()
     ground = model.geom("ground").id
     obj = object_contact_kwargs()
-    for ct, ca in [(obj["contype"], obj["conaffinity"]), (model.geom_contype[ground], model.geom_conaffinity[ground]),
-                   (1, 1)]:  # objects, the ground, and MuJoCo's default geom all touch the hands
+    for ct, ca in [
+        (obj["contype"], obj["conaffinity"]),
+        (model.geom_contype[ground], model.geom_conaffinity[ground]),
+        (1, 1),
+    ]:  # objects, the ground, and MuJoCo's default geom all touch the hands
         assert ((contype & ca) | (ct & conaff)).all()
 
 
 def test_object_touches_hand_but_hand_never_touches_itself():
     is_rhand, base = BIMANUAL
     q = np.stack([reference_pose(rs.side_of(v)) for v in is_rhand])
-    q[:, rs.N_ARM:] = np.stack([rs.joint_limits(rs.side_of(v)).upper[rs.HAND_SLICE] for v in is_rhand])  # fist
+    q[:, rs.N_ARM :] = np.stack([rs.joint_limits(rs.side_of(v)).upper[rs.HAND_SLICE] for v in is_rhand])  # fist
     fk = RobotKinematics(is_rhand, base).fk(q[None])
     # a ball 2 cm in front of the right palm (palm normal +y), overlapping the palm box
     centre = fk.palm_pos[0, 0] + fk.palm_rot[0, 0] @ np.array([0.0, 0.035, -0.06])
@@ -171,8 +182,7 @@ def test_object_touches_hand_but_hand_never_touches_itself():
     assert pairs, "the ball overlapping the palm must make contact"
     assert all(not (a in robot and b in robot) for a, b in pairs)
     palm_geom = int(ids.collision_geom[0, rs.COLLISION_LINK_SUFFIXES.index("hand_link")])
-    assert any(palm_geom in p and model.geom(p[1 - p.index(palm_geom)]).bodyid == model.body("ball").id
-               for p in pairs)
+    assert any(palm_geom in p and model.geom(p[1 - p.index(palm_geom)]).bodyid == model.body("ball").id for p in pairs)
 
 
 # ---- actuators ------------------------------------------------------------------------------------

@@ -11,8 +11,8 @@ import shutil
 import numpy as np
 import pytest
 import torch
-
 from _cli_checks import one_line_error
+
 from contrack.cli.main import main
 from contrack.datasets.clip import write_clip
 from contrack.datasets.toy import make_toy_clip
@@ -20,9 +20,17 @@ from contrack.robot.spec import joint_limits
 from contrack.train.config import TrainConfig, with_overrides
 from contrack.train.runner import Trainer, checkpoint_path
 
-SMALL = {("env", "num_envs"): 2, ("ppo", "steps_per_env"): 4, ("ppo", "num_epochs"): 1, ("ppo", "num_minibatches"): 1,
-         ("ppo", "actor_hidden"): (16,), ("ppo", "critic_hidden"): (16,), ("run", "updates"): 1, ("run", "plots"): False,
-         ("run", "progress_bar"): False}  # fmt: skip
+SMALL = {
+    ("env", "num_envs"): 2,
+    ("ppo", "steps_per_env"): 4,
+    ("ppo", "num_epochs"): 1,
+    ("ppo", "num_minibatches"): 1,
+    ("ppo", "actor_hidden"): (16,),
+    ("ppo", "critic_hidden"): (16,),
+    ("run", "updates"): 1,
+    ("run", "plots"): False,
+    ("run", "progress_bar"): False,
+}
 
 
 class _Payload:
@@ -33,7 +41,6 @@ class _Payload:
 
     def __reduce__(self):
         return (os.system, (f"touch {self.marker}",))
-
 
 
 @pytest.fixture()
@@ -64,8 +71,11 @@ def test_truncated_and_foreign_checkpoints_give_one_line(toy_run, capfd):
     path = checkpoint_path(toy_run)
     good = path.read_bytes()
     capfd.readouterr()
-    for data, expected in [(good[: len(good) // 2], "unreadable checkpoint"), (b"", "unreadable checkpoint"),
-                           (b"not a checkpoint", "unreadable checkpoint")]:  # fmt: skip
+    for data, expected in [
+        (good[: len(good) // 2], "unreadable checkpoint"),
+        (b"", "unreadable checkpoint"),
+        (b"not a checkpoint", "unreadable checkpoint"),
+    ]:
         path.write_bytes(data)
         assert main(["eval", str(toy_run)]) == 1
         one_line_error(capfd, str(path), expected)
@@ -82,10 +92,13 @@ def test_run_folder_without_or_with_a_broken_config_json(toy_run, capfd):
     config = toy_run / "config.json"
     text = config.read_text()
     capfd.readouterr()
-    for content, expected in [(None, "config.json: <file>: missing"), ("{broken", "config.json: <file>: unreadable"),
-                              ('{"clip": "toy", "config": {}}', "config.json: env: missing"),
-                              (text.replace('"obs_dim"', '"obs_dims"'), "env.obs_dim: missing"),
-                              (text.replace('"ppo"', '"ppo_settings"'), "config.json: config: ")]:  # fmt: skip
+    for content, expected in [
+        (None, "config.json: <file>: missing"),
+        ("{broken", "config.json: <file>: unreadable"),
+        ('{"clip": "toy", "config": {}}', "config.json: env: missing"),
+        (text.replace('"obs_dim"', '"obs_dims"'), "env.obs_dim: missing"),
+        (text.replace('"ppo"', '"ppo_settings"'), "config.json: config: "),
+    ]:
         config.unlink(missing_ok=True)
         if content is not None:
             config.write_text(content)
@@ -100,9 +113,14 @@ def _two_hand_clip(path):
     """The toy clip with a second (left) arm: another number of hands, other observation and action sizes."""
     clip = make_toy_clip(seconds=1.0)
     lim = joint_limits("left")
-    two = dataclasses.replace(clip, qpos=np.concatenate([clip.qpos, np.clip(clip.qpos, lim.lower, lim.upper)], axis=1),
-                              base_translation=np.array([[0.0, 0.0, 0.0], [0.0, 1.2, 0.0]]), is_rhand=np.array([1, 0]),
-                              fps=np.array([30.0, 30.0]), urdf_name=[])  # fmt: skip
+    two = dataclasses.replace(
+        clip,
+        qpos=np.concatenate([clip.qpos, np.clip(clip.qpos, lim.lower, lim.upper)], axis=1),
+        base_translation=np.array([[0.0, 0.0, 0.0], [0.0, 1.2, 0.0]]),
+        is_rhand=np.array([1, 0]),
+        fps=np.array([30.0, 30.0]),
+        urdf_name=[],
+    )
     return write_clip(two, path)
 
 
@@ -120,9 +138,13 @@ def test_changed_clip_is_refused_unless_given_with_clip(tmp_path, capfd, monkeyp
     original = clip.read_bytes()
     write_clip(make_toy_clip(seconds=1.5), clip)  # the same path, another motion
     capfd.readouterr()
-    commands = [["eval", str(run)], ["export-real", str(run), "--out", str(tmp_path / "csv")],
-                ["render", str(run), "--out", str(tmp_path / "v.mp4")], ["stream", str(run), "--port", "9"],
-                ["train", str(clip), "--out", str(run), "--resume"]]  # fmt: skip
+    commands = [
+        ["eval", str(run)],
+        ["export-real", str(run), "--out", str(tmp_path / "csv")],
+        ["render", str(run), "--out", str(tmp_path / "v.mp4")],
+        ["stream", str(run), "--port", "9"],
+        ["train", str(clip), "--out", str(run), "--resume"],
+    ]
     for argv in commands:
         assert main(argv) == 1
         one_line_error(capfd, str(run), f"its clip {clip.resolve()} changed since training", "sha256")
@@ -139,8 +161,11 @@ def test_changed_clip_is_refused_unless_given_with_clip(tmp_path, capfd, monkeyp
     capfd.readouterr()
     assert main(["eval", str(run)]) == 1
     one_line_error(capfd, "changed since training")
-    for argv in (["eval", str(run), "--clip", str(two)], ["export-real", str(run), "--clip", str(two), "--out", str(tmp_path / "c2")],
-                 ["render", str(run), "--clip", str(two), "--out", str(tmp_path / "v.mp4")]):  # fmt: skip
+    for argv in (
+        ["eval", str(run), "--clip", str(two)],
+        ["export-real", str(run), "--clip", str(two), "--out", str(tmp_path / "c2")],
+        ["render", str(run), "--clip", str(two), "--out", str(tmp_path / "v.mp4")],
+    ):
         assert main(argv) == 1
         one_line_error(capfd, str(two), "hands right+left", "trained on right")
     assert main(["eval", str(run), "--clip", str(tmp_path / "none.h5")]) == 1

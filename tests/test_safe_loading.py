@@ -15,8 +15,8 @@ import zipfile
 
 import numpy as np
 import pytest
-
 from _synth_data import arctic_dir, grab_dir
+
 from contrack.cli.main import main
 from contrack.core.errors import UserError
 from contrack.core.safe_pickle import load_npy, load_npz, loads, pickle_globals
@@ -78,14 +78,27 @@ def test_global_built_at_load_time_is_refused(tmp_path):
     def crafted(marker) -> bytes:
         # push 'posix', push 'x', POP: the top is 'posix' (the scan only knows "something"); memoize it, POP,
         # recall it from the memo and name 'system' from it, then call it.
-        return (b"\x80\x04" + unicode(b"posix") + unicode(b"x") + b"0" + b"\x94" + b"0" + b"h\x00" + unicode(b"system")
-                + b"\x93" + unicode(f"touch {shlex.quote(str(marker))}".encode()) + b"\x85R.")  # fmt: skip
+        return (
+            b"\x80\x04"
+            + unicode(b"posix")
+            + unicode(b"x")
+            + b"0"
+            + b"\x94"
+            + b"0"
+            + b"h\x00"
+            + unicode(b"system")
+            + b"\x93"
+            + unicode(f"touch {shlex.quote(str(marker))}".encode())
+            + b"\x85R."
+        )
 
     control = tmp_path / "control"
     pickle.loads(crafted(control))  # live under the plain unpickler
     assert control.exists()
     marker = tmp_path / "ran"
-    with pytest.raises(UserError, match="pickle refers to a global named at load time, which a data file must not contain"):
+    with pytest.raises(
+        UserError, match="pickle refers to a global named at load time, which a data file must not contain"
+    ):
         loads(crafted(marker), "x.pkl")
     assert not marker.exists()
 
@@ -97,7 +110,9 @@ def test_malicious_mano_pickle_refused_through_retarget(capsys, tmp_path):
     evil = {**generate_mano_dicts(0)["left"], "hands_extra": _Payload(marker)}
     (mano / "MANO_LEFT.pkl").write_bytes(pickle.dumps(evil, protocol=2))
     out = tmp_path / "clip.h5"
-    rc, err = _cli(capsys, "retarget", "grab", SEQ, "--root", grab_dir(), "--mano-dir", mano, "--frames", "0:3", "--out", out)
+    rc, err = _cli(
+        capsys, "retarget", "grab", SEQ, "--root", grab_dir(), "--mano-dir", mano, "--frames", "0:3", "--out", out
+    )
     assert rc == 1
     assert re.search(re.escape(str(mano / "MANO_LEFT.pkl")) + REFUSED, _one_error_line(err))
     assert not marker.exists() and not out.exists()
@@ -131,7 +146,16 @@ def test_malicious_arctic_npy_refused_through_retarget(capsys, tmp_path, which):
     else:
         np.save(seq / "box_use_01.object.npy", np.array([_Payload(marker)], dtype=object), allow_pickle=True)
     out = tmp_path / "clip.h5"
-    rc, err = _cli(capsys, "retarget", "arctic", seq / "box_use_01.mano.npy", "--mano-dir", arctic_dir() / "data/body_models/mano", "--out", out)
+    rc, err = _cli(
+        capsys,
+        "retarget",
+        "arctic",
+        seq / "box_use_01.mano.npy",
+        "--mano-dir",
+        arctic_dir() / "data/body_models/mano",
+        "--out",
+        out,
+    )
     assert rc == 1 and re.search(re.escape(str(seq / f"box_use_01.{which}.npy")) + REFUSED, _one_error_line(err))
     assert not marker.exists() and not out.exists()
 
@@ -166,12 +190,24 @@ def test_python2_era_mano_pickle_loads(tmp_path, monkeypatch, protocol):
         setattr(fake[module], name, cls)
     for name, module in fake.items():
         monkeypatch.setitem(sys.modules, name, module)
-    old = {**data, "bs_style": b"lbs", "shapedirs": _FakeCh(data["shapedirs"]), "v_template": _FakeSelect(data["v_template"])}
+    old = {
+        **data,
+        "bs_style": b"lbs",
+        "shapedirs": _FakeCh(data["shapedirs"]),
+        "v_template": _FakeSelect(data["v_template"]),
+    }
     raw = pickle.dumps(old, protocol=protocol)  # fix_imports: builtins -> __builtin__, copyreg -> copy_reg
-    raw = raw.replace(b"numpy._core.multiarray", b"numpy.core.multiarray").replace(b"scipy.sparse._csc", b"scipy.sparse.csc")
+    raw = raw.replace(b"numpy._core.multiarray", b"numpy.core.multiarray").replace(
+        b"scipy.sparse._csc", b"scipy.sparse.csc"
+    )
     names = {f"{m}.{n}" for m, n in pickle_globals(raw)}
-    assert {"numpy.core.multiarray._reconstruct", "scipy.sparse.csc.csc_matrix", "chumpy.ch.Ch", "chumpy.reordering.Select",
-            "__builtin__.set"} <= names  # fmt: skip
+    assert {
+        "numpy.core.multiarray._reconstruct",
+        "scipy.sparse.csc.csc_matrix",
+        "chumpy.ch.Ch",
+        "chumpy.reordering.Select",
+        "__builtin__.set",
+    } <= names
     if protocol == 0:
         assert {"copy_reg._reconstructor", "__builtin__.object"} <= names
     for name in fake:
@@ -184,7 +220,9 @@ def test_python2_era_mano_pickle_loads(tmp_path, monkeypatch, protocol):
     np.testing.assert_array_equal(model.v_template, ref.v_template)
     np.testing.assert_array_equal(model.J_regressor, ref.J_regressor)
     out = mano_forward(model, hand_pose=np.ones((1, 6)), flat_hand_mean=False)
-    np.testing.assert_allclose(out.vertices, mano_forward(ref, hand_pose=np.ones((1, 6)), flat_hand_mean=False).vertices, atol=1e-12)
+    np.testing.assert_allclose(
+        out.vertices, mano_forward(ref, hand_pose=np.ones((1, 6)), flat_hand_mean=False).vertices, atol=1e-12
+    )
 
 
 def test_npy_npz_reader_matches_numpy(tmp_path):

@@ -252,8 +252,11 @@ def test_friction_pairs(env_factory, grab_path, dexter_path):
     _, d2 = _touching_state(env2)
     robot = set(env2.scene.ids.robot_geoms.tolist())
     obj2 = set(env2.scene.objects[0].geom_ids.tolist())
-    hand_obj = [c.friction[0] for c in d2.contact[: d2.ncon] if {int(c.geom[0]), int(c.geom[1])} & robot
-                and {int(c.geom[0]), int(c.geom[1])} & obj2]  # fmt: skip
+    hand_obj = [
+        c.friction[0]
+        for c in d2.contact[: d2.ncon]
+        if {int(c.geom[0]), int(c.geom[1])} & robot and {int(c.geom[0]), int(c.geom[1])} & obj2
+    ]
     assert hand_obj and np.allclose(hand_obj, 4.0)
     # hand-ground also combines to the ground's 1.0 (priority), as the release's multiply does
     assert m.geom_priority[ground] > m.geom_priority[next(iter(robot))]

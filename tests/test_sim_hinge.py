@@ -63,8 +63,12 @@ def articulated_clip() -> Clip:
     qpos = np.zeros((T, 1, 19))
     qpos[:, 0, :7] = [0.0, 0.0, 0.0, 0.22, 3.14, 1.33, 0.0]
     return Clip(
-        qpos=qpos, base_translation=np.zeros((1, 3)), is_rhand=np.array([1]), fps=np.array([30.0]),
-        objects=objects, articulations={(0, 1): theta},
+        qpos=qpos,
+        base_translation=np.zeros((1, 3)),
+        is_rhand=np.array([1]),
+        fps=np.array([30.0]),
+        objects=objects,
+        articulations={(0, 1): theta},
     )
 
 

@@ -26,11 +26,17 @@ T, O, H, L = 11, 1, 2, 10
 def _record(pos_err: np.ndarray, n: int | None = None) -> EpisodeRecord:
     n = len(pos_err) if n is None else n
     return EpisodeRecord(
-        num_frames=T, frames=np.arange(n), obj_pos_err=pos_err[:n, None], obj_rot_err=np.full((n, O), 0.1),
-        arm_err=np.full(n, 0.02), finger_err=np.full(n, 0.05),
-        sim_contact=np.zeros((n, O, H, L), bool), ref_contact=np.zeros((n, O, H, L), bool),
-        sim_points=np.zeros((n, O, H, L, 3)), ref_points=np.zeros((n, O, H, L, 3)),
-    )  # fmt: skip
+        num_frames=T,
+        frames=np.arange(n),
+        obj_pos_err=pos_err[:n, None],
+        obj_rot_err=np.full((n, O), 0.1),
+        arm_err=np.full(n, 0.02),
+        finger_err=np.full(n, 0.05),
+        sim_contact=np.zeros((n, O, H, L), bool),
+        ref_contact=np.zeros((n, O, H, L), bool),
+        sim_points=np.zeros((n, O, H, L, 3)),
+        ref_points=np.zeros((n, O, H, L, 3)),
+    )
 
 
 def test_break_frame_errors_and_contact_confusion():

@@ -25,12 +25,23 @@ def _zero_case() -> dict:
     ident = np.tile([0.0, 0.0, 0.0, 1.0], (N, O, 1))
     z = lambda *s: np.zeros(s)  # noqa: E731
     return dict(
-        q=z(N, H, 19), q_ref=z(N, H, 19), qd=z(N, H, 19), qd_prev=z(N, H, 19),
-        obj_pos=z(N, O, 3), obj_pos_ref=z(N, O, 3), obj_quat=ident.copy(), obj_quat_ref=ident.copy(),
-        obj_linvel=z(N, O, 3), obj_linvel_prev=z(N, O, 3), obj_angvel=z(N, O, 3), obj_angvel_prev=z(N, O, 3),
-        c_sim=np.zeros((N, O, H, L), bool), y_sim=z(N, O, H, L, 3),
-        c_ref=np.zeros((N, O, H, L), bool), y_ref=z(N, O, H, L, 3),
-    )  # fmt: skip
+        q=z(N, H, 19),
+        q_ref=z(N, H, 19),
+        qd=z(N, H, 19),
+        qd_prev=z(N, H, 19),
+        obj_pos=z(N, O, 3),
+        obj_pos_ref=z(N, O, 3),
+        obj_quat=ident.copy(),
+        obj_quat_ref=ident.copy(),
+        obj_linvel=z(N, O, 3),
+        obj_linvel_prev=z(N, O, 3),
+        obj_angvel=z(N, O, 3),
+        obj_angvel_prev=z(N, O, 3),
+        c_sim=np.zeros((N, O, H, L), bool),
+        y_sim=z(N, O, H, L, 3),
+        c_ref=np.zeros((N, O, H, L), bool),
+        y_ref=z(N, O, H, L, 3),
+    )
 
 
 def test_perfect_tracking_gives_the_maximum_task_and_no_penalty():
@@ -144,12 +155,23 @@ def _random_case(rng, n: int, h: int, o: int) -> dict:
     quat_ref /= np.linalg.norm(quat_ref, axis=-1, keepdims=True)
     v = lambda scale: rng.normal(size=(n, o, 3)) * scale  # noqa: E731
     return dict(
-        q=q, q_ref=q + rng.normal(size=q.shape) * 0.2, qd=rng.normal(size=q.shape), qd_prev=rng.normal(size=q.shape),
-        obj_pos=v(0.05), obj_pos_ref=v(0.05), obj_quat=quat, obj_quat_ref=quat_ref,
-        obj_linvel=v(1.0), obj_linvel_prev=v(1.0), obj_angvel=v(1.0), obj_angvel_prev=v(1.0),
-        c_sim=rng.random((n, o, h, L)) < 0.4, y_sim=rng.normal(size=(n, o, h, L, 3)) * 0.03,
-        c_ref=rng.random((n, o, h, L)) < 0.4, y_ref=rng.normal(size=(n, o, h, L, 3)) * 0.03,
-    )  # fmt: skip
+        q=q,
+        q_ref=q + rng.normal(size=q.shape) * 0.2,
+        qd=rng.normal(size=q.shape),
+        qd_prev=rng.normal(size=q.shape),
+        obj_pos=v(0.05),
+        obj_pos_ref=v(0.05),
+        obj_quat=quat,
+        obj_quat_ref=quat_ref,
+        obj_linvel=v(1.0),
+        obj_linvel_prev=v(1.0),
+        obj_angvel=v(1.0),
+        obj_angvel_prev=v(1.0),
+        c_sim=rng.random((n, o, h, L)) < 0.4,
+        y_sim=rng.normal(size=(n, o, h, L, 3)) * 0.03,
+        c_ref=rng.random((n, o, h, L)) < 0.4,
+        y_ref=rng.normal(size=(n, o, h, L, 3)) * 0.03,
+    )
 
 
 @pytest.mark.parametrize("n, h, o", [(16, 1, 1), (16, 2, 1), (9, 2, 2), (5, 1, 3)])

@@ -57,7 +57,9 @@ def test_guidance_schedule_values():
     assert s.num_guided(1) == 0 and s.gains(1).tolist() == [0.0]
     assert s.num_guided(2) == 1 and s.gains(2).tolist() == [100.0, 0.0]
     assert WindowGuidanceSchedule(guided_fraction=1.0).num_guided(16) == 15
-    assert WindowGuidanceSchedule(gain=400.0, final_ratio=0.05, guided_fraction=0.25).gains(16)[3] == pytest.approx(20.0)
+    assert WindowGuidanceSchedule(gain=400.0, final_ratio=0.05, guided_fraction=0.25).gains(16)[3] == pytest.approx(
+        20.0
+    )
     assert np.all(WindowGuidanceSchedule(gain=0.0).gains(8) == 0.0)  # --no-guidance
 
 

@@ -15,7 +15,6 @@ from contrack.baselines.spider import SpiderConfig, WindowGuidanceSchedule, inte
 from contrack.datasets.clip import write_clip
 from contrack.datasets.toy import make_toy_clip
 from contrack.datasets.trajectory import is_trajectory_file, read_trajectory
-from contrack.sim.factory import make_replay_env
 from contrack.evaluation.metrics import METRIC_KEYS, aggregate
 from contrack.evaluation.trajectory_eval import (
     evaluate_trajectory,
@@ -23,6 +22,7 @@ from contrack.evaluation.trajectory_eval import (
     resimulation_metrics,
     stored_pose_mismatch,
 )
+from contrack.sim.factory import make_replay_env
 
 SMALL = SpiderConfig(sampling=SamplingConfig(num_samples=16, max_iterations=4), threads=2, seed=0)
 
@@ -123,8 +123,25 @@ def test_cli_spider_json(toy_path, tmp_path, capsys):
     parser = argparse.ArgumentParser()
     spider_cmd.register(parser.add_subparsers())
     out = tmp_path / "cli.h5"
-    args = parser.parse_args(["spider", str(toy_path), "--out", str(out), "--samples", "8", "--iterations", "2",
-                              "--threads", "1", "--no-guidance", "--seed", "3", "--json", "--no-progress"])  # fmt: skip
+    args = parser.parse_args(
+        [
+            "spider",
+            str(toy_path),
+            "--out",
+            str(out),
+            "--samples",
+            "8",
+            "--iterations",
+            "2",
+            "--threads",
+            "1",
+            "--no-guidance",
+            "--seed",
+            "3",
+            "--json",
+            "--no-progress",
+        ]
+    )
     assert args.func(args) == 0
     payload = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert payload["method"] == "spider-noguide" and payload["replay"]["method"] == "replay"
@@ -136,8 +153,21 @@ def test_cli_spider_json(toy_path, tmp_path, capsys):
     assert traj.params["config"]["seed"] == 3
     assert evaluate_trajectory(out)["progress"] == payload["progress"]
     # the table form
-    args = parser.parse_args(["spider", str(toy_path), "--out", str(out), "--samples", "4", "--iterations", "1",
-                              "--threads", "1", "--no-progress"])  # fmt: skip
+    args = parser.parse_args(
+        [
+            "spider",
+            str(toy_path),
+            "--out",
+            str(out),
+            "--samples",
+            "4",
+            "--iterations",
+            "1",
+            "--threads",
+            "1",
+            "--no-progress",
+        ]
+    )
     assert args.func(args) == 0
     text = capsys.readouterr().out
     assert "progress" in text and "replay" in text and "spider" in text
@@ -153,8 +183,9 @@ def test_export_real_accepts_spider_trajectories(spider_run, tmp_path):
     src = load_joint_source(out)
     assert src.provenance["source"] == "trajectory" and src.provenance["method"] == "spider"
     assert src.q.shape == (59, 1, 19) and src.rate_hz == 60.0
-    res = export_joint_commands(src.q, src.rate_hz, src.sides, tmp_path / "export", src.provenance,
-                                ExportConfig(force=True))  # fmt: skip
+    res = export_joint_commands(
+        src.q, src.rate_hz, src.sides, tmp_path / "export", src.provenance, ExportConfig(force=True)
+    )
     assert all(f.is_file() for f in res.files) and any(f.suffix == ".csv" for f in res.files) and len(res.times) > 5
 
 

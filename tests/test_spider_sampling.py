@@ -45,15 +45,16 @@ def test_samples_nominal_exploit_and_noise_growth():
     expected = sigma[None, :] * knot_noise_profile(K)[:, None]
     np.testing.assert_allclose(std, expected, rtol=0.08)  # grows along the knots, per-dimension scale
     later = sample_knots(mean, sigma, 4, cfg, np.random.default_rng(0))
-    np.testing.assert_allclose((later[1:-20] - mean).std(axis=0), expected * 0.1 ** 0.5, rtol=0.08)
+    np.testing.assert_allclose((later[1:-20] - mean).std(axis=0), expected * 0.1**0.5, rtol=0.08)
     lo, hi = np.full(D, -0.1), np.full(D, 0.35)
     clipped = sample_knots(mean, sigma, 0, cfg, np.random.default_rng(0), bounds=(lo, hi))
     assert clipped.min() >= -0.1 and clipped.max() <= 0.35
 
 
 def test_softmax_topk_weights():
-    costs = np.array([5.0, 1.0, 3.0, 2.0, 9.0, 4.0, 8.0, 7.0, 6.0, 0.5, 10.0, 11.0, 12.0, 13.0, 14.0, 15.0, 16.0,
-                      17.0, 18.0, 19.0])  # fmt: skip
+    costs = np.array(
+        [5.0, 1.0, 3.0, 2.0, 9.0, 4.0, 8.0, 7.0, 6.0, 0.5, 10.0, 11.0, 12.0, 13.0, 14.0, 15.0, 16.0, 17.0, 18.0, 19.0]
+    )
     w = softmax_topk_weights(costs, top_fraction=0.1, temperature=0.1)
     assert w.sum() == pytest.approx(1.0)
     assert np.count_nonzero(w) == 2 and w[9] > w[1] > 0  # top 10 % of 20 = the 2 cheapest, best weighs most
@@ -82,8 +83,9 @@ def test_noise_annealing_helps():
     def final_error(final_noise_scale: float) -> float:
         errs = []
         for seed in range(5):
-            cfg = SamplingConfig(num_samples=256, max_iterations=16, final_noise_scale=final_noise_scale,
-                                 improvement_threshold=-1.0)  # fmt: skip
+            cfg = SamplingConfig(
+                num_samples=256, max_iterations=16, final_noise_scale=final_noise_scale, improvement_threshold=-1.0
+            )
             res = optimize(quadratic, np.zeros((K, D)), np.full(D, 0.5), cfg, np.random.default_rng(seed))
             errs.append(np.sum((res.mean - TARGET) ** 2))
         return float(np.mean(errs))
@@ -100,8 +102,15 @@ def test_early_stop_and_best_tracking():
     res = optimize(flat, np.ones((K, D)), np.full(D, 0.5), cfg, np.random.default_rng(0))
     assert res.stopped_early and res.iterations == 1
     # stopping may be forbidden for the first iterations; the best is tracked only where asked
-    res = optimize(flat, np.ones((K, D)), np.full(D, 0.5), cfg, np.random.default_rng(0),
-                   can_stop=lambda i: i >= 3, track_best=lambda i: i >= 3)  # fmt: skip
+    res = optimize(
+        flat,
+        np.ones((K, D)),
+        np.full(D, 0.5),
+        cfg,
+        np.random.default_rng(0),
+        can_stop=lambda i: i >= 3,
+        track_best=lambda i: i >= 3,
+    )
     assert res.iterations == 4 and res.best_cost == 0.0
     # the best evaluated sample is returned exactly, and injected plans are evaluated
     seen = {}
@@ -110,8 +119,14 @@ def test_early_stop_and_best_tracking():
         seen[i] = x.copy()
         return quadratic(x, i)
 
-    res = optimize(cost, np.zeros((K, D)), np.full(D, 0.5), SamplingConfig(num_samples=32, max_iterations=3,
-                   improvement_threshold=-1.0), np.random.default_rng(0), inject={1: TARGET})  # fmt: skip
+    res = optimize(
+        cost,
+        np.zeros((K, D)),
+        np.full(D, 0.5),
+        SamplingConfig(num_samples=32, max_iterations=3, improvement_threshold=-1.0),
+        np.random.default_rng(0),
+        inject={1: TARGET},
+    )
     np.testing.assert_array_equal(seen[1][1], TARGET)
     np.testing.assert_array_equal(res.best, TARGET)
     assert res.best_cost == 0.0

@@ -18,8 +18,23 @@ KEYS = {"clip", "dataset", "duration_s", "hands", "articulated", "max_disp_m", "
 def _moving_box_clip(T: int = 50) -> Clip:
     # Mesh box centred at (0.1, 0, 0) in the object frame, so the centre (not the origin) is tracked.
     v = np.array([[x, y, z] for x in (0.05, 0.15) for y in (-0.05, 0.05) for z in (-0.05, 0.05)], np.float32)
-    f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]], np.uint32)  # fmt: skip
+    f = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+        ],
+        np.uint32,
+    )
     angle = np.linspace(0.0, 0.5, T)  # rotation about z: the centre sweeps an arc of radius 0.1
     quat = Rotation.from_rotvec(np.outer(angle, [0, 0, 1])).as_quat()
     trans = np.stack([np.zeros(T), np.linspace(0.0, 0.3, T), np.zeros(T)], axis=1)
@@ -39,7 +54,9 @@ def _moving_box_clip(T: int = 50) -> Clip:
 def test_known_answers(tmp_path):
     clip = read_clip(write_clip(_moving_box_clip(), tmp_path / "dexterhand-box.h5"))
     s = clip_stats(clip)
-    centre = np.stack([0.1 * np.cos(np.linspace(0, 0.5, 50)), np.linspace(0, 0.3, 50) + 0.1 * np.sin(np.linspace(0, 0.5, 50))], 1)
+    centre = np.stack(
+        [0.1 * np.cos(np.linspace(0, 0.5, 50)), np.linspace(0, 0.3, 50) + 0.1 * np.sin(np.linspace(0, 0.5, 50))], 1
+    )
     expected_disp = np.hypot(*(centre.max(0) - centre.min(0)))
     assert s.duration_s == pytest.approx(2.0)
     assert s.hands == "single-hand" and s.articulated is False and s.dataset == "dexterhand"

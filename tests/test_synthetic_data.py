@@ -8,9 +8,9 @@ import time
 
 import numpy as np
 import pytest
+from _synth_data import arctic_dir, grab_dir, scratch
 from scipy.spatial.transform import Rotation
 
-from _synth_data import arctic_dir, grab_dir, scratch
 from contrack.core.errors import UserError
 from contrack.datasets.arctic import read_arctic
 from contrack.datasets.grab import read_grab
@@ -50,7 +50,9 @@ def test_truth_layout_and_cleanliness(which):
         for side, hand in seq["hands"].items():
             frames = np.asarray(hand["contact_frames"], dtype=int)
             assert set(hand["segments"]) <= set(SEGMENT_NAMES)
-            dist = np.min([arrays[f"{name}/{side}/object_{i}/segment_min_distance"] for i in range(len(seq["objects"]))], axis=0)
+            dist = np.min(
+                [arrays[f"{name}/{side}/object_{i}/segment_min_distance"] for i in range(len(seq["objects"]))], axis=0
+            )
             assert dist.shape == (T, 15)
             listed = [SEGMENT_NAMES.index(s) for s in hand["segments"]]
             others = [s for s in range(15) if s not in listed]

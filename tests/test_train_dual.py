@@ -85,5 +85,7 @@ def test_state_roundtrip():
     a.step()
     b = DualController(DualConfig())
     b.load_state_dict(a.state_dict())
-    assert b.lam == a.lam and list(b.episode_returns) == list(a.episode_returns) and list(b.j_history) == list(a.j_history)
+    assert (
+        b.lam == a.lam and list(b.episode_returns) == list(a.episode_returns) and list(b.j_history) == list(a.j_history)
+    )
     assert b.episode_returns.maxlen == 100 and b.j_history.maxlen == 20

@@ -41,7 +41,9 @@ def test_mujoco_contact_ablations_and_curriculum(cuboid):
     assert full.config.termination.curriculum and full.config.rewards.contact_reward == 100.0
     sums = _contact_terms(full)
     assert sums["contact_reward"] > 0
-    ablated = with_overrides(TrainEnvConfig(), {("rewards", "contact_reward"): 0.0, ("rewards", "contact_distance_reward"): 0.0})
+    ablated = with_overrides(
+        TrainEnvConfig(), {("rewards", "contact_reward"): 0.0, ("rewards", "contact_distance_reward"): 0.0}
+    )
     env = make_env(cuboid, ablated, 2, 0)
     assert env.config.rewards.contact_reward == 0.0 and env.config.rewards.contact_distance_reward == 0.0
     assert env.config.rewards.tracking_obj_pos == full.config.rewards.tracking_obj_pos
@@ -55,10 +57,18 @@ def test_mujoco_trainer_smoke_and_exact_resume(cuboid, tmp_path):
     """Two updates on the real env, checkpoint, one more: equal to three uninterrupted updates."""
     from contrack.train.runner import Trainer
 
-    cfg = with_overrides(TrainConfig(), {("env", "num_envs"): 8, ("ppo", "actor_hidden"): (32, 32),
-                                         ("ppo", "critic_hidden"): (32, 32), ("ppo", "steps_per_env"): 8,
-                                         ("run", "updates"): 3, ("run", "checkpoint_every"): 2,
-                                         ("run", "plots"): False})  # fmt: skip
+    cfg = with_overrides(
+        TrainConfig(),
+        {
+            ("env", "num_envs"): 8,
+            ("ppo", "actor_hidden"): (32, 32),
+            ("ppo", "critic_hidden"): (32, 32),
+            ("ppo", "steps_per_env"): 8,
+            ("run", "updates"): 3,
+            ("run", "checkpoint_every"): 2,
+            ("run", "plots"): False,
+        },
+    )
     a = Trainer(cuboid, cfg, tmp_path / "a")
     rows = a.train()
     assert rows[-1]["env_steps"] == 3 * 8 * 8

@@ -15,15 +15,34 @@ from pathlib import Path
 
 import pytest
 import torch
-
 from _cli_checks import one_line_error
+
 from contrack.cli.main import main
 from contrack.train.runner import checkpoint_path, load_checkpoint
 
 # The toy env with small networks and one minibatch step per update (about 20 ms), so a run of 80 updates
 # is still going when the signals come; the checkpoint interval and timer and the signals are the defaults.
-FLAGS = ["--env", "toy", "--envs", "4", "--steps-per-env", "4", "--num-epochs", "1", "--num-minibatches", "1",
-         "--actor-hidden", "32", "32", "--critic-hidden", "32", "32", "--no-plots", "--seed", "3"]  # fmt: skip
+FLAGS = [
+    "--env",
+    "toy",
+    "--envs",
+    "4",
+    "--steps-per-env",
+    "4",
+    "--num-epochs",
+    "1",
+    "--num-minibatches",
+    "1",
+    "--actor-hidden",
+    "32",
+    "32",
+    "--critic-hidden",
+    "32",
+    "32",
+    "--no-plots",
+    "--seed",
+    "3",
+]
 UPDATES = 80
 TIMING = {"steps_per_s", "rollout_s", "update_s", "wall_s"}
 
@@ -48,13 +67,18 @@ def _wait_for_update(run: Path, update: int, proc: subprocess.Popen | None = Non
 
 def _start(argv: list[str]) -> subprocess.Popen:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([sys.executable, "-m", "contrack.cli.main", *argv], stderr=subprocess.PIPE, text=True, env=env)
+    return subprocess.Popen(
+        [sys.executable, "-m", "contrack.cli.main", *argv], stderr=subprocess.PIPE, text=True, env=env
+    )
 
 
 def _resume_argv(stderr: str, signame: str, run: Path) -> list[str]:
     """The one line an interrupted run ends with, checked; the resume command's arguments."""
     line = stderr.strip().splitlines()[-1]
-    assert line.startswith(f"interrupted by {signame} at update ") and f"of {UPDATES}; checkpoint {checkpoint_path(run)}" in line, line
+    assert (
+        line.startswith(f"interrupted by {signame} at update ")
+        and f"of {UPDATES}; checkpoint {checkpoint_path(run)}" in line
+    ), line
     command = line.split("; resume with: ", 1)[1]
     assert command == shlex.join(["contrack", "train", "toy", "--out", str(run), "--resume"])
     return shlex.split(command)[1:]
@@ -90,7 +114,9 @@ def test_sigint_sigkill_sigterm_then_resume_equals_uninterrupted(tmp_path, capfd
 
     # SIGTERM (in this process, from a timer thread): exit 143 with the same one line
     capfd.readouterr()
-    stopper = threading.Thread(target=lambda: (_wait_for_update(run, killed_at + 3), os.kill(os.getpid(), signal.SIGTERM)))
+    stopper = threading.Thread(
+        target=lambda: (_wait_for_update(run, killed_at + 3), os.kill(os.getpid(), signal.SIGTERM))
+    )
     stopper.start()
     assert main(resume) == 143
     stopper.join()
@@ -110,7 +136,6 @@ def test_sigint_sigkill_sigterm_then_resume_equals_uninterrupted(tmp_path, capfd
 
 def _train(run: Path, *extra: str, updates: int = 2) -> int:
     return main(["train", "toy", "--out", str(run), "--updates", str(updates), *FLAGS, *extra])
-
 
 
 def test_a_folder_holding_a_run_needs_resume_or_overwrite(tmp_path, capfd):
@@ -152,8 +177,15 @@ def test_managed_run_folders_refuse_other_settings(tmp_path):
     from contrack.train.config import TrainConfig, with_overrides
     from contrack.train.evaluate_run import train_run
 
-    base = {("env", "kind"): "toy", ("env", "num_envs"): 4, ("ppo", "num_minibatches"): 1, ("ppo", "num_epochs"): 1,
-            ("ppo", "actor_hidden"): (16,), ("ppo", "critic_hidden"): (16,), ("run", "plots"): False}  # fmt: skip
+    base = {
+        ("env", "kind"): "toy",
+        ("env", "num_envs"): 4,
+        ("ppo", "num_minibatches"): 1,
+        ("ppo", "num_epochs"): 1,
+        ("ppo", "actor_hidden"): (16,),
+        ("ppo", "critic_hidden"): (16,),
+        ("run", "plots"): False,
+    }
     cfg = with_overrides(TrainConfig(), {**base, ("run", "updates"): 2})
     run = tmp_path / "runs" / "full" / "toy" / "seed0"
     assert train_run("toy", cfg, run).update == 2
@@ -173,8 +205,16 @@ def test_report_leaves_out_an_unfinished_run(tmp_path):
 
     clip = tmp_path / "toy.h5"
     clip.write_bytes(b"")  # the report checks the clip exists; a toy run never reads it
-    cfg = with_overrides(TrainConfig(), {("env", "kind"): "toy", ("env", "num_envs"): 4, ("ppo", "num_minibatches"): 1,
-                                         ("run", "updates"): 3, ("run", "plots"): False})  # fmt: skip
+    cfg = with_overrides(
+        TrainConfig(),
+        {
+            ("env", "kind"): "toy",
+            ("env", "num_envs"): 4,
+            ("ppo", "num_minibatches"): 1,
+            ("run", "updates"): 3,
+            ("run", "plots"): False,
+        },
+    )
     run = tmp_path / "results" / "contrack" / "toy"
     trainer = Trainer("toy", cfg, run)
     trainer.train(updates=1)  # interrupted after update 1 of 3
@@ -190,9 +230,19 @@ def test_checkpoint_after_minutes_of_wall_time(tmp_path):
     from contrack.train.config import TrainConfig, with_overrides
     from contrack.train.runner import Trainer
 
-    cfg = with_overrides(TrainConfig(), {("env", "kind"): "toy", ("env", "num_envs"): 4, ("ppo", "num_minibatches"): 1,
-                                         ("ppo", "num_epochs"): 1, ("run", "updates"): 3, ("run", "checkpoint_every"): 1000,
-                                         ("run", "checkpoint_minutes"): 1e-9, ("run", "plots"): False})  # fmt: skip
+    cfg = with_overrides(
+        TrainConfig(),
+        {
+            ("env", "kind"): "toy",
+            ("env", "num_envs"): 4,
+            ("ppo", "num_minibatches"): 1,
+            ("ppo", "num_epochs"): 1,
+            ("run", "updates"): 3,
+            ("run", "checkpoint_every"): 1000,
+            ("run", "checkpoint_minutes"): 1e-9,
+            ("run", "plots"): False,
+        },
+    )
     saved = []
     trainer = Trainer("toy", cfg, tmp_path / "run")
     trainer.train(progress=lambda row: saved.append(load_checkpoint(checkpoint_path(tmp_path / "run"))["update"]))

@@ -11,8 +11,12 @@ from contrack.train.networks import ActorCritic
 from contrack.train.normalizer import RunningNormalizer
 from contrack.train.ppo import PPO, gaussian_kl
 from contrack.train.rollout_storage import (
-    bootstrap_timeouts, channel_rewards, gae, mix_advantages, standardize,
-)  # fmt: skip
+    bootstrap_timeouts,
+    channel_rewards,
+    gae,
+    mix_advantages,
+    standardize,
+)
 
 GAMMA, LAM = 0.9, 0.5
 
@@ -20,22 +24,28 @@ GAMMA, LAM = 0.9, 0.5
 def test_channel_rewards():
     rg, rs, rp = np.array([1.0, 2.0]), np.array([0.5, 0.25]), np.array([-0.1, -0.2])
     np.testing.assert_allclose(channel_rewards(rg, rs, rp), [[0.9, 0.4], [1.8, 0.05]], rtol=1e-6)
-    np.testing.assert_allclose(channel_rewards(rg, rs, rp, "three_channel"), [[1, 0.5, -0.1], [2, 0.25, -0.2]], rtol=1e-6)
+    np.testing.assert_allclose(
+        channel_rewards(rg, rs, rp, "three_channel"), [[1, 0.5, -0.1], [2, 0.25, -0.2]], rtol=1e-6
+    )
 
 
 def test_gae_hand_computed_with_termination_and_timeout():
     # S = 3 steps, N = 2 envs, C = 2 channels.
     # env 0: terminated at t = 1.   env 1: timed out at t = 0 (bootstrap + gamma * V(s_0)).
-    rewards = torch.tensor([
-        [[1.0, 0.0], [1.0, 2.0]],
-        [[2.0, 1.0], [0.0, 0.0]],
-        [[3.0, 0.0], [1.0, 1.0]],
-    ])  # fmt: skip
-    values = torch.tensor([
-        [[0.5, 0.0], [2.0, 1.0]],
-        [[1.0, 0.5], [0.0, 0.0]],
-        [[1.5, 0.0], [1.0, 2.0]],
-    ])  # fmt: skip
+    rewards = torch.tensor(
+        [
+            [[1.0, 0.0], [1.0, 2.0]],
+            [[2.0, 1.0], [0.0, 0.0]],
+            [[3.0, 0.0], [1.0, 1.0]],
+        ]
+    )
+    values = torch.tensor(
+        [
+            [[0.5, 0.0], [2.0, 1.0]],
+            [[1.0, 0.5], [0.0, 0.0]],
+            [[1.5, 0.0], [1.0, 2.0]],
+        ]
+    )
     terminated = torch.tensor([[False, False], [True, False], [False, False]])
     timeouts = torch.tensor([[False, True], [False, False], [False, False]])
     last_values = torch.tensor([[2.0, 1.0], [0.5, 0.0]])
@@ -45,13 +55,16 @@ def test_gae_hand_computed_with_termination_and_timeout():
 
     # channel g, env 0: t2: 3 + .9*2 - 1.5 = 3.3; t1 (done): 2 - 1 = 1; t0: 1 + .9*1 - .5 = 1.4, + .45*1 = 1.85
     # channel s, env 0: t2: 0 + .9*1 - 0 = 0.9; t1 (done): 1 - .5 = 0.5; t0: 0 + .9*.5 - 0 = .45, + .45*.5 = 0.675
-    # channel g, env 1: t2: 1 + .9*.5 - 1 = 0.45; t1: 0 + .9*1 - 0 = 0.9, + .45*.45 = 1.1025; t0 (timeout): 2.8 - 2 = 0.8
+    # channel g, env 1: t2: 1 + .9*.5 - 1 = 0.45; t1: 0 + .9*1 - 0 = 0.9, + .45*.45 = 1.1025;
+    #                   t0 (timeout): 2.8 - 2 = 0.8
     # channel s, env 1: t2: 1 + 0 - 2 = -1; t1: 0 + .9*2 - 0 = 1.8, + .45*(-1) = 1.35; t0 (timeout): 2.9 - 1 = 1.9
-    expected = torch.tensor([
-        [[1.85, 0.675], [0.8, 1.9]],
-        [[1.0, 0.5], [1.1025, 1.35]],
-        [[3.3, 0.9], [0.45, -1.0]],
-    ])  # fmt: skip
+    expected = torch.tensor(
+        [
+            [[1.85, 0.675], [0.8, 1.9]],
+            [[1.0, 0.5], [1.1025, 1.35]],
+            [[3.3, 0.9], [0.45, -1.0]],
+        ]
+    )
     torch.testing.assert_close(adv, expected)
     torch.testing.assert_close(ret, expected + values)
 
@@ -73,7 +86,9 @@ def test_standardize_per_channel_and_mix():
 def test_gaussian_kl_matches_torch():
     mu0, s0 = torch.randn(5, 4), torch.rand(5, 4) + 0.2
     mu1, s1 = torch.randn(5, 4), torch.rand(5, 4) + 0.2
-    ref = torch.distributions.kl_divergence(torch.distributions.Normal(mu0, s0), torch.distributions.Normal(mu1, s1)).sum(-1)
+    ref = torch.distributions.kl_divergence(
+        torch.distributions.Normal(mu0, s0), torch.distributions.Normal(mu1, s1)
+    ).sum(-1)
     torch.testing.assert_close(gaussian_kl(mu0, s0, mu1, s1), ref)
 
 

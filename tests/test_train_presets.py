@@ -9,10 +9,10 @@ import torch
 from contrack.core.errors import UserError
 from contrack.datasets.clip import write_clip
 from contrack.datasets.toy import make_toy_clip
-from contrack.train.variants import method_name
 from contrack.train.config import GuidanceConfig, TrainConfig, preset_config, with_overrides
 from contrack.train.rollout_storage import channel_rewards, mix_advantages
 from contrack.train.runner import GuidanceGainDecay, Trainer
+from contrack.train.variants import method_name
 
 
 def test_presets_and_explicit_flags():
@@ -35,8 +35,18 @@ def test_single_channel_is_the_fixed_weight_sum():
 
 
 def test_guidance_schedule():
-    g = GuidanceGainDecay(GuidanceConfig(gain_init=400.0, decay=0.5, check_every=2, wait_updates=2,
-                                        progress_threshold=0.8, min_gain=60.0, zero_fraction=0.25), total_updates=20)  # fmt: skip
+    g = GuidanceGainDecay(
+        GuidanceConfig(
+            gain_init=400.0,
+            decay=0.5,
+            check_every=2,
+            wait_updates=2,
+            progress_threshold=0.8,
+            min_gain=60.0,
+            zero_fraction=0.25,
+        ),
+        total_updates=20,
+    )
     gains = [g.step(u, p) for u, p in enumerate([0.9, 0.9, 0.9, 0.5, 0.95, 0.95, 0.95, 0.9, 0.9, 0.9], start=1)]
     # decays at updates 2 and 6 and 8 (window mean >= 0.8 on a check); 4 is blocked by the 0.5 in its window
     assert gains[:8] == [400.0, 200.0, 200.0, 200.0, 200.0, 100.0, 100.0, 0.0]  # 100 * 0.5 = 50 < 60 snaps to 0
@@ -47,9 +57,18 @@ def test_guidance_schedule():
 def test_dexmachina_preset_trains_with_guidance_on_the_mujoco_env(tmp_path):
     clip = write_clip(make_toy_clip(seconds=1.0), tmp_path / "toy.h5")
     cfg = preset_config({("run", "preset"): "dexmachina"})
-    cfg = with_overrides(cfg, {("env", "num_envs"): 4, ("ppo", "steps_per_env"): 4, ("ppo", "num_epochs"): 1,
-                               ("ppo", "num_minibatches"): 1, ("run", "updates"): 2, ("run", "progress_bar"): False,
-                               ("run", "plots"): False})  # fmt: skip
+    cfg = with_overrides(
+        cfg,
+        {
+            ("env", "num_envs"): 4,
+            ("ppo", "steps_per_env"): 4,
+            ("ppo", "num_epochs"): 1,
+            ("ppo", "num_minibatches"): 1,
+            ("run", "updates"): 2,
+            ("run", "progress_bar"): False,
+            ("run", "plots"): False,
+        },
+    )
     trainer = Trainer(str(clip), cfg, None)
     assert float(trainer.env._vgain.max()) == 400.0  # the training env got the virtual-object gain
     rows = trainer.train()
@@ -60,7 +79,14 @@ def test_dexmachina_preset_trains_with_guidance_on_the_mujoco_env(tmp_path):
 
 
 def test_guidance_needs_an_env_with_virtual_objects():
-    cfg = with_overrides(TrainConfig(), {("env", "kind"): "toy", ("guidance", "gain_init"): 10.0, ("env", "num_envs"): 2,
-                                         ("ppo", "num_minibatches"): 1})  # fmt: skip
+    cfg = with_overrides(
+        TrainConfig(),
+        {
+            ("env", "kind"): "toy",
+            ("guidance", "gain_init"): 10.0,
+            ("env", "num_envs"): 2,
+            ("ppo", "num_minibatches"): 1,
+        },
+    )
     with pytest.raises(UserError, match="virtual object"):
         Trainer("toy", cfg, None)

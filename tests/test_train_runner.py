@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import torch
 
-from contrack.train.config import TrainConfig, with_overrides
 from contrack.evaluation.episodes import evaluate_policy
+from contrack.sim.point_mass_env import PointMassTrackingEnv
+from contrack.train.config import TrainConfig, with_overrides
 from contrack.train.logger import read_csv
 from contrack.train.runner import Trainer
-from contrack.sim.point_mass_env import PointMassTrackingEnv
 
 SMALL = {
     ("env", "kind"): "toy",
@@ -82,8 +82,19 @@ def test_run_folder_contents(tmp_path):
     tr = Trainer("toy", cfg, tmp_path / "run")
     rows = tr.train()
     run = tmp_path / "run"
-    for name in ("config.json", "log.csv", "checkpoints/last.pt", "reset_hist.npy", "reset_library.npz", "eval_curve.csv", "replay.json",
-                 "plots/dual.png", "plots/task_ratio.png", "plots/reset_hist.png", "plots/progress.png"):
+    for name in (
+        "config.json",
+        "log.csv",
+        "checkpoints/last.pt",
+        "reset_hist.npy",
+        "reset_library.npz",
+        "eval_curve.csv",
+        "replay.json",
+        "plots/dual.png",
+        "plots/task_ratio.png",
+        "plots/reset_hist.png",
+        "plots/progress.png",
+    ):
         assert (run / name).is_file(), name
     assert any((run / "tb").iterdir())
     assert json.loads((run / "config.json").read_text())["mujoco_version"] == mujoco.__version__
@@ -99,8 +110,15 @@ def test_run_folder_contents(tmp_path):
 
 @pytest.mark.slow
 def test_learning_on_toy_env_beats_reference_replay():
-    cfg = with_overrides(TrainConfig(), {("env", "kind"): "toy", ("env", "num_envs"): 16,
-                                         ("ppo", "actor_hidden"): (64, 64), ("ppo", "critic_hidden"): (64, 64)})  # fmt: skip
+    cfg = with_overrides(
+        TrainConfig(),
+        {
+            ("env", "kind"): "toy",
+            ("env", "num_envs"): 16,
+            ("ppo", "actor_hidden"): (64, 64),
+            ("ppo", "critic_hidden"): (64, 64),
+        },
+    )
     tr = Trainer("toy", cfg, None)
     env = PointMassTrackingEnv(4, curriculum=False, seed=99)
     replay = evaluate_policy(env, lambda o: np.zeros((len(o), 4)))["progress"]

@@ -34,7 +34,13 @@ recorded only the trainer's env options; its runs are refused rather than contin
 defaults."""
 NDARRAY_KEY = "__ndarray__"
 
-_BOILERPLATE = ("Weights only load failed", "Re-running", "Please file", "Check the documentation", "WeightsUnpickler error")
+_BOILERPLATE = (
+    "Weights only load failed",
+    "Re-running",
+    "Please file",
+    "Check the documentation",
+    "WeightsUnpickler error",
+)
 
 
 def encode(obj: Any) -> Any:
@@ -51,7 +57,9 @@ def encode(obj: Any) -> Any:
         return type(obj)(encode(v) for v in obj)
     if obj is None or isinstance(obj, (bool, int, float, str, torch.Tensor)):
         return obj
-    raise TypeError(f"checkpoint: a {type(obj).__name__} cannot be stored (tensors, numpy arrays and plain values only)")
+    raise TypeError(
+        f"checkpoint: a {type(obj).__name__} cannot be stored (tensors, numpy arrays and plain values only)"
+    )
 
 
 def decode(obj: Any) -> Any:
@@ -85,15 +93,23 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     except pickle.UnpicklingError as exc:
         found = re.search(r"GLOBAL ([\w.]+)", str(exc))
         if found:
-            raise UserError(f"{path}: checkpoint refers to {found.group(1)}, which a checkpoint must not contain "
-                            "(refused before any of it ran)") from None  # fmt: skip
-        raise UserError(f"{path}: unreadable checkpoint: truncated, or not a file contrack wrote ({_reason(exc)})") from None
+            raise UserError(
+                f"{path}: checkpoint refers to {found.group(1)}, which a checkpoint must not contain "
+                "(refused before any of it ran)"
+            ) from None
+        raise UserError(
+            f"{path}: unreadable checkpoint: truncated, or not a file contrack wrote ({_reason(exc)})"
+        ) from None
     except (RuntimeError, EOFError, OSError, ValueError, KeyError, TypeError, IndexError, zipfile.BadZipFile) as exc:
-        raise UserError(f"{path}: unreadable checkpoint: truncated, or not a file contrack wrote ({_reason(exc)})") from None
+        raise UserError(
+            f"{path}: unreadable checkpoint: truncated, or not a file contrack wrote ({_reason(exc)})"
+        ) from None
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         found = state.get("format") if isinstance(state, dict) else None
         what = f"format {found!r}" if isinstance(found, str) else "no format"
-        raise UserError(f"{path}: not a contrack training checkpoint of this version ({what}, expected {CHECKPOINT_FORMAT})")
+        raise UserError(
+            f"{path}: not a contrack training checkpoint of this version ({what}, expected {CHECKPOINT_FORMAT})"
+        )
     return decode(state)
 
 

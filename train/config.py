@@ -53,8 +53,12 @@ PRESETS: dict[str, dict[tuple[str, ...], Any]] = {
     "maniptrans": {("ppo", "advantage_mode"): "single", ("dual", "mode"): "fixed", ("reset", "reset_mode"): "uniform"},
     # DexMachina-like: fixed reward weights, episodes from the start, virtual object controllers whose
     # gains decay as tracking improves (GuidanceConfig).
-    "dexmachina": {("ppo", "advantage_mode"): "single", ("dual", "mode"): "fixed", ("reset", "reset_mode"): "start",
-                   ("guidance", "gain_init"): 400.0},
+    "dexmachina": {
+        ("ppo", "advantage_mode"): "single",
+        ("dual", "mode"): "fixed",
+        ("reset", "reset_mode"): "start",
+        ("guidance", "gain_init"): 400.0,
+    },
 }
 """Method presets: config values a preset sets; flags the user gives explicitly still win."""
 
@@ -112,8 +116,12 @@ class PPOConfig:
 class DualConfig:
     """The task/style dual controller (paper Algorithm 1; docs/training.md#dual-controller)."""
 
-    mode: str = _f("adaptive", "adaptive: w = sigmoid(lambda); fixed: w = --fixed-w", choices=("adaptive", "fixed"),
-                   flag="dual-mode")
+    mode: str = _f(
+        "adaptive",
+        "adaptive: w = sigmoid(lambda); fixed: w = --fixed-w",
+        choices=("adaptive", "fixed"),
+        flag="dual-mode",
+    )
     fixed_w: float = _f(1.0, "task weight when --mode fixed (1 = fixed task, 0.5 = fixed 1:1)")
     alpha: float = _f(0.9, "target task ratio J/J*")
     eta: float = _f(0.05, "dual step size")
@@ -146,8 +154,12 @@ class TrainEnvConfig(EnvSettings):
     which env to build and how many copies. The threshold curriculum (``termination.curriculum``) applies to
     the training env only; evaluation envs keep the fixed 0.10 m / 1.00 rad."""
 
-    kind: str = _f("mujoco", "environment: mujoco (the clip) or toy (analytic test env, clip is a label)",
-                   flag="env", choices=("mujoco", "toy"))
+    kind: str = _f(
+        "mujoco",
+        "environment: mujoco (the clip) or toy (analytic test env, clip is a label)",
+        flag="env",
+        choices=("mujoco", "toy"),
+    )
     num_envs: int = _f(64, "parallel environments (release: 8000)", flag="envs")
     toy_frames: int = _f(90, "toy env only: clip length T")
 
@@ -164,13 +176,17 @@ class GuidanceConfig:
     Evaluation always runs without guidance.
     """
 
-    gain_init: float = _f(0.0, "initial virtual-object gain (1/s^2 per unit mass; 0 = no guidance)", flag="guidance-gain")
+    gain_init: float = _f(
+        0.0, "initial virtual-object gain (1/s^2 per unit mass; 0 = no guidance)", flag="guidance-gain"
+    )
     decay: float = _f(0.8, "factor applied to the gain when tracking is good", flag="guidance-decay")
     check_every: int = _f(10, "updates between decay decisions", flag="guidance-check-every")
     wait_updates: int = _f(20, "updates before the first decay decision", flag="guidance-wait")
     progress_threshold: float = _f(0.8, "mean training-episode end progress needed to decay", flag="guidance-progress")
     min_gain: float = _f(5.0, "the gain snaps to 0 below this", flag="guidance-min-gain")
-    zero_fraction: float = _f(0.2, "fraction of the final updates trained without guidance", flag="guidance-zero-fraction")
+    zero_fraction: float = _f(
+        0.2, "fraction of the final updates trained without guidance", flag="guidance-zero-fraction"
+    )
 
 
 @dataclass
@@ -181,17 +197,26 @@ class RunConfig:
     max_minutes: float = _f(0.0, "stop after this much wall-clock time (evaluating and checkpointing), 0 = no limit")
     seed: int = _f(0, "seed of networks, action noise, reset sampling and the env")
     checkpoint_every: int = _f(10, "write the checkpoint every K updates (also at the end and on SIGINT / SIGTERM)")
-    checkpoint_minutes: float = _f(3.0, "also write the checkpoint when this many minutes passed since the last one (0 = off)")
+    checkpoint_minutes: float = _f(
+        3.0, "also write the checkpoint when this many minutes passed since the last one (0 = off)"
+    )
     keep_checkpoints: bool = _f(False, "also keep a numbered copy of every checkpoint")
     eval_every: int = _f(0, "evaluate from frame 0 every K updates (0 = off); logs the progress curve")
     eval_episodes: int = _f(1, "episodes per periodic evaluation")
-    torch_threads: int = _f(1, "torch intra-op threads (0 = leave torch's default); 1 is fastest for these small networks on a busy 2-core CPU")
+    torch_threads: int = _f(
+        1,
+        "torch intra-op threads (0 = leave torch's default); "
+        "1 is fastest for these small networks on a busy 2-core CPU",
+    )
     progress_bar: bool = _f(True, "show a progress bar")
     plots: bool = _f(True, "redraw the plots in RUN/plots at every checkpoint")
-    preset: str = _f("contrack", "method preset (sets defaults that explicit flags override): contrack; "
-                     "maniptrans (fixed reward weights, residual RL, reference-state init at random frames); "
-                     "dexmachina (fixed reward weights, virtual object controllers with decaying gains)",
-                     choices=("contrack", "maniptrans", "dexmachina"))
+    preset: str = _f(
+        "contrack",
+        "method preset (sets defaults that explicit flags override): contrack; "
+        "maniptrans (fixed reward weights, residual RL, reference-state init at random frames); "
+        "dexmachina (fixed reward weights, virtual object controllers with decaying gains)",
+        choices=("contrack", "maniptrans", "dexmachina"),
+    )
 
 
 @dataclass
@@ -212,8 +237,10 @@ class TrainConfig:
             (self.run.updates >= 0, "--updates must be >= 0"),
             (self.ppo.steps_per_env >= 1, "--steps-per-env must be >= 1"),
             (self.ppo.num_epochs >= 1, "--num-epochs must be >= 1"),
-            (1 <= self.ppo.num_minibatches <= self.env.num_envs * self.ppo.steps_per_env,
-             "--num-minibatches must be between 1 and envs x steps-per-env"),
+            (
+                1 <= self.ppo.num_minibatches <= self.env.num_envs * self.ppo.steps_per_env,
+                "--num-minibatches must be between 1 and envs x steps-per-env",
+            ),
             (0.0 < self.dual.alpha <= 1.0, "--alpha must be in (0, 1]"),
             (0.0 <= self.dual.fixed_w <= 1.0, "--fixed-w must be in [0, 1]"),
             (self.dual.episode_window >= 1 and self.dual.update_window >= 1, "dual windows must be >= 1"),
@@ -227,9 +254,12 @@ class TrainConfig:
             (0.0 <= self.ppo.gamma <= 1.0 and 0.0 <= self.ppo.lam <= 1.0, "--gamma/--lam must be in [0, 1]"),
             (self.ppo.init_std > 0.0, "--init-std must be > 0"),
             (self.env.toy_frames >= 3, "--toy-frames must be >= 3"),
-            (self.guidance.gain_init >= 0.0 and 0.0 < self.guidance.decay <= 1.0, "--gain-init must be >= 0, --decay in (0, 1]"),
+            (
+                self.guidance.gain_init >= 0.0 and 0.0 < self.guidance.decay <= 1.0,
+                "--gain-init must be >= 0, --decay in (0, 1]",
+            ),
             (self.guidance.check_every >= 1 and 0.0 <= self.guidance.zero_fraction <= 1.0, "bad guidance schedule"),
-        ]  # fmt: skip
+        ]
         for ok, message in checks:
             if not ok:
                 raise UserError(message)
@@ -240,18 +270,27 @@ class TrainConfig:
 ENV_FLAGS: dict[config_tree.Path, Flag] = {
     ("env", "sim", "nthread"): Flag("env-threads", "physics threads (0 = all cores)"),
     ("env", "termination", "curriculum"): Flag(
-        "curriculum", "threshold curriculum (0.10 m / 1.0 rad -> 0.05 / 0.5 as training success rises)"),
+        "curriculum", "threshold curriculum (0.10 m / 1.0 rad -> 0.05 / 0.5 as training success rises)"
+    ),
     ("env", "obs", "actor"): Flag(
-        "actor", "actor observation: full (release: the critic's vector) or compact (paper: [z_{t-d}; v_{t-d}], "
+        "actor",
+        "actor observation: full (release: the critic's vector) or compact (paper: [z_{t-d}; v_{t-d}], "
         "joint and object poses and velocities; delay and noise: --set env.obs.delay_steps / qpos_noise_std / "
-        "qvel_noise_std); the critic always sees the full vector", choices=("full", "compact")),
+        "qvel_noise_std); the critic always sees the full vector",
+        choices=("full", "compact"),
+    ),
     ("env", "rewards", "contact_reward"): Flag(
-        "no-contact-reward", "contact prior ablation: the contact_reward term's weight 0 "
-        "(= --set env.rewards.contact_reward=0)", const=0.0),
+        "no-contact-reward",
+        "contact prior ablation: the contact_reward term's weight 0 (= --set env.rewards.contact_reward=0)",
+        const=0.0,
+    ),
     ("env", "rewards", "contact_distance_reward"): Flag(
-        "no-contact-distance-reward", "contact prior ablation: the contact_distance_reward term's weight 0 "
-        "(= --set env.rewards.contact_distance_reward=0)", const=0.0),
-}  # fmt: skip
+        "no-contact-distance-reward",
+        "contact prior ablation: the contact_distance_reward term's weight 0 "
+        "(= --set env.rewards.contact_distance_reward=0)",
+        const=0.0,
+    ),
+}
 """Named flags of env settings (every other env setting: ``--set env.<path>=VALUE``)."""
 
 FLAGS: dict[config_tree.Path, Flag] = {**config_tree.flags_from_metadata(TrainConfig), **ENV_FLAGS}

@@ -55,8 +55,14 @@ class DualController:
                 self.lam += self.cfg.eta * (self.cfg.alpha - ratio)
         else:
             j = j_star = ratio = float("nan")
-        self.last = {"w_task": w_used, "lambda": self.lam, "w_task_next": self.w_task,
-                     "J": j, "J_star": j_star, "ratio": ratio}  # fmt: skip
+        self.last = {
+            "w_task": w_used,
+            "lambda": self.lam,
+            "w_task_next": self.w_task,
+            "J": j,
+            "J_star": j_star,
+            "ratio": ratio,
+        }
         return self.last
 
     def state_dict(self) -> dict:

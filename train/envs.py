@@ -40,5 +40,10 @@ def sim_env_config(cfg: TrainEnvConfig, num_envs: int, seed: int, evaluation: bo
 def make_env(clip: str, cfg: TrainEnvConfig, num_envs: int, seed: int, evaluation: bool = False) -> TrackingEnvAPI:
     """The environment of ``clip`` with ``num_envs`` copies, seeded; ``evaluation`` fixes the thresholds."""
     check_clip(clip, cfg)
-    return make_sim_env(clip, sim_env_config(cfg, num_envs, seed, evaluation), kind=cfg.kind,
-                        toy_frames=cfg.toy_frames, evaluation=evaluation)  # fmt: skip
+    return make_sim_env(
+        clip,
+        sim_env_config(cfg, num_envs, seed, evaluation),
+        kind=cfg.kind,
+        toy_frames=cfg.toy_frames,
+        evaluation=evaluation,
+    )

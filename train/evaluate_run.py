@@ -28,7 +28,14 @@ from contrack.evaluation.replay import reference_replay
 from contrack.train.config import TrainConfig, config_from_dict
 from contrack.train.envs import make_env
 from contrack.train.networks import ActorCritic
-from contrack.train.run_folder import check_env_fits, clear_run, clip_identity, config_differences, read_run_meta, run_clip
+from contrack.train.run_folder import (
+    check_env_fits,
+    clear_run,
+    clip_identity,
+    config_differences,
+    read_run_meta,
+    run_clip,
+)
 from contrack.train.runner import EVAL_SEED_OFFSET, Trainer, build_policy, checkpoint_path, load_checkpoint
 from contrack.train.variants import method_name
 
@@ -43,7 +50,9 @@ def check_run_dir(run_dir: str | Path) -> Path:
     return run_dir
 
 
-def load_policy(run_dir: str | Path, checkpoint: str = "last", clip: str | Path | None = None) -> tuple[ActorCritic, TrainConfig, dict[str, Any]]:
+def load_policy(
+    run_dir: str | Path, checkpoint: str = "last", clip: str | Path | None = None
+) -> tuple[ActorCritic, TrainConfig, dict[str, Any]]:
     """The trained policy of a run folder (``checkpoint`` last or best), its config and the checkpoint's bookkeeping.
 
     ``info["clip"]`` is the clip to run the policy on: ``clip`` when given (``--clip``), else the run's own
@@ -53,17 +62,27 @@ def load_policy(run_dir: str | Path, checkpoint: str = "last", clip: str | Path 
     meta = read_run_meta(run_dir)
     path = checkpoint_path(run_dir, checkpoint)
     if not path.is_file():
-        raise UserError(f"{run_dir}: no checkpoints/{path.name} (best checkpoints are written at periodic evaluations: train with --eval-every K)")
+        raise UserError(
+            f"{run_dir}: no checkpoints/{path.name} "
+            "(best checkpoints are written at periodic evaluations: train with --eval-every K)"
+        )
     state = load_checkpoint(path)
     try:
         cfg = config_from_dict(TrainConfig, state["config"])
         policy = build_policy(cfg, meta["env"]["obs_dim"], meta["env"]["critic_obs_dim"], meta["env"]["action_dim"])
         policy.load_state_dict(state["policy"])
     except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as exc:
-        raise UserError(f"{path}: the checkpoint does not fit {run_dir / 'config.json'} ({type(exc).__name__}: {str(exc)[:160]})") from None
+        raise UserError(
+            f"{path}: the checkpoint does not fit {run_dir / 'config.json'} ({type(exc).__name__}: {str(exc)[:160]})"
+        ) from None
     policy.eval()
-    info = {"clip": run_clip(run_dir, state["clip"], state["clip_sha256"], clip), "update": state["update"],
-            "env_steps": state["env_steps"], "wall_s": state["wall_s"], "env": meta["env"]}  # fmt: skip
+    info = {
+        "clip": run_clip(run_dir, state["clip"], state["clip_sha256"], clip),
+        "update": state["update"],
+        "env_steps": state["env_steps"],
+        "wall_s": state["wall_s"],
+        "env": meta["env"],
+    }
     return policy, cfg, info
 
 
@@ -72,8 +91,9 @@ def check_fits(run_dir: str | Path, info: dict[str, Any], env: Any) -> None:
     check_env_fits(run_dir, info["env"], env, info["clip"])
 
 
-def train_run(clip: str, cfg: TrainConfig, run_dir: Path, progress: Callable[[dict], None] | None = None,
-              overwrite: bool = False) -> Trainer:  # fmt: skip
+def train_run(
+    clip: str, cfg: TrainConfig, run_dir: Path, progress: Callable[[dict], None] | None = None, overwrite: bool = False
+) -> Trainer:
     """Train ``cfg`` on ``clip`` into ``run_dir``, a folder the calling command manages (ablate, bench report).
 
     A checkpoint there with the same clip and settings is continued (to ``cfg``'s ``--updates``); one with
@@ -89,8 +109,10 @@ def train_run(clip: str, cfg: TrainConfig, run_dir: Path, progress: Callable[[di
         if int(state["update"]) > cfg.run.updates:
             diffs.append(f"--updates: the run has {state['update']}, more than {cfg.run.updates}")
         if diffs:
-            raise UserError(f"{run_dir}: holds a run with other settings ({'; '.join(diffs)}); "
-                            "use --overwrite to train it again from scratch, or another output folder")  # fmt: skip
+            raise UserError(
+                f"{run_dir}: holds a run with other settings ({'; '.join(diffs)}); "
+                "use --overwrite to train it again from scratch, or another output folder"
+            )
         trainer = Trainer.resume(run_dir, {("run", "updates"): cfg.run.updates})
     else:
         clear_run(run_dir)
@@ -99,8 +121,9 @@ def train_run(clip: str, cfg: TrainConfig, run_dir: Path, progress: Callable[[di
     return trainer
 
 
-def evaluate_run(run_dir: str | Path, episodes: int = 1, write: bool = True, checkpoint: str = "last",
-                 clip: str | Path | None = None) -> dict[str, Any]:  # fmt: skip
+def evaluate_run(
+    run_dir: str | Path, episodes: int = 1, write: bool = True, checkpoint: str = "last", clip: str | Path | None = None
+) -> dict[str, Any]:
     """Evaluation metrics of a run's policy from frame 0; written to ``RUN/eval.json`` (``eval_best.json``)
     when ``write``.
 
@@ -119,7 +142,9 @@ def evaluate_run(run_dir: str | Path, episodes: int = 1, write: bool = True, che
         out[f"{key}_std"] = metrics.get(f"{key}_std")
     for key in METRIC_KEYS:
         out[f"{key}_n"] = metrics.get(f"{key}_n")
-    out.update({"run": str(run_dir), "checkpoint": checkpoint, "updates": info["update"], "env_steps": info["env_steps"]})
+    out.update(
+        {"run": str(run_dir), "checkpoint": checkpoint, "updates": info["update"], "env_steps": info["env_steps"]}
+    )
     out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
     if write and clip is None:
         name = "eval.json" if checkpoint == "last" else f"eval_{checkpoint}.json"
@@ -129,13 +154,15 @@ def evaluate_run(run_dir: str | Path, episodes: int = 1, write: bool = True, che
 
 def format_metrics(m: dict[str, Any]) -> str:
     """A short aligned text table of one evaluation."""
-    lines = [f"clip      {m['clip']}", f"method    {m['method']}  ({m['updates']} updates, {m['env_steps']} env steps)",
-             f"episodes  {m['episodes']}"]  # fmt: skip
+    lines = [
+        f"clip      {m['clip']}",
+        f"method    {m['method']}  ({m['updates']} updates, {m['env_steps']} env steps)",
+        f"episodes  {m['episodes']}",
+    ]
     for key in METRIC_KEYS:
         text = format_metric(m.get(key), m.get(f"{key}_std"), m.get(f"{key}_n"), m["episodes"])
         lines.append(f"{key:<18}{text}")
     return "\n".join(lines)
-
 
 
 def compare_with_replay(run_dir: str | Path, episodes: int = 1) -> tuple[dict[str, Any], dict[str, Any]]:

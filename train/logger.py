@@ -29,7 +29,7 @@ def _tb_tag(key: str) -> str:
             return f"{group}/{key}" if key in keys else f"loss/{key}"
     for prefix in ("eval_", "reset_", "episode_", "reward_", "term_", "info_", "curriculum_"):
         if key.startswith(prefix):
-            return f"{prefix[:-1]}/{key[len(prefix):]}"
+            return f"{prefix[:-1]}/{key[len(prefix) :]}"
     return f"train/{key}"
 
 
@@ -53,7 +53,9 @@ class RunLogger:
                 with self.path.open(newline="") as fh:
                     header = next(csv.reader(fh), None)
             except (UnicodeDecodeError, csv.Error) as exc:
-                raise field_error(self.path, "<file>", f"unreadable ({exc})", "the CSV log contrack train writes") from None
+                raise field_error(
+                    self.path, "<file>", f"unreadable ({exc})", "the CSV log contrack train writes"
+                ) from None
             with atomic_path(self.path) as tmp, tmp.open("w", newline="") as fh:
                 writer = csv.DictWriter(fh, fieldnames=header or [], restval="", extrasaction="ignore")
                 writer.writeheader()
@@ -65,7 +67,9 @@ class RunLogger:
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
-            self.writer = SummaryWriter(str(Path(run_dir) / "tb"), purge_step=start_update + 1 if start_update else None)
+            self.writer = SummaryWriter(
+                str(Path(run_dir) / "tb"), purge_step=start_update + 1 if start_update else None
+            )
 
     def log(self, row: dict[str, float]) -> None:
         """Append one update's row (must contain ``update``)."""

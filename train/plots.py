@@ -87,9 +87,15 @@ def make_plots(run_dir: str | Path, alpha: float | None = None, replay_progress:
 
             binned = _bin_updates(hist, max_bins=100)
             frac = binned / np.maximum(binned.sum(1, keepdims=True), 1)
-            im = ax.imshow(frac.T, aspect="auto", origin="lower", interpolation="nearest", cmap="viridis",
-                           norm=PowerNorm(gamma=0.4, vmin=0.0, vmax=max(float(frac.max()), 1e-9)),
-                           extent=(0.5, hist.shape[0] + 0.5, -0.5, hist.shape[1] - 0.5))  # fmt: skip
+            im = ax.imshow(
+                frac.T,
+                aspect="auto",
+                origin="lower",
+                interpolation="nearest",
+                cmap="viridis",
+                norm=PowerNorm(gamma=0.4, vmin=0.0, vmax=max(float(frac.max()), 1e-9)),
+                extent=(0.5, hist.shape[0] + 0.5, -0.5, hist.shape[1] - 0.5),
+            )
             fig.colorbar(im, ax=ax, label="fraction of resets (power scale)")
             ax.set_xlabel("update")
             ax.set_ylabel("reset frame")
@@ -99,7 +105,9 @@ def make_plots(run_dir: str | Path, alpha: float | None = None, replay_progress:
     evals = read_csv(run_dir / "eval_curve.csv")
     if evals:
         fig, ax = plt.subplots(figsize=(6, 3.5))
-        ax.plot(_column(evals, "update"), _column(evals, "progress"), marker="o", ms=3, label="policy (eval from frame 0)")
+        ax.plot(
+            _column(evals, "update"), _column(evals, "progress"), marker="o", ms=3, label="policy (eval from frame 0)"
+        )
         if replay_progress is not None:
             ax.axhline(replay_progress, color="k", ls="--", lw=0.8, label="reference replay")
         ax.set_xlabel("update")

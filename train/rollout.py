@@ -12,8 +12,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from contrack.datasets.trajectory import Trajectory
 from contrack.evaluation.episodes import Recording, run_episodes
 from contrack.sim.factory import make_replay_env
@@ -56,5 +54,11 @@ def run_trajectory(run_dir: str | Path, checkpoint: str = "last", clip: str | Pa
         qpos=qpos,
         object_pos=obj_pos,
         object_quat_xyzw=obj_quat,
-        params={"run": str(run_dir), "checkpoint": checkpoint, "update": r.update, "num_frames": int(env.num_frames), "broke_at_frame": rec.broke_at},
+        params={
+            "run": str(run_dir),
+            "checkpoint": checkpoint,
+            "update": r.update,
+            "num_frames": int(env.num_frames),
+            "broke_at_frame": rec.broke_at,
+        },
     )

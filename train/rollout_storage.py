@@ -34,13 +34,20 @@ def channel_rewards(rg: np.ndarray, rs: np.ndarray, rp: np.ndarray, mode: str = 
     return out.astype(np.float32)
 
 
-def bootstrap_timeouts(rewards: torch.Tensor, values: torch.Tensor, timeouts: torch.Tensor, gamma: float) -> torch.Tensor:
+def bootstrap_timeouts(
+    rewards: torch.Tensor, values: torch.Tensor, timeouts: torch.Tensor, gamma: float
+) -> torch.Tensor:
     """``rewards + gamma * values`` where ``timeouts`` (per env); shapes (N, C), (N, C), (N,)."""
     return rewards + gamma * values * timeouts.to(rewards.dtype).unsqueeze(-1)
 
 
 def gae(
-    rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, last_values: torch.Tensor, gamma: float, lam: float
+    rewards: torch.Tensor,
+    values: torch.Tensor,
+    dones: torch.Tensor,
+    last_values: torch.Tensor,
+    gamma: float,
+    lam: float,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Generalised advantage estimation per channel.
 
@@ -74,7 +81,8 @@ def standardize(advantages: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
 
 
 def mix_advantages(advantages: torch.Tensor, w_task: float, mode: str = "two_channel") -> torch.Tensor:
-    """``w A_g + (1 - w) A_s`` (+ ``A_p`` in the three-channel form; the one advantage when single); (..., C) -> (...)."""
+    """``w A_g + (1 - w) A_s`` (+ ``A_p`` in the three-channel form; the one advantage when single);
+    (..., C) -> (...)."""
     if mode == "single":
         return advantages[..., 0]
     out = w_task * advantages[..., 0] + (1.0 - w_task) * advantages[..., 1]
@@ -86,7 +94,9 @@ def mix_advantages(advantages: torch.Tensor, w_task: float, mode: str = "two_cha
 class RolloutStorage:
     """Fixed-size buffers for one update's rollout (normalised observations, as the policy saw them)."""
 
-    def __init__(self, num_steps: int, num_envs: int, obs_dim: int, critic_obs_dim: int, action_dim: int, num_channels: int):
+    def __init__(
+        self, num_steps: int, num_envs: int, obs_dim: int, critic_obs_dim: int, action_dim: int, num_channels: int
+    ):
         s, n = num_steps, num_envs
         self.num_steps, self.num_envs, self.num_channels = s, n, num_channels
         self.obs = torch.zeros(s, n, obs_dim)

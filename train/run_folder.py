@@ -21,8 +21,16 @@ from contrack.core import config_tree
 from contrack.core.errors import UserError, field_error
 from contrack.train.config import TrainConfig, config_from_dict, flag_of
 
-RUN_FILES = ("config.json", "log.csv", "reset_hist.npy", "reset_library.npz", "eval_curve.csv", "replay.json",
-             "eval.json", "eval_best.json")  # fmt: skip
+RUN_FILES = (
+    "config.json",
+    "log.csv",
+    "reset_hist.npy",
+    "reset_library.npz",
+    "eval_curve.csv",
+    "replay.json",
+    "eval.json",
+    "eval_best.json",
+)
 """Files directly in a run folder."""
 RUN_SUBDIR_FILES = {
     "checkpoints": ("last.pt", "best.pt", "ckpt_[0-9]*.pt"),
@@ -31,12 +39,24 @@ RUN_SUBDIR_FILES = {
 }
 """Glob patterns of the files in a run folder's subfolders (removed with the folder when it is then empty)."""
 
-CLIP_HELP = ("run a run folder's policy on this clip instead of its own (needed when the run's clip changed since "
-             "training; same hands and objects)")
+CLIP_HELP = (
+    "run a run folder's policy on this clip instead of its own (needed when the run's clip changed since "
+    "training; same hands and objects)"
+)
 """Help of the ``--clip`` flag of the commands that run a run folder's policy."""
 
-RESUME_OVERRIDABLE = ("updates", "max_minutes", "checkpoint_every", "checkpoint_minutes", "keep_checkpoints", "eval_every",
-                      "eval_episodes", "torch_threads", "progress_bar", "plots")  # fmt: skip
+RESUME_OVERRIDABLE = (
+    "updates",
+    "max_minutes",
+    "checkpoint_every",
+    "checkpoint_minutes",
+    "keep_checkpoints",
+    "eval_every",
+    "eval_episodes",
+    "torch_threads",
+    "progress_bar",
+    "plots",
+)
 """Run options (``RunConfig`` fields) a resumed run may change: they do not enter the training computation."""
 
 
@@ -88,14 +108,18 @@ def prepare_run_dir(run_dir: str | Path, resume: bool, overwrite: bool, checkpoi
         if checkpoint.is_file():
             return
         if holds_run(run_dir):
-            raise UserError(f"{run_dir}: nothing to resume (the run stopped before its first checkpoint); "
-                            "start it again with --overwrite")  # fmt: skip
+            raise UserError(
+                f"{run_dir}: nothing to resume (the run stopped before its first checkpoint); "
+                "start it again with --overwrite"
+            )
         raise UserError(f"{run_dir}: nothing to resume (no checkpoints/{checkpoint.name}); start without --resume")
     if overwrite:
         clear_run(run_dir)
     elif holds_run(run_dir):
-        raise UserError(f"{run_dir}: already holds a run; continue it with --resume, or start again with --overwrite "
-                        "(deletes its checkpoints, logs, plots and tb/)")  # fmt: skip
+        raise UserError(
+            f"{run_dir}: already holds a run; continue it with --resume, or start again with --overwrite "
+            "(deletes its checkpoints, logs, plots and tb/)"
+        )
 
 
 # ---------------------------------------------------------------------------------------------- config.json
@@ -130,8 +154,11 @@ def read_run_meta(run_dir: str | Path) -> dict[str, Any]:
 def config_differences(stored: dict[str, Any], cfg: TrainConfig) -> list[str]:
     """Flags whose value in a stored config differs from ``cfg``, run options a resume may change aside."""
     old = config_from_dict(TrainConfig, stored)
-    return [f"{flag_of(p)} {_show(config_tree.get(old, p))} in the run, {_show(config_tree.get(cfg, p))} now"
-            for p in config_tree.differences(old, cfg) if not (p[0] == "run" and p[1] in RESUME_OVERRIDABLE)]  # fmt: skip
+    return [
+        f"{flag_of(p)} {_show(config_tree.get(old, p))} in the run, {_show(config_tree.get(cfg, p))} now"
+        for p in config_tree.differences(old, cfg)
+        if not (p[0] == "run" and p[1] in RESUME_OVERRIDABLE)
+    ]
 
 
 def _show(v: Any) -> str:
@@ -171,7 +198,8 @@ def clip_changed(clip: str, sha256: str | None) -> str | None:
 
 
 def run_clip(run_dir: str | Path, clip: str, sha256: str | None, override: str | Path | None = None) -> str:
-    """The clip to run a trained policy on: ``override`` (``--clip``) when given, else the recorded clip if unchanged."""
+    """The clip to run a trained policy on: ``override`` (``--clip``) when given, else the recorded clip if
+    unchanged."""
     if override is not None:
         path = Path(override)
         if not path.is_file():
@@ -179,15 +207,23 @@ def run_clip(run_dir: str | Path, clip: str, sha256: str | None, override: str |
         return str(path.resolve())
     problem = clip_changed(clip, sha256)
     if problem is not None:
-        use = f"--clip {shlex.quote(clip)} to use it anyway" if Path(clip).is_file() else "--clip CLIP to use another clip"
+        use = (
+            f"--clip {shlex.quote(clip)} to use it anyway"
+            if Path(clip).is_file()
+            else "--clip CLIP to use another clip"
+        )
         raise UserError(f"{run_dir}: {problem}; give {use}")
     return clip
 
 
 def env_meta(env: Any) -> dict[str, Any]:
     """What ``config.json`` records of the training env (the policy's input and output sizes, the hands)."""
-    meta = {"num_frames": int(env.num_frames), "obs_dim": int(env.obs_dim), "critic_obs_dim": int(env.critic_obs_dim),
-            "action_dim": int(env.action_dim)}  # fmt: skip
+    meta = {
+        "num_frames": int(env.num_frames),
+        "obs_dim": int(env.obs_dim),
+        "critic_obs_dim": int(env.critic_obs_dim),
+        "action_dim": int(env.action_dim),
+    }
     sides = _sides(env)
     if sides is not None:
         meta["hands"] = sides
@@ -204,9 +240,13 @@ def check_env_fits(run_dir: str | Path, meta_env: dict[str, Any], env: Any, clip
     """Refuse an env (built from ``clip``) whose hands or observation / action sizes differ from the run's."""
     hands, now = meta_env.get("hands"), _sides(env)
     if hands is not None and now is not None and hands != now:
-        raise UserError(f"{clip}: hands {'+'.join(now)}, but the policy of {run_dir} was trained on {'+'.join(hands)} "
-                        "(give a clip with the same hands and objects)")  # fmt: skip
+        raise UserError(
+            f"{clip}: hands {'+'.join(now)}, but the policy of {run_dir} was trained on {'+'.join(hands)} "
+            "(give a clip with the same hands and objects)"
+        )
     if (env.obs_dim, env.action_dim) != (meta_env["obs_dim"], meta_env["action_dim"]):
-        raise UserError(f"{clip}: {env.obs_dim} observations and {env.action_dim} actions per step, but the policy of "
-                        f"{run_dir} takes {meta_env['obs_dim']} and {meta_env['action_dim']} "
-                        "(give a clip with the same hands and objects)")  # fmt: skip
+        raise UserError(
+            f"{clip}: {env.obs_dim} observations and {env.action_dim} actions per step, but the policy of "
+            f"{run_dir} takes {meta_env['obs_dim']} and {meta_env['action_dim']} "
+            "(give a clip with the same hands and objects)"
+        )

@@ -54,10 +54,14 @@ def brute_force_distance(m: mujoco.MjModel, d: mujoco.MjData, hull: int, capsule
     def gap(x: np.ndarray) -> float:
         return float(np.sum((centre + x[n] * axis - x[:n] @ world) ** 2))
 
-    res = minimize(gap, np.append(np.full(n, 1.0 / n), 0.0), method="SLSQP",
-                   bounds=[(0.0, 1.0)] * n + [(-half, half)],
-                   constraints=[{"type": "eq", "fun": lambda x: np.sum(x[:n]) - 1.0}],
-                   options={"ftol": 1e-20, "maxiter": 1000})  # fmt: skip
+    res = minimize(
+        gap,
+        np.append(np.full(n, 1.0 / n), 0.0),
+        method="SLSQP",
+        bounds=[(0.0, 1.0)] * n + [(-half, half)],
+        constraints=[{"type": "eq", "fun": lambda x: np.sum(x[:n]) - 1.0}],
+        options={"ftol": 1e-20, "maxiter": 1000},
+    )
     return float(np.sqrt(res.fun) - radius)
 
 
@@ -109,10 +113,13 @@ def main() -> None:
     print(f"mujoco {mujoco.__version__}; capsule vs 24-vertex hull; distances in mm (rows: has constraint rows)")
     for label, margin, gap, multiccd in SETTINGS:
         contacts, geom_distance, brute = c_contacts(xml, margin, gap, multiccd)
-        print(f"C     {label}  mj_geomDistance {geom_distance * 1e3:+.3f}  brute force {brute * 1e3:+.3f}  "
-              f"{describe(contacts, brute)}")  # fmt: skip
+        print(
+            f"C     {label}  mj_geomDistance {geom_distance * 1e3:+.3f}  brute force {brute * 1e3:+.3f}  "
+            f"{describe(contacts, brute)}"
+        )
         if args.warp:
             print(f"Warp  {label}  {'':48s}{describe(warp_contacts(xml, margin, gap, multiccd), brute)}")
+
 
 if __name__ == "__main__":
     main()
