@@ -75,6 +75,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -227,7 +228,8 @@ class SpiderPlanner:
                 + w.finger * info["finger_err"]
             )
             if gain > 0 and w.assist > 0:
-                c = c + w.assist * env.virtual_object.assistance(env.virtual_wrench).mean(axis=1)
+                # TODO(issue 12 split): the split env declares virtual_assistance(); drop the ignore then
+                c = c + w.assist * env.virtual_object.assistance(env.virtual_wrench).mean(axis=1)  # type: ignore[attr-defined]
             self.evaluated_steps += int(alive.sum())
             total += np.where(alive, c, w.fail)
             alive &= ~(res.terminated | res.truncated)
@@ -252,7 +254,7 @@ class SpiderPlanner:
         k_iter = cfg.sampling.max_iterations
         gains = cfg.guidance.gains(k_iter)
         k_g = cfg.guidance.num_guided(k_iter)
-        seen: dict[str, object] = {"cost": np.inf, "q": None, "warm": float("nan")}
+        seen: dict[str, Any] = {"cost": np.inf, "q": None, "warm": float("nan")}
 
         def cost_fn(samples: np.ndarray, i: int) -> np.ndarray:
             q = self.targets(frame, anchor, samples, num_steps)

@@ -56,8 +56,10 @@ def chosen_parser(parser: argparse.ArgumentParser, args: argparse.Namespace) -> 
     """The innermost (sub)parser that ``args`` went through, e.g. the one of ``contrack bench sim``."""
     while True:
         action = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
-        name = getattr(args, action.dest, None) if action is not None else None
-        if name not in getattr(action, "choices", {}):
+        if action is None:
+            return parser
+        name = getattr(args, action.dest, None)
+        if name not in action.choices:
             return parser
         parser = action.choices[name]
 
@@ -79,7 +81,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     bench = sub.add_parser("bench", help="benchmarks: print one JSON line with figures and ratios to a baseline")
     bench_sub = bench.add_subparsers(dest="bench", metavar="BENCH")
-    bench.set_defaults(func=lambda _args: (bench.print_help(), 2)[1])
+
+    def _bench_help(_args: argparse.Namespace) -> int:
+        bench.print_help()
+        return 2
+
+    bench.set_defaults(func=_bench_help)
     for name in COMMAND_MODULES:
         module = importlib.import_module(name)
         module.register(sub)

@@ -72,7 +72,7 @@ def bench_meshes() -> dict[str, tuple[np.ndarray, np.ndarray]]:
             v, fa = f["object_tracks"][part]["vertices"][()].astype(np.float64), f["object_tracks"][part]["faces"][()]
             e = v[fa[:, [1, 2, 0]]] - v[fa]
             parts[part] = float(np.sqrt(np.einsum("fei,fei->fe", e, e).max()))
-    coarse = max(parts, key=parts.get)
+    coarse = max(parts, key=lambda name: parts[name])
     out = {}
     for path, part in (largest, (boxes[0], coarse)):
         name, v, f = _mesh(path, part)

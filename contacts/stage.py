@@ -151,6 +151,7 @@ def annotate_clip(
     verts = hand_vertices(clip)
     notes: list[str] = []
     seconds = 0.0
+    thr: float | None
     if verts is not None:
         thr = DEFAULT_CONTACT_THRESHOLD if threshold is None else float(threshold)
         seg = _vertex_segment(clip, verts[0].shape[1])

@@ -88,7 +88,7 @@ def leaves(cls: type, prefix: Path = ()) -> Iterator[tuple[Path, dataclasses.Fie
     hints = _hints(cls)
     for f in dataclasses.fields(cls):
         tp = hints[f.name]
-        if dataclasses.is_dataclass(tp):
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
             yield from leaves(tp, (*prefix, f.name))
         else:
             yield (*prefix, f.name), f, tp
@@ -151,7 +151,7 @@ def from_dict(cls: type, data: Any, prefix: Path = ()) -> Any:
     kwargs = {}
     for f in dataclasses.fields(cls):
         tp, path = hints[f.name], (*prefix, f.name)
-        if dataclasses.is_dataclass(tp):
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
             kwargs[f.name] = from_dict(tp, data[f.name], path)
         else:
             try:

@@ -46,7 +46,7 @@ import tokenize
 import zipfile
 import zlib
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, cast
 
 import numpy as np
 
@@ -97,7 +97,10 @@ class SparseStandIn:
 
         d = self.__dict__
         try:
-            shape = tuple(int(n) for n in d.get("_shape", d.get("shape")))
+            raw_shape = d.get("_shape", d.get("shape"))
+            if raw_shape is None:
+                raise KeyError("_shape")
+            shape = tuple(int(n) for n in raw_shape)
             if self.format == "coo":
                 coords = d.get("coords", (None, None))
                 row, col = d.get("row", coords[0]), d.get("col", coords[1])
@@ -230,11 +233,11 @@ def pickle_globals(data: bytes) -> list[tuple[str, str]]:
         if name in _STRING_OPS:
             tail.append(arg if isinstance(arg, str) else None)
         elif name in _GET_OPS:
-            tail.append(memo.get(arg))
+            tail.append(memo.get(cast(int, arg)))  # GET / PUT opcodes carry an int memo index
         elif name == "MEMOIZE":
             memo[len(memo)] = tail[-1] if tail else None
         elif name in _PUT_OPS:
-            memo[arg] = tail[-1] if tail else None
+            memo[cast(int, arg)] = tail[-1] if tail else None
         elif name in ("PROTO", "FRAME"):
             pass
         elif name in ("GLOBAL", "INST"):
@@ -244,7 +247,7 @@ def pickle_globals(data: bytes) -> list[tuple[str, str]]:
         elif name == "STACK_GLOBAL":
             if len(tail) < 2 or not (isinstance(tail[-2], str) and isinstance(tail[-1], str)):
                 raise _Refused("a global named at load time")
-            found.append((tail[-2], tail[-1]))  # type: ignore[arg-type]
+            found.append((tail[-2], tail[-1]))
             tail = [None]
         elif name.startswith("EXT"):
             raise _Refused("the copyreg extension registry")

@@ -207,13 +207,13 @@ def read_arctic(
             model = models[side]
         else:
             mano_dir = mano_dir or _mano_location(mano, mano_path)
-            model = load_mano(find_mano_file(mano_dir, side), side)  # type: ignore[arg-type]
+            model = load_mano(find_mano_file(mano_dir, side), side)
             if fix_left and side == "left":
                 model = fix_left_shapedirs(model)
         full = hand_pose_to_full(model, arrays["pose"], flat_hand_mean=False, use_pca=False)
         hands.append(
             hand_from_mano(
-                side,  # type: ignore[arg-type]
+                side,
                 model,
                 global_orient=arrays["rot"],
                 fullpose=full,

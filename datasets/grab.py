@@ -239,7 +239,7 @@ def read_grab(
             raise field_error(
                 path,
                 f"{key}.params.hand_pose",
-                f"shape {np.shape(p.get('hand_pose'))}",
+                f"shape {np.shape(p['hand_pose']) if 'hand_pose' in p else ()}",
                 "(T, n_comps) with 1 <= n_comps <= 45",
             )
         go = _param(p, "global_orient", 3, T_total, path, key)[sl]
@@ -255,13 +255,13 @@ def read_grab(
             model = models[side]
         else:
             mano_dir = mano_dir or _find_models(mano, data_root, path)
-            model = load_mano(find_mano_file(mano_dir, side), side)  # type: ignore[arg-type]
+            model = load_mano(find_mano_file(mano_dir, side), side)
             if fix_left and side == "left":
                 model = fix_left_shapedirs(model)
         full = hand_pose_to_full(model, hp, flat_hand_mean=True, use_pca=True)
         hands.append(
             hand_from_mano(
-                side,  # type: ignore[arg-type]
+                side,
                 model,
                 global_orient=go,
                 fullpose=full,

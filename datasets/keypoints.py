@@ -190,7 +190,7 @@ def write_keypoints(path: str | Path, motion: HumanMotion, *, keypoint_order: st
     for (i, j), a in motion.articulations.items():
         out[f"articulation_{i}_{j}"] = a
     with atomic_path(path, suffix=".npz") as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, **out)
+        np.savez(fh, allow_pickle=False, **out)
     return Path(path)
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from contrack.datasets.clip import Clip
@@ -24,7 +26,7 @@ def _groups(clip: Clip) -> list[str]:
     return present
 
 
-def clip_summary(clip: Clip) -> dict[str, object]:
+def clip_summary(clip: Clip) -> dict[str, Any]:
     """Facts about a clip as a JSON-friendly dict."""
     hands = [
         {
@@ -47,7 +49,7 @@ def clip_summary(clip: Clip) -> dict[str, object]:
                 "extent_m": extent.round(4).tolist(),
             }
         )
-    summary: dict[str, object] = {
+    summary: dict[str, Any] = {
         "clip": clip.name,
         "frames": clip.num_frames,
         "fps": clip.frame_rate,
@@ -67,23 +69,23 @@ def clip_summary(clip: Clip) -> dict[str, object]:
     return summary
 
 
-def format_summary(summary: dict[str, object]) -> str:
+def format_summary(summary: dict[str, Any]) -> str:
     lines = [
         f"clip      {summary['clip']}",
         f"frames    {summary['frames']} at {summary['fps']:g} fps ({summary['duration_s']:.2f} s)",
     ]
-    for h in summary["hands"]:  # type: ignore[union-attr]
+    for h in summary["hands"]:
         lines.append(f"hand {h['index']}    {h['side']:5s}  base {h['base_translation']}  {h['urdf']}")
-    for o in summary["objects"]:  # type: ignore[union-attr]
+    for o in summary["objects"]:
         lines.append(
             f"object {o['index']}  {o['name'] or '-'}  {o['vertices']} vertices, {o['faces']} faces, "
             f"extent {o['extent_m']} m"
         )
-    lines.append("groups    " + ", ".join(summary["groups"]))  # type: ignore[arg-type]
+    lines.append("groups    " + ", ".join(summary["groups"]))
     meta = summary.get("meta")
     if meta:
         lines.append(
             f"source    {meta['source_dataset'] or '-'} {meta['sequence_id'] or ''} frames {meta['frame_range']}"
-        )  # type: ignore[index]
-        lines.append("stages    " + (" -> ".join(meta["stages"]) or "-"))  # type: ignore[index]
+        )
+        lines.append("stages    " + (" -> ".join(meta["stages"]) or "-"))
     return "\n".join(lines)

@@ -32,6 +32,9 @@ def build_arctic(folder: Path, seed: int = 0) -> dict:
     """Write the dataset into ``folder`` (not atomically; see :func:`write_arctic`); returns the truth."""
     write_mano_model(folder / "data/body_models/mano")
     scene = scene_lid(seed)
+    if scene.articulation is None:
+        raise ValueError(f"scene {scene.name}: an ARCTIC scene needs its hinge angle track")
+    angle = scene.articulation
     states = {side: hand_state(sh) for side, sh in scene.hands.items()}
     subject, seq = scene.name.split("/")
     obj = seq.split("_")[0]
@@ -54,7 +57,7 @@ def build_arctic(folder: Path, seed: int = 0) -> dict:
     bottom, top = scene.parts
     # Part frames are the box frame B; ARCTIC's canonical frame is B rotated: world = R_B R_BC c + t.
     R_world = bottom.R * B_TO_CANONICAL.inv()
-    obj_arr = np.concatenate([scene.articulation[:, None], R_world.as_rotvec(), bottom.p * 1000.0], axis=1)
+    obj_arr = np.concatenate([angle[:, None], R_world.as_rotvec(), bottom.p * 1000.0], axis=1)
     np.save(raw / f"{seq}.object.npy", obj_arr)
 
     meta.mkdir(parents=True, exist_ok=True)
@@ -72,7 +75,7 @@ def build_arctic(folder: Path, seed: int = 0) -> dict:
     summary, arrays = measure_truth(scene, states)
     summary["sequence"] = f"data/arctic_data/data/raw_seqs/{scene.name}.mano.npy"
     summary["objects_order"] = "0 = bottom, 1 = top (as the reader and the release clips list them)"
-    summary["articulation_max_rad"] = float(scene.articulation.max())
+    summary["articulation_max_rad"] = float(angle.max())
     truth = {
         "format": "contrack-synthetic-truth",
         "version": 1,
@@ -83,7 +86,7 @@ def build_arctic(folder: Path, seed: int = 0) -> dict:
         "sequences": {scene.name: summary},
     }
     (folder / "synthetic_truth.json").write_text(json.dumps(truth, indent=1))
-    np.savez_compressed(folder / "synthetic_truth.npz", **arrays)
+    np.savez_compressed(folder / "synthetic_truth.npz", allow_pickle=False, **arrays)
     (folder / "README.txt").write_text(
         "Synthetic ARCTIC-layout data made by `contrack synth arctic` (procedural hand model, not ARCTIC data).\n"
         "Read with contrack.datasets.arctic.read_arctic('s01/box_use_01', root=THIS_FOLDER).\n"

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+import numpy.typing as npt
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
@@ -363,13 +364,19 @@ class HandKey:
     p: tuple[float, float, float] | np.ndarray | None = None
 
 
+def _key_rotation(key: HandKey) -> Rotation:
+    if key.R is None:
+        raise ValueError(f"the {key.kind} hand key at frame {key.frame} needs a rotation R")
+    return key.R
+
+
 def hand_track(keys: Sequence[HandKey], obj_R: Rotation, obj_p: np.ndarray, T: int) -> tuple[Rotation, np.ndarray]:
     """Wrist rotation (T) and position (T, 3) from keys (the first one a ``world`` key)."""
     if keys[0].kind != "world":
         raise ValueError("the first hand key must be a world key")
     rv = np.zeros((T, 3))
     P = np.zeros((T, 3))
-    R_cur, p_cur = keys[0].R, np.asarray(keys[0].p, float)
+    R_cur, p_cur = _key_rotation(keys[0]), np.asarray(keys[0].p, float)
     f_prev = keys[0].frame
     rv[: f_prev + 1] = R_cur.as_rotvec()
     P[: f_prev + 1] = p_cur
@@ -386,9 +393,10 @@ def hand_track(keys: Sequence[HandKey], obj_R: Rotation, obj_p: np.ndarray, T: i
             if key.kind == "hold":
                 R_t, p_t = R_cur, p_cur
             elif key.kind == "world":
-                R_t, p_t = key.R, np.asarray(key.p, float)
+                R_t, p_t = _key_rotation(key), np.asarray(key.p, float)
             elif key.kind == "object":
-                R_t, p_t = obj_R[key.frame] * key.R, obj_R[key.frame].apply(np.asarray(key.p, float)) + obj_p[key.frame]
+                R_t = obj_R[key.frame] * _key_rotation(key)
+                p_t = obj_R[key.frame].apply(np.asarray(key.p, float)) + obj_p[key.frame]
             elif key.kind == "offset":
                 R_t, p_t = R_cur, p_cur + np.asarray(key.p, float)
             else:
@@ -423,7 +431,7 @@ def segment_min_distance(
     return out
 
 
-def runs(mask: np.ndarray) -> list[list[int]]:
+def runs(mask: npt.ArrayLike) -> list[list[int]]:
     """``[start, end)`` intervals where ``mask`` is true."""
     m = np.concatenate([[False], np.asarray(mask, bool), [False]])
     edges = np.flatnonzero(np.diff(m.astype(np.int8)))

@@ -142,6 +142,8 @@ def build_grab(folder: Path, seed: int = 0, scenes: Sequence[str] = ("handover",
         if not subject_written:
             for side, hk in (("left", "lhand"), ("right", "rhand")):
                 hand = scene.hands[side].hand
+                if hand.betas is None:
+                    raise ValueError(f"synthetic {side} hand without betas (a GRAB subject stores them)")
                 save_mesh(folder / f"tools/subject_meshes/male/s1_{hk}.ply", hand.v_template, hand.model.faces)
                 np.save(folder / f"tools/subject_meshes/male/s1_{hk}_betas.npy", hand.betas)
             save_mesh(folder / "tools/object_meshes/contact_meshes/table.ply", *_TABLE.mesh(0.2))
@@ -150,14 +152,14 @@ def build_grab(folder: Path, seed: int = 0, scenes: Sequence[str] = ("handover",
         save_mesh(folder / f"tools/object_meshes/contact_meshes/{part.name}.ply", part.vertices, part.faces)
         seq_file = folder / "grab" / f"{scene.name}.npz"
         seq_file.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(seq_file, **_sequence_npz(scene, states))
+        np.savez_compressed(seq_file, allow_pickle=True, **_sequence_npz(scene, states))  # GRAB entries are pickles
         summary, arr = measure_truth(scene, states)
         summary["sequence"] = f"grab/{scene.name}.npz"
         summary["object_poses"] = "world = R v + t with R = the object's orientation; file stores R^T as GRAB does"
         truth["sequences"][scene.name] = summary
         arrays.update(arr)
     (folder / "synthetic_truth.json").write_text(json.dumps(truth, indent=1))
-    np.savez_compressed(folder / "synthetic_truth.npz", **arrays)
+    np.savez_compressed(folder / "synthetic_truth.npz", allow_pickle=False, **arrays)
     (folder / "README.txt").write_text(
         "Synthetic GRAB-layout data made by `contrack synth grab` (procedural hand model, not GRAB data).\n"
         "Read with contrack.datasets.grab.read_grab('s1/cubesmall_pass_1', root=THIS_FOLDER).\n"

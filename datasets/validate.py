@@ -138,8 +138,9 @@ def _check_names(c: _Checker, name: str, names: np.ndarray, known: tuple[str, ..
     if names.dtype.kind not in "SUO":
         c.add(name, f"dtype {names.dtype}", "strings")
         return
-    texts = [_text(c, f"{name}[{i}]", n) for i, n in enumerate(names.tolist())]
-    if any(t is None for t in texts):
+    read = [_text(c, f"{name}[{i}]", n) for i, n in enumerate(names.tolist())]
+    texts = [t for t in read if t is not None]
+    if len(texts) < len(read):
         return
     repeated = sorted({t for t in texts if texts.count(t) > 1})
     if repeated:
@@ -366,14 +367,14 @@ def _check_body(c: _Checker, f: h5py.File) -> None:
                 and c.kind(f"{base}/translations", t, "f", "float")
             ):
                 c.finite(f"{base}/translations", t, MAX_POSITION_M)
-            q = c.read(g, "orientations_xyzw") if "orientations_xyzw" in g else None
+            quats = c.read(g, "orientations_xyzw") if "orientations_xyzw" in g else None
             if (
-                q is not None
-                and c.shape(f"{base}/orientations_xyzw", q, (T, 4), f"(T={T}, 4)")
-                and c.kind(f"{base}/orientations_xyzw", q, "f", "float")
-                and c.finite(f"{base}/orientations_xyzw", q)
+                quats is not None
+                and c.shape(f"{base}/orientations_xyzw", quats, (T, 4), f"(T={T}, 4)")
+                and c.kind(f"{base}/orientations_xyzw", quats, "f", "float")
+                and c.finite(f"{base}/orientations_xyzw", quats)
             ):
-                _check_quaternions(c, f"{base}/orientations_xyzw", q)
+                _check_quaternions(c, f"{base}/orientations_xyzw", quats)
             v = c.read(g, "vertices") if "vertices" in g else None
             n_vertices = None
             if (

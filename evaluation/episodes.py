@@ -165,6 +165,7 @@ def run_episodes(
             if not alive.any():
                 break
             if q is None:
+                assert policy_fn is not None  # exactly one of the two, checked above
                 actions = np.clip(np.asarray(policy_fn(obs), dtype=np.float32), -1.0, 1.0)
                 res = env.step(actions)
             else:

@@ -26,6 +26,7 @@ Pure computations on recorded arrays; the episodes they read come from the one e
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -187,7 +188,7 @@ def aggregate(episodes: list[EpisodeMetrics], clip: str = "", method: str = "") 
     return {**out, **_summaries({key: table[key] for key in METRIC_KEYS})}
 
 
-def _summaries(table: dict[str, list[float | None]]) -> dict:
+def _summaries(table: Mapping[str, Sequence[float | None]]) -> dict:
     """``key``, ``key_std`` (None where no value is defined) and ``key_n`` (defined values) per key.
 
     Keys come in blocks (all means, then all stds, then all counts), as the JSON files list them.

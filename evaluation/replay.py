@@ -40,5 +40,5 @@ def replay_clip(clip_path: str | Path, nthread: int = 1, settings: EnvSettings |
     try:
         run = reference_replay(env)
     finally:
-        env.close()
+        env.close()  # type: ignore[attr-defined]  # TODO(issue 12 split): declared there, drop the ignore
     return {**run.metrics(clip=Path(clip_path).stem, method=METHOD), "unstable": run.unstable}

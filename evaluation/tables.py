@@ -45,7 +45,7 @@ def _num(v: Any) -> float:
     return float("nan") if v is None else float(v)
 
 
-def _cell(mean: float, std: float, bold: bool, defined: int | None = None, runs: int | None = None) -> str:
+def _cell(mean: float, std: float, bold: bool, defined: float | None = None, runs: int | None = None) -> str:
     if not math.isfinite(mean):
         return "n/a"
     text = f"**{mean:.3f}** ± {std:.3f}" if bold else f"{mean:.3f} ± {std:.3f}"

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from contrack.core.errors import field_error
+from contrack.datasets.clip import Clip
 from contrack.datasets.trajectory import Trajectory, read_trajectory, resolve_clip_path
 from contrack.evaluation.episodes import run_episodes
 from contrack.evaluation.metrics import METRIC_KEYS, EpisodeRecord, aggregate, episode_metrics, format_metric
@@ -72,7 +73,9 @@ def resimulate(env, q_target: np.ndarray, start_state: np.ndarray | None = None)
     if q.shape != (t_len, env.action_dim):
         raise ValueError(f"q_target has shape {q.shape}, expected ({t_len}, {env.action_dim})")
     run = run_episodes(env, q_target=q, start_state=start_state, trace=True)
-    after = run.trace.states[1:]  # the state after each recorded step
+    trace = run.trace
+    assert trace is not None  # trace=True records one
+    after = trace.states[1:]  # the state after each recorded step
     h, o = env.num_hands, env.num_objects
     qpos = np.full((t_len, h, q.shape[1] // h), np.nan)
     obj_pos = np.full((t_len, o, 3), np.nan)
@@ -85,7 +88,7 @@ def resimulate(env, q_target: np.ndarray, start_state: np.ndarray | None = None)
         qpos=qpos,
         object_pos=obj_pos,
         object_quat_xyzw=obj_quat,
-        final_state=run.trace.states[-1],
+        final_state=trace.states[-1],
         unstable=run.unstable,
     )
 
@@ -95,7 +98,9 @@ def resimulation_metrics(resim: Resimulation, clip: str, method: str) -> dict:
     return aggregate([episode_metrics(resim.record)], clip=clip, method=method)
 
 
-def load_trajectory(path_or_traj: str | Path | Trajectory, clip=None) -> tuple[Trajectory, object]:
+def load_trajectory(
+    path_or_traj: str | Path | Trajectory, clip: Clip | str | Path | None = None
+) -> tuple[Trajectory, Clip | str | Path]:
     """``(trajectory, clip)``: the clip argument, else the clip the trajectory names (resolved next to the file)."""
     if isinstance(path_or_traj, Trajectory):
         traj = path_or_traj

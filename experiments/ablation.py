@@ -86,7 +86,7 @@ def run_ablation(
     base: TrainConfig,
     out_dir: str | Path,
     episodes: int = 1,
-    train_fn: Callable[[str, TrainConfig, Path], None] | None = None,
+    train_fn: Callable[[str, TrainConfig, Path], Any] | None = None,
     eval_fn: Callable[[Path, int], dict[str, Any]] | None = None,
     log: Callable[[str], None] = print,
     overwrite: bool = False,
@@ -97,8 +97,10 @@ def run_ablation(
     trainer (:func:`contrack.train.evaluate_run.train_run`, with ``overwrite``) and
     :func:`contrack.train.evaluate_run.evaluate_run`.
     """
-    train_fn = train_fn or (lambda clip, cfg, run_dir: train_run(clip, cfg, run_dir, overwrite=overwrite))
-    eval_fn = eval_fn or evaluate_run
+    train: Callable[[str, TrainConfig, Path], Any] = train_fn or (
+        lambda clip, cfg, run_dir: train_run(clip, cfg, run_dir, overwrite=overwrite)
+    )
+    evaluate: Callable[[Path, int], dict[str, Any]] = eval_fn or evaluate_run
     out_dir = Path(out_dir)
     for v in variants:
         variant_overrides(v)  # validate names before any training
@@ -117,8 +119,8 @@ def run_ablation(
                     metrics = json.loads(eval_path.read_text())
                 else:
                     log(f"[{i}/{total}] {variant} {Path(clip).stem} seed {seed}: training {cfg.run.updates} updates")
-                    train_fn(clip, cfg, run_dir)
-                    metrics = eval_fn(run_dir, episodes)
+                    train(clip, cfg, run_dir)
+                    metrics = evaluate(run_dir, episodes)
                 results.append(
                     {"variant": variant, "clip": str(clip), "seed": seed, "run": str(run_dir), "metrics": metrics}
                 )

@@ -182,7 +182,9 @@ def build_report(
     for clip in clips:
         if not clip.is_file():
             raise UserError(f"{clip}: clip file not found (expected an .h5 clip)")
-    rows, missing = [], []
+    rows: list[dict[str, Any]] = []
+    missing: list[tuple[str, str]] = []
+    metrics: dict[str, Any] | None
     for method in methods:
         for clip in clips:
             name = clip.stem

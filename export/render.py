@@ -102,7 +102,7 @@ def render_rollout(
         ) from exc
     out = Path(out)
     with atomic_path(out, suffix=".mp4") as tmp:
-        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (cfg.width, cfg.height))
+        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter.fourcc(*"mp4v"), fps, (cfg.width, cfg.height))
         if not writer.isOpened():
             raise UserError(f"render: OpenCV cannot open an mp4 writer for {out}")
         try:

@@ -72,11 +72,11 @@ def load_joint_source(path: str | Path, checkpoint: str = "last", clip: str | Pa
         )
     if not path.exists():
         raise field_error(path, "<file>", "does not exist", "a run folder, a trajectory file or a clip file")
-    clip = read_clip(path)
+    reference = read_clip(path)
     return JointSource(
-        clip.qpos,
-        clip.frame_rate,
-        clip.sides,
+        reference.qpos,
+        reference.frame_rate,
+        reference.sides,
         {"source": "clip reference qpos", "clip": str(path), "method": "reference"},
     )
 

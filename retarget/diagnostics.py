@@ -47,7 +47,7 @@ class ScenePoses:
 class SceneKinematics:
     """The robot scene compiled once; :meth:`poses` runs ``mj_kinematics`` per frame."""
 
-    def __init__(self, is_rhand: Sequence[int], base_translation: np.ndarray):
+    def __init__(self, is_rhand: Sequence[int] | np.ndarray, base_translation: np.ndarray):
         spec, self.layout = build_robot_spec(
             is_rhand, base_translation, config=RobotModelConfig(arm_visuals=False), ground=False
         )
@@ -164,7 +164,7 @@ def rotation_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def compute_diagnostics(
     qpos: np.ndarray,
     targets: HandTargets,
-    is_rhand: Sequence[int],
+    is_rhand: Sequence[int] | np.ndarray,
     base_translation: np.ndarray,
     objects: Sequence[ObjectTrack] = (),
     iterations: np.ndarray | None = None,

@@ -71,7 +71,8 @@ def robot_finger_chain_length(side: str = "right") -> float:
     total = 0.0
     for finger, prefix in _ROBOT_CHAIN_FINGERS.items():
         chain = [j for j in md.HAND_JOINTS[side] if j.name.startswith(prefix)]
-        mcp, joint = np.zeros(3), chain[-2]  # joint1, the MCP flexion joint
+        mcp = np.zeros(3)
+        joint: md.JointData | None = chain[-2]  # joint1, the MCP flexion joint
         while joint is not None:  # finger joint origins have zero rpy: origins add up at q = 0
             mcp += joint.xyz
             joint = by_child.get(joint.parent)

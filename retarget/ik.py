@@ -282,7 +282,7 @@ class MinkRetargeter(FrameRetargeter):
 
     def __init__(
         self,
-        is_rhand: Sequence[int],
+        is_rhand: Sequence[int] | np.ndarray,
         base_translation: np.ndarray,
         fps: float,
         config: RetargetConfig | None = None,
@@ -344,7 +344,9 @@ class MinkRetargeter(FrameRetargeter):
 
     def _set_targets(self, palm_pos: np.ndarray, palm_rot: np.ndarray, palm_quat: np.ndarray, tips: np.ndarray) -> None:
         for h, task in enumerate(self.palm_tasks):
-            pose = task.transform_target_to_world.wxyz_xyz
+            target = task.transform_target_to_world
+            assert target is not None  # every palm task gets its target in __init__
+            pose = target.wxyz_xyz
             pose[:4], pose[4:] = palm_quat[h], palm_pos[h]
         self.tip_task.targets[:] = tips.reshape(-1, 3)
         self._palm_pos[:] = palm_pos

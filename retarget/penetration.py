@@ -75,7 +75,7 @@ class Primitive:
         return c - np.abs(local) @ self.core_half
 
 
-def primitives_of(model: mujoco.MjModel, geom_ids: Sequence[int]) -> list[Primitive]:
+def primitives_of(model: mujoco.MjModel, geom_ids: Sequence[int] | np.ndarray) -> list[Primitive]:
     """Descriptions of MuJoCo capsule / box geoms (capsule axis = geom z, as in MuJoCo)."""
     out = []
     for g in geom_ids:

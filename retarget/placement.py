@@ -39,7 +39,7 @@ class Placement:
     shift: np.ndarray
 
 
-def default_bases(is_rhand: Sequence[int], base_y: float = 0.4) -> np.ndarray:
+def default_bases(is_rhand: Sequence[int] | np.ndarray, base_y: float = 0.4) -> np.ndarray:
     """The release's bases: (0, -base_y, 0) right and (0, +base_y, 0) left, or the origin for one hand."""
     flags = np.asarray(is_rhand).reshape(-1)
     if len(flags) == 1:
@@ -54,7 +54,7 @@ def _violations(shoulders: np.ndarray, palm: np.ndarray, reach_min: float, reach
 
 
 def place_bases(
-    is_rhand: Sequence[int],
+    is_rhand: Sequence[int] | np.ndarray,
     palm_pos: np.ndarray,
     base_y: float = 0.4,
     reach_min: float = 0.2,

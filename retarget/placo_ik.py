@@ -34,7 +34,7 @@ class PlacoRetargeter(FrameRetargeter):
 
     def __init__(
         self,
-        is_rhand: Sequence[int],
+        is_rhand: Sequence[int] | np.ndarray,
         base_translation: np.ndarray,
         fps: float,
         config: RetargetConfig | None = None,

@@ -106,7 +106,7 @@ def smooth_clip(
     # The warm start must be feasible; float32 storage may leave it a hair outside a bound.
     args["x0"] = np.clip(args["x0"], args["lbx"], args["ubx"])
 
-    opts = {
+    opts: dict[str, Any] = {
         "ipopt.print_level": scfg.print_level,
         "print_time": False,
         "ipopt.sb": "yes",

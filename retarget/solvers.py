@@ -16,7 +16,7 @@ from contrack.retarget.placo_ik import PlacoRetargeter
 
 
 def make_retargeter(
-    is_rhand: Sequence[int],
+    is_rhand: Sequence[int] | np.ndarray,
     base_translation: np.ndarray,
     fps: float,
     config: RetargetConfig | None = None,

@@ -30,7 +30,7 @@ from contrack.robot.spec import FINGERS, MOUNT_RPY, MOUNT_XYZ, N_ARM, TIP_LINKS,
 WORLD_LINK = "world"
 
 
-def _vec(v: Sequence[float]) -> str:
+def _vec(v: Sequence[float] | np.ndarray) -> str:
     return " ".join(repr(float(x)) for x in v)
 
 
@@ -46,7 +46,9 @@ def _link(name: str, inertial: md.InertialData | None = None) -> str:
     )
 
 
-def _fixed(name: str, parent: str, child: str, xyz: Sequence[float], rpy: Sequence[float] = (0, 0, 0)) -> str:
+def _fixed(
+    name: str, parent: str, child: str, xyz: Sequence[float] | np.ndarray, rpy: Sequence[float] = (0, 0, 0)
+) -> str:
     return (
         f'  <joint name={quoteattr(name)} type="fixed"><parent link={quoteattr(parent)}/>'
         f'<child link={quoteattr(child)}/><origin xyz="{_vec(xyz)}" rpy="{_vec(rpy)}"/></joint>'
@@ -69,7 +71,7 @@ def tip_frame_name(side: Side, finger: str) -> str:
     return TIP_LINKS[finger].format(side=side)
 
 
-def arm_hand_urdf_elements(side: Side, base: Sequence[float], parent: str = WORLD_LINK) -> list[str]:
+def arm_hand_urdf_elements(side: Side, base: Sequence[float] | np.ndarray, parent: str = WORLD_LINK) -> list[str]:
     """URDF ``<link>``/``<joint>`` elements of one arm + hand whose base sits at ``base`` in ``parent``."""
     lim = joint_limits(side)
     names = model_joint_names(side)
@@ -116,7 +118,7 @@ def arm_hand_urdf_elements(side: Side, base: Sequence[float], parent: str = WORL
     return out
 
 
-def scene_urdf(is_rhand: Sequence[int], base_translation: np.ndarray, name: str = "contrack_scene") -> str:
+def scene_urdf(is_rhand: Sequence[int] | np.ndarray, base_translation: np.ndarray, name: str = "contrack_scene") -> str:
     """URDF text of the robot scene: a ``world`` root link and one arm + hand per hand, file order."""
     sides = sides_of(is_rhand)
     base = np.asarray(base_translation, dtype=np.float64).reshape(-1, 3)
@@ -144,7 +146,7 @@ def cache_dir() -> Path:
     raise OSError("no writable cache folder for generated robot files")
 
 
-def cached_scene_urdf(is_rhand: Sequence[int], base_translation: np.ndarray) -> Path:
+def cached_scene_urdf(is_rhand: Sequence[int] | np.ndarray, base_translation: np.ndarray) -> Path:
     """Write :func:`scene_urdf` into :func:`cache_dir` (once per distinct text) and return its path."""
     text = scene_urdf(is_rhand, base_translation)
     digest = hashlib.sha1(text.encode()).hexdigest()[:16]

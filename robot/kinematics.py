@@ -41,7 +41,7 @@ class RobotKinematics:
 
     def __init__(
         self,
-        is_rhand: Sequence[int],
+        is_rhand: Sequence[int] | np.ndarray,
         base_translation: np.ndarray,
         config: RobotModelConfig | None = None,
     ):

@@ -130,7 +130,7 @@ class RobotLayout:
         )
 
 
-def sides_of(is_rhand: Sequence[int]) -> tuple[Side, ...]:
+def sides_of(is_rhand: Sequence[int] | np.ndarray) -> tuple[Side, ...]:
     """Sides in file order; raises ``ValueError`` unless there is at most one hand per side."""
     sides = tuple(side_of(v) for v in np.asarray(is_rhand).reshape(-1))
     if not sides or len(set(sides)) != len(sides):
@@ -139,7 +139,7 @@ def sides_of(is_rhand: Sequence[int]) -> tuple[Side, ...]:
 
 
 def build_robot_spec(
-    is_rhand: Sequence[int],
+    is_rhand: Sequence[int] | np.ndarray,
     base_translation: np.ndarray,
     config: RobotModelConfig | None = None,
     physics: PhysicsOptions | None = None,
@@ -193,8 +193,8 @@ def object_contact_kwargs() -> dict[str, int]:
 def add_free_body(
     spec: mujoco.MjSpec,
     name: str,
-    pos: Sequence[float] = (0.0, 0.0, 0.0),
-    quat: Sequence[float] = (1.0, 0.0, 0.0, 0.0),
+    pos: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0),
+    quat: Sequence[float] | np.ndarray = (1.0, 0.0, 0.0, 0.0),
 ) -> mujoco.MjsBody:
     """Add a world child body with a free joint ``{name}_free``; the caller adds geoms (and inertia)."""
     body = spec.worldbody.add_body(name=name, pos=list(pos), quat=list(quat))

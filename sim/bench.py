@@ -29,6 +29,7 @@ from contrack.core.versions import physics_versions
 from contrack.datasets.clip import Clip
 from contrack.sim.config import EnvConfig, TerminationConfig
 from contrack.sim.env import TrackingEnv
+from contrack.sim.physics import MujocoRolloutBackend
 
 
 def bench_sim(
@@ -42,6 +43,9 @@ def bench_sim(
         termination=TerminationConfig(pos_threshold=np.inf, rot_threshold=np.inf, curriculum=False),
     )
     env = TrackingEnv(clip, cfg)
+    backend = env.backend
+    if not isinstance(backend, MujocoRolloutBackend):  # the baseline is raw mujoco.rollout of the same model
+        raise TypeError(f"bench sim compares with mujoco.rollout; the env runs on {type(backend).__name__}")
     t_last = env.num_frames - 1
     steps = int(max(1, min(steps, t_last)))
     starts = np.linspace(0, max(t_last - steps, 0), num_envs).astype(np.int64)
@@ -70,7 +74,7 @@ def bench_sim(
         env_final = env.capture_states()
 
         t0 = time.perf_counter()
-        raw_final = env.backend.raw_rollout(init, raw_ctrl)
+        raw_final = backend.raw_rollout(init, raw_ctrl)
         raw_t.append(time.perf_counter() - t0)
         max_diff = max(max_diff, float(np.abs(raw_final[:, 1:] - env_final[:, 1:]).max()))
     env.close()

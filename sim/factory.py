@@ -43,7 +43,9 @@ def make_env(
     """
     cfg = config or EnvConfig()
     if kind == "toy":
-        env: TrackingEnvAPI = PointMassTrackingEnv(
+        # TODO(issue 12 split): the split's TrackingEnvAPI declares read-only properties and set_eval_mode;
+        # drop both ignores when it lands (mypy reports them as unused then)
+        env: TrackingEnvAPI = PointMassTrackingEnv(  # type: ignore[assignment]
             cfg.num_envs,
             toy_frames,
             seed=cfg.seed,
@@ -55,7 +57,7 @@ def make_env(
     else:
         raise ValueError(f"unknown env kind {kind!r} (expected one of {', '.join(ENV_KINDS)})")
     if evaluation:
-        env.set_eval_mode(True)
+        env.set_eval_mode(True)  # type: ignore[attr-defined]
     return env
 
 

@@ -145,5 +145,5 @@ def convex_hulls(
         for i, (v, f) in enumerate(hulls):
             arrays[f"v{i}"], arrays[f"f{i}"] = v, f
         with atomic_path(path, suffix=".npz") as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
+            np.savez(fh, allow_pickle=False, **arrays)
     return hulls

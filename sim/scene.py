@@ -138,8 +138,8 @@ def build_scene(
     """Compile the MuJoCo model of ``clip`` (see the module docstring)."""
     cfg = scene_config or SceneConfig()
     sim = sim_config or SimConfig()
-    friction = [cfg.object_friction, cfg.torsional_friction, cfg.rolling_friction]
-    robot_cfg = replace(robot_config or RobotModelConfig(), friction=tuple(friction), condim=cfg.condim)
+    friction = (cfg.object_friction, cfg.torsional_friction, cfg.rolling_friction)
+    robot_cfg = replace(robot_config or RobotModelConfig(), friction=friction, condim=cfg.condim)
     physics = scene_physics_options(cfg, sim)
     spec, layout = build_robot_spec(clip.is_rhand, clip.base_translation, config=robot_cfg, physics=physics)
     spec.option.iterations = sim.solver_iterations

@@ -9,9 +9,9 @@ function-level import counts like any other (one that dodged a cycle would still
 from __future__ import annotations
 
 import ast
-from pathlib import Path
-
+import re
 import tomllib
+from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -198,3 +198,13 @@ def test_no_function_level_import_outside_the_allowlist():
         if in_function and not any(m.startswith(prefix) for prefix in FUNCTION_LEVEL_ALLOWED)
     ]
     assert not bad, "\n".join(bad)
+
+
+def test_readme_layout_shows_the_declared_layers():
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    layout = readme[readme.index("## Layout") :]
+    layout = layout[: layout.index("\n## ", 1)]
+    assert "\n" + " -> ".join(LAYERS) + "\n" in layout, "the README's layer line differs from LAYERS"
+    rows = re.findall(r"^\| `(\w+)/` \| `contrack\.(\w+)` \|", layout, re.M)
+    assert [folder for folder, _ in rows] == list(LAYERS), "the README's layout table lists the layers in order"
+    assert all(folder == name for folder, name in rows)

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from contrack.core.atomic import atomic_path
 from contrack.core.errors import field_error
@@ -93,7 +95,7 @@ class RunLogger:
             self.writer = None
 
 
-def _complete(row: dict[str, str | None]) -> bool:
+def _complete(row: Mapping[Any, str | None]) -> bool:
     """A whole row (every column present) with an integer update."""
     if None in row or any(v is None for v in row.values()):
         return False

@@ -21,6 +21,10 @@ class RunningNormalizer(nn.Module):
         enabled: when False, :meth:`forward` is the identity and :meth:`update` does nothing.
     """
 
+    mean: torch.Tensor  # buffers (registered in __init__)
+    var: torch.Tensor
+    count: torch.Tensor
+
     def __init__(self, dim: int, eps: float = 0.01, enabled: bool = True):
         super().__init__()
         self.eps = float(eps)

@@ -136,7 +136,10 @@ def read_run_meta(run_dir: str | Path) -> dict[str, Any]:
         raise field_error(path, "<file>", f"unreadable ({exc})", "the JSON contrack train writes") from None
     if not isinstance(meta, dict):
         raise field_error(path, "<file>", f"a JSON {type(meta).__name__}", "a JSON object")
-    checks = [("clip", meta.get("clip"), str, "a path"), ("config", meta.get("config"), dict, "an object")]
+    checks: list[tuple[str, Any, type[Any], str]] = [
+        ("clip", meta.get("clip"), str, "a path"),
+        ("config", meta.get("config"), dict, "an object"),
+    ]
     env = meta.get("env")
     checks.append(("env", env, dict, "an object"))
     for key in ("num_frames", "obs_dim", "critic_obs_dim", "action_dim"):
@@ -218,7 +221,7 @@ def run_clip(run_dir: str | Path, clip: str, sha256: str | None, override: str |
 
 def env_meta(env: Any) -> dict[str, Any]:
     """What ``config.json`` records of the training env (the policy's input and output sizes, the hands)."""
-    meta = {
+    meta: dict[str, Any] = {
         "num_frames": int(env.num_frames),
         "obs_dim": int(env.obs_dim),
         "critic_obs_dim": int(env.critic_obs_dim),

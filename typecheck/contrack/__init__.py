@@ -1,0 +1,1 @@
+../../core/_namespace/__init__.py
