@@ -18,6 +18,7 @@ from contrack.datasets.clip import (
     read_clip,
     write_clip,
 )
+from contrack.datasets.toy import box_mesh
 from contrack.datasets.validate import validate_clip_file
 
 
@@ -98,24 +99,7 @@ def _synthetic_clip(T: int = 12, H: int = 2) -> Clip:
     qpos[:, :, 3] = 0.5  # joint4 within [-0.19, 3.93]
     flags = (rng.random((T, H, 15)) < 0.3).astype(np.uint8)
     points = np.where(flags[..., None] == 1, rng.normal(size=(T, H, 15, 3)), np.nan).astype(np.float32)
-    box_v = np.array([[x, y, z] for x in (-0.04, 0.04) for y in (-0.04, 0.04) for z in (-0.04, 0.04)], np.float32)
-    box_f = np.array(
-        [
-            [0, 1, 3],
-            [0, 3, 2],
-            [4, 6, 7],
-            [4, 7, 5],
-            [0, 4, 5],
-            [0, 5, 1],
-            [2, 3, 7],
-            [2, 7, 6],
-            [0, 2, 6],
-            [0, 6, 4],
-            [1, 5, 7],
-            [1, 7, 3],
-        ],
-        np.uint32,
-    )
+    box_v, box_f = box_mesh(0.04)
     quat = np.tile([0.0, 0.0, 0.0, 1.0], (T, 1))
     trans = np.stack([np.linspace(0, 0.3, T), np.zeros(T), np.full(T, 0.04)], axis=1)
     objects = [

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from contrack.datasets.clip import Clip, ContactSet, ContactTrack, ObjectTrack
+from contrack.datasets.toy import box_mesh
 from contrack.sim.reference import (
     angular_velocity,
     finite_difference,
@@ -69,24 +70,7 @@ def test_finite_differences():
 
 def _clip(T: int, fps: float) -> Clip:
     rng = np.random.default_rng(0)
-    verts = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], np.float32) * 0.02
-    faces = np.array(
-        [
-            [0, 1, 3],
-            [0, 3, 2],
-            [4, 6, 7],
-            [4, 7, 5],
-            [0, 4, 5],
-            [0, 5, 1],
-            [2, 3, 7],
-            [2, 7, 6],
-            [0, 2, 6],
-            [0, 6, 4],
-            [1, 5, 7],
-            [1, 7, 3],
-        ],
-        np.uint32,
-    )
+    verts, faces = box_mesh(0.02)
     quat = np.tile([0.0, 0.0, 0.0, 1.0], (T, 1))
     obj = ObjectTrack(rng.normal(size=(T, 3)), quat, verts, faces)
     is_c = np.zeros((T, 1, 15), np.uint8)

@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation
 from contrack.cli.main import main
 from contrack.datasets.clip import SEGMENT_NAMES, Clip, ContactSet, ContactTrack, ObjectTrack, read_clip, write_clip
 from contrack.datasets.stats import clip_stats
+from contrack.datasets.toy import box_mesh
 
 KEYS = {"clip", "dataset", "duration_s", "hands", "articulated", "max_disp_m", "end2end_rot_rad", "contact_occ"}
 
@@ -18,23 +19,7 @@ KEYS = {"clip", "dataset", "duration_s", "hands", "articulated", "max_disp_m", "
 def _moving_box_clip(T: int = 50) -> Clip:
     # Mesh box centred at (0.1, 0, 0) in the object frame, so the centre (not the origin) is tracked.
     v = np.array([[x, y, z] for x in (0.05, 0.15) for y in (-0.05, 0.05) for z in (-0.05, 0.05)], np.float32)
-    f = np.array(
-        [
-            [0, 1, 3],
-            [0, 3, 2],
-            [4, 6, 7],
-            [4, 7, 5],
-            [0, 4, 5],
-            [0, 5, 1],
-            [2, 3, 7],
-            [2, 7, 6],
-            [0, 2, 6],
-            [0, 6, 4],
-            [1, 5, 7],
-            [1, 7, 3],
-        ],
-        np.uint32,
-    )
+    _, f = box_mesh(0.05)  # the cube's triangles
     angle = np.linspace(0.0, 0.5, T)  # rotation about z: the centre sweeps an arc of radius 0.1
     quat = Rotation.from_rotvec(np.outer(angle, [0, 0, 1])).as_quat()
     trans = np.stack([np.zeros(T), np.linspace(0.0, 0.3, T), np.zeros(T)], axis=1)
