@@ -33,7 +33,8 @@ def _release_clip_dir() -> Path:
     clips = shared_dir() / "reference" / "clips" / "xhand"
     if not clips.is_dir() or not any(clips.glob("*.h5")):
         raise UserError(
-            f"{clips}: release clips not found (the contacts bench reads its meshes from ../shared/reference/clips/xhand; "
+            f"{clips}: release clips not found (the contacts bench reads its meshes from "
+            "../shared/reference/clips/xhand; "
             "set CONTRACK_SHARED to the shared folder)"
         )
     return clips
@@ -71,7 +72,7 @@ def bench_meshes() -> dict[str, tuple[np.ndarray, np.ndarray]]:
             v, fa = f["object_tracks"][part]["vertices"][()].astype(np.float64), f["object_tracks"][part]["faces"][()]
             e = v[fa[:, [1, 2, 0]]] - v[fa]
             parts[part] = float(np.sqrt(np.einsum("fei,fei->fe", e, e).max()))
-    coarse = max(parts, key=parts.get)
+    coarse = max(parts, key=lambda name: parts[name])
     out = {}
     for path, part in (largest, (boxes[0], coarse)):
         name, v, f = _mesh(path, part)
@@ -177,7 +178,9 @@ def bench_contacts(frames: int, bruteforce_frames: int, threshold: float) -> dic
         "fps_bvh": min(r["fps_bvh"] for r in results.values()),
         "fps_bruteforce": min(r["fps_bruteforce"] for r in results.values()),
         "max_abs_diff_m": max(r["max_abs_diff_m"] for r in results.values()),
-        "label_disagreements": sum(r["label_disagreements"] + r["distance_label_disagreements"] for r in results.values()),
+        "label_disagreements": sum(
+            r["label_disagreements"] + r["distance_label_disagreements"] for r in results.values()
+        ),
         "method": "kd_band_exact (KD-tree band filter on a 5 mm subdivision + exact point-triangle distance)",
         "points_per_frame": MANO_VERTICES,
         "threshold_m": threshold,

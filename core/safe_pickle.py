@@ -46,7 +46,7 @@ import tokenize
 import zipfile
 import zlib
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, cast
 
 import numpy as np
 
@@ -97,7 +97,10 @@ class SparseStandIn:
 
         d = self.__dict__
         try:
-            shape = tuple(int(n) for n in d.get("_shape", d.get("shape")))
+            raw_shape = d.get("_shape", d.get("shape"))
+            if raw_shape is None:
+                raise KeyError("_shape")
+            shape = tuple(int(n) for n in raw_shape)
             if self.format == "coo":
                 coords = d.get("coords", (None, None))
                 row, col = d.get("row", coords[0]), d.get("col", coords[1])
@@ -230,11 +233,11 @@ def pickle_globals(data: bytes) -> list[tuple[str, str]]:
         if name in _STRING_OPS:
             tail.append(arg if isinstance(arg, str) else None)
         elif name in _GET_OPS:
-            tail.append(memo.get(arg))
+            tail.append(memo.get(cast(int, arg)))  # GET / PUT opcodes carry an int memo index
         elif name == "MEMOIZE":
             memo[len(memo)] = tail[-1] if tail else None
         elif name in _PUT_OPS:
-            memo[arg] = tail[-1] if tail else None
+            memo[cast(int, arg)] = tail[-1] if tail else None
         elif name in ("PROTO", "FRAME"):
             pass
         elif name in ("GLOBAL", "INST"):
@@ -244,7 +247,7 @@ def pickle_globals(data: bytes) -> list[tuple[str, str]]:
         elif name == "STACK_GLOBAL":
             if len(tail) < 2 or not (isinstance(tail[-2], str) and isinstance(tail[-1], str)):
                 raise _Refused("a global named at load time")
-            found.append((tail[-2], tail[-1]))  # type: ignore[arg-type]
+            found.append((tail[-2], tail[-1]))
             tail = [None]
         elif name.startswith("EXT"):
             raise _Refused("the copyreg extension registry")
@@ -361,14 +364,25 @@ def _read_npy(fh: IO[bytes], size: int, path: Path, field: str, allow_objects: b
     count = math.prod(shape)
     nbytes = count * dtype.itemsize
     if nbytes > size or len(rest) < nbytes:
-        raise field_error(path, field, f"truncated: {len(rest)} bytes of data for shape {tuple(shape)} {dtype}", expected)
+        raise field_error(
+            path, field, f"truncated: {len(rest)} bytes of data for shape {tuple(shape)} {dtype}", expected
+        )
     if nbytes == 0:
         return np.zeros(shape, dtype=dtype)
     arr = np.frombuffer(bytearray(rest[:nbytes]), dtype=dtype, count=count)
     return arr.reshape(shape[::-1]).transpose() if fortran else arr.reshape(shape)
 
 
-_READ_ERRORS = (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error, NotImplementedError, OverflowError, MemoryError)
+_READ_ERRORS = (
+    ValueError,
+    OSError,
+    EOFError,
+    zipfile.BadZipFile,
+    zlib.error,
+    NotImplementedError,
+    OverflowError,
+    MemoryError,
+)
 
 
 def load_npy(path: str | Path, *, allow_objects: bool = True, expected: str = "a numpy .npy file") -> np.ndarray:
@@ -387,7 +401,9 @@ def load_npy(path: str | Path, *, allow_objects: bool = True, expected: str = "a
         raise field_error(path, "file", f"cannot read ({exception_line(exc)})", expected) from None
 
 
-def load_npz(path: str | Path, *, allow_objects: bool = True, expected: str = "a numpy .npz file") -> dict[str, np.ndarray]:
+def load_npz(
+    path: str | Path, *, allow_objects: bool = True, expected: str = "a numpy .npz file"
+) -> dict[str, np.ndarray]:
     """Every array of a ``.npz`` archive by name (numpy ``savez``); object arrays as in :func:`load_npy`."""
     path = Path(path)
     try:

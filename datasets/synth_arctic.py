@@ -2,7 +2,7 @@
 
 Files (the real ARCTIC layout, read by :func:`contrack.datasets.arctic.read_arctic`)::
 
-    DIR/data/arctic_data/data/raw_seqs/s01/box_use_01.mano.npy    # {'right','left'}: rot, pose, trans, shape, fitting_err
+    DIR/data/arctic_data/data/raw_seqs/s01/box_use_01.mano.npy    # per hand: rot, pose, trans, shape, fitting_err
     DIR/data/arctic_data/data/raw_seqs/s01/box_use_01.object.npy  # (T, 7): angle, axis-angle, translation (mm)
     DIR/data/arctic_data/data/meta/object_vtemplates/box/{top,bottom,mesh}.obj, parts.json   # mm
     DIR/data/body_models/mano/MANO_{RIGHT,LEFT}.pkl
@@ -32,6 +32,9 @@ def build_arctic(folder: Path, seed: int = 0) -> dict:
     """Write the dataset into ``folder`` (not atomically; see :func:`write_arctic`); returns the truth."""
     write_mano_model(folder / "data/body_models/mano")
     scene = scene_lid(seed)
+    if scene.articulation is None:
+        raise ValueError(f"scene {scene.name}: an ARCTIC scene needs its hinge angle track")
+    angle = scene.articulation
     states = {side: hand_state(sh) for side, sh in scene.hands.items()}
     subject, seq = scene.name.split("/")
     obj = seq.split("_")[0]
@@ -54,21 +57,25 @@ def build_arctic(folder: Path, seed: int = 0) -> dict:
     bottom, top = scene.parts
     # Part frames are the box frame B; ARCTIC's canonical frame is B rotated: world = R_B R_BC c + t.
     R_world = bottom.R * B_TO_CANONICAL.inv()
-    obj_arr = np.concatenate([scene.articulation[:, None], R_world.as_rotvec(), bottom.p * 1000.0], axis=1)
+    obj_arr = np.concatenate([angle[:, None], R_world.as_rotvec(), bottom.p * 1000.0], axis=1)
     np.save(raw / f"{seq}.object.npy", obj_arr)
 
     meta.mkdir(parents=True, exist_ok=True)
     canon = {p.name: B_TO_CANONICAL.apply(p.vertices) * 1000.0 for p in scene.parts}
     save_mesh(meta / "bottom.obj", canon[bottom.name], bottom.faces)
     save_mesh(meta / "top.obj", canon[top.name], top.faces)
-    save_mesh(meta / "mesh.obj", np.vstack([canon[top.name], canon[bottom.name]]), np.vstack([top.faces, bottom.faces + len(top.vertices)]))
+    save_mesh(
+        meta / "mesh.obj",
+        np.vstack([canon[top.name], canon[bottom.name]]),
+        np.vstack([top.faces, bottom.faces + len(top.vertices)]),
+    )
     # ARCTIC's code takes parts.json == 0 as the articulated top (its doc says 1): we follow the code.
     (meta / "parts.json").write_text(json.dumps([0] * len(top.vertices) + [1] * len(bottom.vertices)))
 
     summary, arrays = measure_truth(scene, states)
     summary["sequence"] = f"data/arctic_data/data/raw_seqs/{scene.name}.mano.npy"
     summary["objects_order"] = "0 = bottom, 1 = top (as the reader and the release clips list them)"
-    summary["articulation_max_rad"] = float(scene.articulation.max())
+    summary["articulation_max_rad"] = float(angle.max())
     truth = {
         "format": "contrack-synthetic-truth",
         "version": 1,
@@ -79,7 +86,7 @@ def build_arctic(folder: Path, seed: int = 0) -> dict:
         "sequences": {scene.name: summary},
     }
     (folder / "synthetic_truth.json").write_text(json.dumps(truth, indent=1))
-    np.savez_compressed(folder / "synthetic_truth.npz", **arrays)
+    np.savez_compressed(folder / "synthetic_truth.npz", allow_pickle=False, **arrays)
     (folder / "README.txt").write_text(
         "Synthetic ARCTIC-layout data made by `contrack synth arctic` (procedural hand model, not ARCTIC data).\n"
         "Read with contrack.datasets.arctic.read_arctic('s01/box_use_01', root=THIS_FOLDER).\n"
@@ -94,4 +101,3 @@ def write_arctic(out: str | Path, seed: int = 0, *, replace: bool = False) -> di
 
 
 __all__ = ["build_arctic", "write_arctic"]
-

@@ -13,16 +13,25 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Literal, Sequence
+from typing import Literal
 
 import numpy as np
+import numpy.typing as npt
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from contrack.human.mano import ManoModel, mano_forward
 from contrack.human.segments import N_SEGMENTS, SEGMENT_NAMES, vertex_segments
-from contrack.human.synthetic_mano import DISTAL_JOINT, DOF_NAMES, FINGER_ORDER, PAD_VERTEX_IDS, dof_basis, pad_normals_rest
+from contrack.human.synthetic_mano import (
+    DISTAL_JOINT,
+    DOF_NAMES,
+    FINGER_ORDER,
+    PAD_VERTEX_IDS,
+    dof_basis,
+    pad_normals_rest,
+)
 
 CONTACT_THRESHOLD = 0.005
 """Contact distance (m) used for the recorded truth, as in the paper's contact annotation."""
@@ -290,7 +299,9 @@ def solve_grasp(
         return ((r[1:] - r[0]) / h).T
 
     bounds = (np.r_[np.full(6, -np.inf), lo], np.r_[np.full(6, np.inf), hi])
-    sol = least_squares(fun, x0, jac=jac, bounds=bounds, max_nfev=max_nfev, x_scale="jac", method="trf", tr_solver="lsmr")
+    sol = least_squares(
+        fun, x0, jac=jac, bounds=bounds, max_nfev=max_nfev, x_scale="jac", method="trf", tr_solver="lsmr"
+    )
     R, p, th = unpack(sol.x[None])
     out = hand.forward(R, p, th)
     err = float(np.linalg.norm(out.vertices[0, pad_ids] - targets, axis=1).max())
@@ -324,7 +335,9 @@ def vector_track(frames: Sequence[int], values: np.ndarray, T: int) -> np.ndarra
     return vals[k] + a[:, None] * (vals[k + 1] - vals[k])
 
 
-def rigid_track(frames: Sequence[int], rotations: Sequence[Rotation], positions: np.ndarray, T: int) -> tuple[Rotation, np.ndarray]:
+def rigid_track(
+    frames: Sequence[int], rotations: Sequence[Rotation], positions: np.ndarray, T: int
+) -> tuple[Rotation, np.ndarray]:
     """Object track: smoothstep in time, slerp for rotation, lerp for position."""
     fr = np.asarray(frames)
     R = Rotation.concatenate(list(rotations))
@@ -351,13 +364,19 @@ class HandKey:
     p: tuple[float, float, float] | np.ndarray | None = None
 
 
+def _key_rotation(key: HandKey) -> Rotation:
+    if key.R is None:
+        raise ValueError(f"the {key.kind} hand key at frame {key.frame} needs a rotation R")
+    return key.R
+
+
 def hand_track(keys: Sequence[HandKey], obj_R: Rotation, obj_p: np.ndarray, T: int) -> tuple[Rotation, np.ndarray]:
     """Wrist rotation (T) and position (T, 3) from keys (the first one a ``world`` key)."""
     if keys[0].kind != "world":
         raise ValueError("the first hand key must be a world key")
     rv = np.zeros((T, 3))
     P = np.zeros((T, 3))
-    R_cur, p_cur = keys[0].R, np.asarray(keys[0].p, float)
+    R_cur, p_cur = _key_rotation(keys[0]), np.asarray(keys[0].p, float)
     f_prev = keys[0].frame
     rv[: f_prev + 1] = R_cur.as_rotvec()
     P[: f_prev + 1] = p_cur
@@ -374,9 +393,10 @@ def hand_track(keys: Sequence[HandKey], obj_R: Rotation, obj_p: np.ndarray, T: i
             if key.kind == "hold":
                 R_t, p_t = R_cur, p_cur
             elif key.kind == "world":
-                R_t, p_t = key.R, np.asarray(key.p, float)
+                R_t, p_t = _key_rotation(key), np.asarray(key.p, float)
             elif key.kind == "object":
-                R_t, p_t = obj_R[key.frame] * key.R, obj_R[key.frame].apply(np.asarray(key.p, float)) + obj_p[key.frame]
+                R_t = obj_R[key.frame] * _key_rotation(key)
+                p_t = obj_R[key.frame].apply(np.asarray(key.p, float)) + obj_p[key.frame]
             elif key.kind == "offset":
                 R_t, p_t = R_cur, p_cur + np.asarray(key.p, float)
             else:
@@ -396,7 +416,9 @@ def hand_track(keys: Sequence[HandKey], obj_R: Rotation, obj_p: np.ndarray, T: i
 # Truth
 
 
-def segment_min_distance(vertices: np.ndarray, segments: np.ndarray, part_R: Rotation, part_p: np.ndarray, sdf: SDF) -> np.ndarray:
+def segment_min_distance(
+    vertices: np.ndarray, segments: np.ndarray, part_R: Rotation, part_p: np.ndarray, sdf: SDF
+) -> np.ndarray:
     """(T, 15) minimum signed distance from each segment's vertices to a part (negative = inside)."""
     T = len(vertices)
     loc = np.einsum("tba,tvb->tva", part_R.as_matrix(), vertices - part_p[:, None])  # R^T (v - p)
@@ -409,7 +431,7 @@ def segment_min_distance(vertices: np.ndarray, segments: np.ndarray, part_R: Rot
     return out
 
 
-def runs(mask: np.ndarray) -> list[list[int]]:
+def runs(mask: npt.ArrayLike) -> list[list[int]]:
     """``[start, end)`` intervals where ``mask`` is true."""
     m = np.concatenate([[False], np.asarray(mask, bool), [False]])
     edges = np.flatnonzero(np.diff(m.astype(np.int8)))

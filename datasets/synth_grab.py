@@ -18,8 +18,8 @@ parameters (no body model is generated). The table top is at z = 0.76 m; readers
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -27,7 +27,15 @@ from scipy.spatial import cKDTree
 from contrack.core.atomic import atomic_directory
 from contrack.datasets.meshio import save_mesh
 from contrack.datasets.synth_common import CONTACT_THRESHOLD, Box
-from contrack.datasets.synth_scenes import GRAB_TABLE_Z, HandState, Scene, hand_state, measure_truth, scene_handover, scene_inhand
+from contrack.datasets.synth_scenes import (
+    GRAB_TABLE_Z,
+    HandState,
+    Scene,
+    hand_state,
+    measure_truth,
+    scene_handover,
+    scene_inhand,
+)
 from contrack.human.segments import grab_labels
 from contrack.human.synthetic_mano import write_mano_model
 
@@ -59,7 +67,9 @@ def _object_labels(scene: Scene, states: dict[str, HandState]) -> np.ndarray:
     return labels
 
 
-def _sequence_npz(scene: Scene, states: dict[str, HandState], subject: str = "s1", gender: str = "male") -> dict[str, np.ndarray]:
+def _sequence_npz(
+    scene: Scene, states: dict[str, HandState], subject: str = "s1", gender: str = "male"
+) -> dict[str, np.ndarray]:
     T = scene.n_frames
     part = scene.parts[0]
     obj_name = part.name
@@ -82,7 +92,12 @@ def _sequence_npz(scene: Scene, states: dict[str, HandState], subject: str = "s1
             raise RuntimeError("synthetic hand pose outside the 24-component PCA span")
         out[key] = _obj(
             {
-                "params": {"global_orient": st.global_orient, "hand_pose": coeffs, "transl": st.transl, "fullpose": coeffs @ comps},
+                "params": {
+                    "global_orient": st.global_orient,
+                    "hand_pose": coeffs,
+                    "transl": st.transl,
+                    "fullpose": coeffs @ comps,
+                },
                 "vtemp": f"tools/subject_meshes/{gender}/{subject}_{key}.ply",
             }
         )
@@ -97,7 +112,12 @@ def _sequence_npz(scene: Scene, states: dict[str, HandState], subject: str = "s1
         }
     )
     table_t = np.tile([0.55, 0.0, scene.support_z], (T, 1))
-    out["table"] = _obj({"params": {"transl": table_t, "global_orient": np.zeros((T, 3))}, "table_mesh": "tools/object_meshes/contact_meshes/table.ply"})
+    out["table"] = _obj(
+        {
+            "params": {"transl": table_t, "global_orient": np.zeros((T, 3))},
+            "table_mesh": "tools/object_meshes/contact_meshes/table.ply",
+        }
+    )
     out["contact"] = _obj({"body": np.zeros((T, 10475), dtype=np.int8), "object": _object_labels(scene, states)})
     return out
 
@@ -122,6 +142,8 @@ def build_grab(folder: Path, seed: int = 0, scenes: Sequence[str] = ("handover",
         if not subject_written:
             for side, hk in (("left", "lhand"), ("right", "rhand")):
                 hand = scene.hands[side].hand
+                if hand.betas is None:
+                    raise ValueError(f"synthetic {side} hand without betas (a GRAB subject stores them)")
                 save_mesh(folder / f"tools/subject_meshes/male/s1_{hk}.ply", hand.v_template, hand.model.faces)
                 np.save(folder / f"tools/subject_meshes/male/s1_{hk}_betas.npy", hand.betas)
             save_mesh(folder / "tools/object_meshes/contact_meshes/table.ply", *_TABLE.mesh(0.2))
@@ -130,14 +152,14 @@ def build_grab(folder: Path, seed: int = 0, scenes: Sequence[str] = ("handover",
         save_mesh(folder / f"tools/object_meshes/contact_meshes/{part.name}.ply", part.vertices, part.faces)
         seq_file = folder / "grab" / f"{scene.name}.npz"
         seq_file.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(seq_file, **_sequence_npz(scene, states))
+        np.savez_compressed(seq_file, allow_pickle=True, **_sequence_npz(scene, states))  # GRAB entries are pickles
         summary, arr = measure_truth(scene, states)
         summary["sequence"] = f"grab/{scene.name}.npz"
         summary["object_poses"] = "world = R v + t with R = the object's orientation; file stores R^T as GRAB does"
         truth["sequences"][scene.name] = summary
         arrays.update(arr)
     (folder / "synthetic_truth.json").write_text(json.dumps(truth, indent=1))
-    np.savez_compressed(folder / "synthetic_truth.npz", **arrays)
+    np.savez_compressed(folder / "synthetic_truth.npz", allow_pickle=False, **arrays)
     (folder / "README.txt").write_text(
         "Synthetic GRAB-layout data made by `contrack synth grab` (procedural hand model, not GRAB data).\n"
         "Read with contrack.datasets.grab.read_grab('s1/cubesmall_pass_1', root=THIS_FOLDER).\n"
@@ -147,7 +169,9 @@ def build_grab(folder: Path, seed: int = 0, scenes: Sequence[str] = ("handover",
     return truth
 
 
-def write_grab(out: str | Path, seed: int = 0, scenes: Sequence[str] = ("handover", "inhand"), *, replace: bool = False) -> dict:
+def write_grab(
+    out: str | Path, seed: int = 0, scenes: Sequence[str] = ("handover", "inhand"), *, replace: bool = False
+) -> dict:
     """Write the synthetic GRAB dataset atomically into ``out``; returns the truth summary."""
     with atomic_directory(out, replace=replace) as tmp:
         return build_grab(tmp, seed, scenes)

@@ -1,4 +1,4 @@
-"""Evaluation metrics of SPEC section 9 (paper Sec. 4.2-4.3).
+"""Evaluation metrics (docs/evaluation.md#metrics; paper Sec. 4.2-4.3).
 
 Per episode (:func:`episode_metrics`, from an :class:`EpisodeRecord` of the frames 0, 1, ... it scored):
 
@@ -14,7 +14,7 @@ Per episode (:func:`episode_metrics`, from an :class:`EpisodeRecord` of the fram
   NaN when there is none.
 
 :func:`aggregate` reports mean and std over episodes (and :func:`aggregate_results` over clips), with the
-JSON keys of SPEC section 9: ``progress``, ``success_rate``, ``obj_pos_err_m``, ``obj_rot_err_rad``,
+JSON keys (docs/evaluation.md#json-output): ``progress``, ``success_rate``, ``obj_pos_err_m``, ``obj_rot_err_rad``,
 ``arm_err_rad``, ``finger_err_rad``, ``contact_precision``, ``contact_recall``, ``contact_f1``,
 ``contact_pt_err_m``, plus ``clip``, ``method``, ``episodes`` (stds as ``<key>_std``). Undefined values
 are left out of the mean and std, ``<key>_n`` says over how many episodes (clips) each was defined, and
@@ -26,6 +26,7 @@ Pure computations on recorded arrays; the episodes they read come from the one e
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -34,10 +35,18 @@ POS_THRESHOLD = 0.10
 ROT_THRESHOLD = 1.00
 
 METRIC_KEYS = (
-    "progress", "success_rate", "obj_pos_err_m", "obj_rot_err_rad", "arm_err_rad", "finger_err_rad",
-    "contact_precision", "contact_recall", "contact_f1", "contact_pt_err_m",
-)  # fmt: skip
-"""The JSON metric keys of SPEC section 9, in output order."""
+    "progress",
+    "success_rate",
+    "obj_pos_err_m",
+    "obj_rot_err_rad",
+    "arm_err_rad",
+    "finger_err_rad",
+    "contact_precision",
+    "contact_recall",
+    "contact_f1",
+    "contact_pt_err_m",
+)
+"""The JSON metric keys (docs/evaluation.md#json-output), in output order."""
 
 
 @dataclass
@@ -179,7 +188,7 @@ def aggregate(episodes: list[EpisodeMetrics], clip: str = "", method: str = "") 
     return {**out, **_summaries({key: table[key] for key in METRIC_KEYS})}
 
 
-def _summaries(table: dict[str, list[float | None]]) -> dict:
+def _summaries(table: Mapping[str, Sequence[float | None]]) -> dict:
     """``key``, ``key_std`` (None where no value is defined) and ``key_n`` (defined values) per key.
 
     Keys come in blocks (all means, then all stds, then all counts), as the JSON files list them.
@@ -196,12 +205,17 @@ def _summaries(table: dict[str, list[float | None]]) -> dict:
 
 def aggregate_results(results: list[dict], method: str = "") -> dict:
     """Mean and std over clips of per-clip results of :func:`aggregate` (``clip`` = "all")."""
-    out: dict = {"clip": "all", "method": method or (results[0]["method"] if results else ""),
-                 "episodes": int(sum(r["episodes"] for r in results))}  # fmt: skip
+    out: dict = {
+        "clip": "all",
+        "method": method or (results[0]["method"] if results else ""),
+        "episodes": int(sum(r["episodes"] for r in results)),
+    }
     return {**out, **_summaries({key: [r.get(key) for r in results] for key in METRIC_KEYS})}
 
 
-def format_metric(value: float | None, std: float | None = None, defined: int | None = None, total: int | None = None) -> str:
+def format_metric(
+    value: float | None, std: float | None = None, defined: int | None = None, total: int | None = None
+) -> str:
     """``0.8123 ± 0.0100``; ``n/a`` when undefined; ``(k of n)`` when only ``defined`` of ``total`` values were."""
     if value is None or not np.isfinite(value):
         return "n/a"

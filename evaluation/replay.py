@@ -32,7 +32,7 @@ def reference_replay(env: TrackingEnvAPI, trace: bool = False) -> EpisodeRun:
 
 def replay_clip(clip_path: str | Path, nthread: int = 1, settings: EnvSettings | None = None) -> dict:
     """The reference replay of one clip in a one-env MuJoCo env with the env ``settings`` (default: the
-    defaults): its SPEC-9 JSON object (``method`` ``replay``) and ``unstable``, the physics instabilities it met."""
+    defaults): its metrics JSON object (``method`` ``replay``) and ``unstable``, the physics instabilities it met."""
     base = settings or EnvSettings()
     env = make_env(
         clip_path,

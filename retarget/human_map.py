@@ -7,7 +7,7 @@ carried by the hand).
 
 **Alignment (human wrist frame -> robot palm frame).** The robot palm frame ``{side}_hand_link`` has -z
 from the wrist toward the fingertips, +x toward the thumb/index side, y = z x x (the palm normal for the
-right hand, the back of the hand for the left; notes/robot_kinematics.md 1.2). The same axes are built
+right hand, the back of the hand for the left; docs/robot.md#frames). The same axes are built
 from the human hand's rest MCP joints, expressed in its wrist frame:
 
 * finger axis ``f`` = unit(mean of the index, middle, ring and pinky MCP joints - wrist)  -> robot -z;
@@ -71,7 +71,8 @@ def robot_finger_chain_length(side: str = "right") -> float:
     total = 0.0
     for finger, prefix in _ROBOT_CHAIN_FINGERS.items():
         chain = [j for j in md.HAND_JOINTS[side] if j.name.startswith(prefix)]
-        mcp, joint = np.zeros(3), chain[-2]  # joint1, the MCP flexion joint
+        mcp = np.zeros(3)
+        joint: md.JointData | None = chain[-2]  # joint1, the MCP flexion joint
         while joint is not None:  # finger joint origins have zero rpy: origins add up at q = 0
             mcp += joint.xyz
             joint = by_child.get(joint.parent)
@@ -169,5 +170,9 @@ def check_human_hand(name: str, keypoints: np.ndarray, wrist_pos: np.ndarray, wr
         bad = ~np.isfinite(a.reshape(T, -1)).all(axis=1)
         if bad.any():
             frames = np.flatnonzero(bad)
-            raise field_error(name, field, f"NaN/Inf on {len(frames)} frames, first frame {int(frames[0])}",
-                              "finite values on every frame")
+            raise field_error(
+                name,
+                field,
+                f"NaN/Inf on {len(frames)} frames, first frame {int(frames[0])}",
+                "finite values on every frame",
+            )

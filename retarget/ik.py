@@ -56,7 +56,7 @@ ARM_SEEDS = (
     ARM_NEUTRAL - [0, 0, 0, 0, 0, 0, np.pi / 2],
     ARM_NEUTRAL + [0, 0, 0, 0, 0, 0, np.pi],
     ARM_NEUTRAL - [0, 0, 0, 0, 0, 0, np.pi],
-    np.array([0.0, -0.247, 0.0, 0.909, 0.0, 1.156, 0.0]),  # xArm "home" (Menagerie keyframe; notes 2.3)
+    np.array([0.0, -0.247, 0.0, 0.909, 0.0, 1.156, 0.0]),  # xArm "home" (docs/robot.md#neutral-postures)
 )
 """Arm starting points for frame 0 (joint 1 turned toward the target): the neutral posture with the
 palm rolled by 0, +-pi/2, +-pi about the forearm, and the xArm home pose. Frame 0 is solved from each; per
@@ -182,7 +182,7 @@ class FrameRetargeter(abc.ABC):
         """
         cfg = self.config
         T, H = targets.num_frames, targets.num_hands
-        if H != self.layout.n_hands:
+        if self.layout.n_hands != H:
             raise ValueError(f"targets have {H} hands, the retargeter {self.layout.n_hands}")
         self._neutral = neutral_pose(self.sides, self.layout.base_translation, targets.palm_pos[0])
         self._set_posture_target(self._neutral)
@@ -217,7 +217,7 @@ class FrameRetargeter(abc.ABC):
         qpos = clip_to_limits(self.sides, qpos.transpose(1, 0, 2)).transpose(1, 0, 2)
         return IKSolution(qpos, iterations, converged, frame_seconds)
 
-    def _set_posture_target(self, qpos: np.ndarray) -> None:
+    def _set_posture_target(self, qpos: np.ndarray) -> None:  # noqa: B027 - optional hook, a no-op by default
         """Backends with a posture task point it at ``qpos`` (H, 19)."""
 
     def _first_frame(self, q_start: np.ndarray | None) -> tuple[int, bool]:
@@ -282,7 +282,7 @@ class MinkRetargeter(FrameRetargeter):
 
     def __init__(
         self,
-        is_rhand: Sequence[int],
+        is_rhand: Sequence[int] | np.ndarray,
         base_translation: np.ndarray,
         fps: float,
         config: RetargetConfig | None = None,
@@ -300,10 +300,14 @@ class MinkRetargeter(FrameRetargeter):
         self._dofadr = self.ids.dof_adr.reshape(-1)
         H = self.layout.n_hands
 
-        self.palm_tasks = [] if hand_only else [
-            mink.FrameTask(int(b), "body", cfg.palm_position_cost, cfg.palm_orientation_cost)
-            for b in self.ids.palm_body
-        ]
+        self.palm_tasks = (
+            []
+            if hand_only
+            else [
+                mink.FrameTask(int(b), "body", cfg.palm_position_cost, cfg.palm_orientation_cost)
+                for b in self.ids.palm_body
+            ]
+        )
         for task in self.palm_tasks:
             task.set_target(mink.SE3.identity())
         self.tip_task = SitePositionsTask(self.model, self.ids.tip_site.reshape(-1), cfg.tip_cost)
@@ -340,7 +344,9 @@ class MinkRetargeter(FrameRetargeter):
 
     def _set_targets(self, palm_pos: np.ndarray, palm_rot: np.ndarray, palm_quat: np.ndarray, tips: np.ndarray) -> None:
         for h, task in enumerate(self.palm_tasks):
-            pose = task.transform_target_to_world.wxyz_xyz
+            target = task.transform_target_to_world
+            assert target is not None  # every palm task gets its target in __init__
+            pose = target.wxyz_xyz
             pose[:4], pose[4:] = palm_quat[h], palm_pos[h]
         self.tip_task.targets[:] = tips.reshape(-1, 3)
         self._palm_pos[:] = palm_pos
@@ -375,4 +381,3 @@ def posture_costs(config: RetargetConfig, hand_only: bool) -> np.ndarray:
     """(19,) posture cost per joint, clip order (arm joints 0 when they are frozen)."""
     arm = 0.0 if hand_only else config.arm_posture_cost
     return np.r_[np.full(N_ARM, arm), np.full(N_ARM_HAND - N_ARM, config.hand_posture_cost)]
-

@@ -75,7 +75,7 @@ class Primitive:
         return c - np.abs(local) @ self.core_half
 
 
-def primitives_of(model: mujoco.MjModel, geom_ids: Sequence[int]) -> list[Primitive]:
+def primitives_of(model: mujoco.MjModel, geom_ids: Sequence[int] | np.ndarray) -> list[Primitive]:
     """Descriptions of MuJoCo capsule / box geoms (capsule axis = geom z, as in MuJoCo)."""
     out = []
     for g in geom_ids:
@@ -158,8 +158,9 @@ class PenetrationMeter:
                 out[t, g] = max(out[t, g], d)
         return out
 
-    def _pair_depth(self, g: int, pos: np.ndarray, rot: np.ndarray, mesh: MeshCollider,
-                    obj_pos: np.ndarray, obj_rot: np.ndarray) -> float:
+    def _pair_depth(
+        self, g: int, pos: np.ndarray, rot: np.ndarray, mesh: MeshCollider, obj_pos: np.ndarray, obj_rot: np.ndarray
+    ) -> float:
         prim, core = self.primitives[g], self._cores[g]
         r = prim.radius
         core.setTransform(fcl.Transform(rot, pos))

@@ -1,6 +1,6 @@
 """A kinematic URDF of our xArm7 + XHAND1 scene, generated from :mod:`contrack.robot.model_data`.
 
-URDF-based tools (placo, Pinocchio) need a file; the project ships none (SPEC section 4: the release URDFs
+URDF-based tools (placo, Pinocchio) need a file; the project ships none (docs/robot.md#sources: the release URDFs
 are read, never copied). :func:`scene_urdf` writes the same tree as :func:`contrack.robot.scene.build_robot_spec`
 (one arm per hand at ``base_translation``, hand on the flange with the release mount, fingertip frames),
 with our model's names (side-prefixed arm joints, ``{side}_hand_*`` hand links, ``{side}_hand_*_tip``
@@ -30,7 +30,7 @@ from contrack.robot.spec import FINGERS, MOUNT_RPY, MOUNT_XYZ, N_ARM, TIP_LINKS,
 WORLD_LINK = "world"
 
 
-def _vec(v: Sequence[float]) -> str:
+def _vec(v: Sequence[float] | np.ndarray) -> str:
     return " ".join(repr(float(x)) for x in v)
 
 
@@ -40,26 +40,29 @@ def _link(name: str, inertial: md.InertialData | None = None) -> str:
     ixx, iyy, izz, ixy, ixz, iyz = inertial.inertia
     return (
         f"  <link name={quoteattr(name)}>\n"
-        f"    <inertial><origin xyz=\"{_vec(inertial.com)}\" rpy=\"0 0 0\"/><mass value=\"{inertial.mass!r}\"/>"
-        f"<inertia ixx=\"{ixx!r}\" ixy=\"{ixy!r}\" ixz=\"{ixz!r}\" iyy=\"{iyy!r}\" iyz=\"{iyz!r}\" izz=\"{izz!r}\"/></inertial>\n"
+        f'    <inertial><origin xyz="{_vec(inertial.com)}" rpy="0 0 0"/><mass value="{inertial.mass!r}"/>'
+        f'<inertia ixx="{ixx!r}" ixy="{ixy!r}" ixz="{ixz!r}" iyy="{iyy!r}" iyz="{iyz!r}" izz="{izz!r}"/></inertial>\n'
         f"  </link>"
     )
 
 
-def _fixed(name: str, parent: str, child: str, xyz: Sequence[float], rpy: Sequence[float] = (0, 0, 0)) -> str:
+def _fixed(
+    name: str, parent: str, child: str, xyz: Sequence[float] | np.ndarray, rpy: Sequence[float] = (0, 0, 0)
+) -> str:
     return (
-        f"  <joint name={quoteattr(name)} type=\"fixed\"><parent link={quoteattr(parent)}/>"
-        f"<child link={quoteattr(child)}/><origin xyz=\"{_vec(xyz)}\" rpy=\"{_vec(rpy)}\"/></joint>"
+        f'  <joint name={quoteattr(name)} type="fixed"><parent link={quoteattr(parent)}/>'
+        f'<child link={quoteattr(child)}/><origin xyz="{_vec(xyz)}" rpy="{_vec(rpy)}"/></joint>'
     )
 
 
-def _revolute(name: str, parent: str, child: str, jd: md.JointData, lower: float, upper: float,
-              effort: float, velocity: float) -> str:
+def _revolute(
+    name: str, parent: str, child: str, jd: md.JointData, lower: float, upper: float, effort: float, velocity: float
+) -> str:
     return (
-        f"  <joint name={quoteattr(name)} type=\"revolute\"><parent link={quoteattr(parent)}/>"
-        f"<child link={quoteattr(child)}/><origin xyz=\"{_vec(jd.xyz)}\" rpy=\"{_vec(jd.rpy)}\"/>"
-        f"<axis xyz=\"{_vec(jd.axis)}\"/><limit lower=\"{float(lower)!r}\" upper=\"{float(upper)!r}\" "
-        f"effort=\"{float(effort)!r}\" velocity=\"{float(velocity)!r}\"/></joint>"
+        f'  <joint name={quoteattr(name)} type="revolute"><parent link={quoteattr(parent)}/>'
+        f'<child link={quoteattr(child)}/><origin xyz="{_vec(jd.xyz)}" rpy="{_vec(jd.rpy)}"/>'
+        f'<axis xyz="{_vec(jd.axis)}"/><limit lower="{float(lower)!r}" upper="{float(upper)!r}" '
+        f'effort="{float(effort)!r}" velocity="{float(velocity)!r}"/></joint>'
     )
 
 
@@ -68,24 +71,46 @@ def tip_frame_name(side: Side, finger: str) -> str:
     return TIP_LINKS[finger].format(side=side)
 
 
-def arm_hand_urdf_elements(side: Side, base: Sequence[float], parent: str = WORLD_LINK) -> list[str]:
+def arm_hand_urdf_elements(side: Side, base: Sequence[float] | np.ndarray, parent: str = WORLD_LINK) -> list[str]:
     """URDF ``<link>``/``<joint>`` elements of one arm + hand whose base sits at ``base`` in ``parent``."""
     lim = joint_limits(side)
     names = model_joint_names(side)
-    out = [_link(f"{side}_{md.ARM_BASE_LINK}", md.ARM_INERTIALS[md.ARM_BASE_LINK]),
-           _fixed(f"{side}_base_joint", parent, f"{side}_{md.ARM_BASE_LINK}", base)]
+    out = [
+        _link(f"{side}_{md.ARM_BASE_LINK}", md.ARM_INERTIALS[md.ARM_BASE_LINK]),
+        _fixed(f"{side}_base_joint", parent, f"{side}_{md.ARM_BASE_LINK}", base),
+    ]
     for i, jd in enumerate(md.ARM_JOINTS):
         out.append(_link(f"{side}_{jd.child}", md.ARM_INERTIALS[jd.child]))
-        out.append(_revolute(names[i], f"{side}_{jd.parent}", f"{side}_{jd.child}", jd,
-                             lim.lower[i], lim.upper[i], lim.effort[i], lim.velocity[i]))
+        out.append(
+            _revolute(
+                names[i],
+                f"{side}_{jd.parent}",
+                f"{side}_{jd.child}",
+                jd,
+                lim.lower[i],
+                lim.upper[i],
+                lim.effort[i],
+                lim.velocity[i],
+            )
+        )
     palm = f"{side}_{md.PALM}"
     out.append(_link(palm, md.HAND_INERTIALS[side][md.PALM]))
     out.append(_fixed(f"{side}_hand_mount_joint", f"{side}_link7", palm, MOUNT_XYZ, MOUNT_RPY[side]))
     for k, jd in enumerate(md.HAND_JOINTS[side]):
         i = N_ARM + k
         out.append(_link(f"{side}_{jd.child}", md.HAND_INERTIALS[side][jd.child]))
-        out.append(_revolute(names[i], f"{side}_{jd.parent}", f"{side}_{jd.child}", jd,
-                             lim.lower[i], lim.upper[i], lim.effort[i], lim.velocity[i]))
+        out.append(
+            _revolute(
+                names[i],
+                f"{side}_{jd.parent}",
+                f"{side}_{jd.child}",
+                jd,
+                lim.lower[i],
+                lim.upper[i],
+                lim.effort[i],
+                lim.velocity[i],
+            )
+        )
     for finger in FINGERS:
         tip = tip_frame_name(side, finger)
         out.append(_link(tip))
@@ -93,7 +118,7 @@ def arm_hand_urdf_elements(side: Side, base: Sequence[float], parent: str = WORL
     return out
 
 
-def scene_urdf(is_rhand: Sequence[int], base_translation: np.ndarray, name: str = "contrack_scene") -> str:
+def scene_urdf(is_rhand: Sequence[int] | np.ndarray, base_translation: np.ndarray, name: str = "contrack_scene") -> str:
     """URDF text of the robot scene: a ``world`` root link and one arm + hand per hand, file order."""
     sides = sides_of(is_rhand)
     base = np.asarray(base_translation, dtype=np.float64).reshape(-1, 3)
@@ -121,7 +146,7 @@ def cache_dir() -> Path:
     raise OSError("no writable cache folder for generated robot files")
 
 
-def cached_scene_urdf(is_rhand: Sequence[int], base_translation: np.ndarray) -> Path:
+def cached_scene_urdf(is_rhand: Sequence[int] | np.ndarray, base_translation: np.ndarray) -> Path:
     """Write :func:`scene_urdf` into :func:`cache_dir` (once per distinct text) and return its path."""
     text = scene_urdf(is_rhand, base_translation)
     digest = hashlib.sha1(text.encode()).hexdigest()[:16]

@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 
 from contrack.robot.mjcf import RobotModelConfig
-from contrack.robot.scene import BoundLayout, RobotLayout, build_robot_spec
+from contrack.robot.scene import BoundLayout, build_robot_spec
 from contrack.robot.spec import N_ARM_HAND
 
 
@@ -41,7 +41,7 @@ class RobotKinematics:
 
     def __init__(
         self,
-        is_rhand: Sequence[int],
+        is_rhand: Sequence[int] | np.ndarray,
         base_translation: np.ndarray,
         config: RobotModelConfig | None = None,
     ):

@@ -1,4 +1,4 @@
-"""contrack.sim: the batched MuJoCo tracking environment (SPEC section 7).
+"""contrack.sim: the batched MuJoCo tracking environment (docs/simulation.md).
 
 * :mod:`contrack.sim.api`: the backend-agnostic contract (``TrackingEnvAPI``, ``GuidedEnvAPI``,
   ``StepResult`` and its info layout ``STEP_INFO``);

@@ -1,6 +1,6 @@
 """Fit a revolute joint between two object parts from their pose tracks (ARCTIC articulated objects).
 
-The release's recipe (``../shared/notes/official_contrack.md`` section 2.6), in the parent part's frame:
+The release's recipe (docs/simulation.md#articulated-objects), in the parent part's frame:
 
 * relative motion: ``R_rel(t) = R_i(t)^T R_j(t)``, ``p_rel(t) = R_i(t)^T (p_j(t) - p_i(t))``;
 * axis: the direction of the relative rotation vector ``log(R_rel(t))`` of largest norm;
@@ -84,10 +84,8 @@ def fit_hinge(
     rotvec = Rotation.from_matrix(r_rel).as_rotvec()
     norms = np.linalg.norm(rotvec, axis=1)
     k = int(np.argmax(norms))
-    if norms[k] < 1e-9:
-        axis = np.array([0.0, 0.0, 1.0])  # no relative motion: any axis, zero range
-    else:
-        axis = rotvec[k] / norms[k]
+    # with no relative motion any axis will do (zero range)
+    axis = np.array([0.0, 0.0, 1.0]) if norms[k] < 1e-9 else rotvec[k] / norms[k]
     angles = rotvec @ axis
 
     # x - R_rel(t) y = p_rel(t), stacked over frames: A (3T, 6) [x; y] = b (3T,)

@@ -1,4 +1,4 @@
-"""The task/style dual controller (paper Algorithm 1; release details, official notes section 5.3).
+"""The task/style dual controller (paper Algorithm 1; docs/training.md#dual-controller).
 
 * ``J`` = mean undiscounted task return (sum of rg) of the last 100 completed episodes, whatever their
   start frame;
@@ -55,8 +55,14 @@ class DualController:
                 self.lam += self.cfg.eta * (self.cfg.alpha - ratio)
         else:
             j = j_star = ratio = float("nan")
-        self.last = {"w_task": w_used, "lambda": self.lam, "w_task_next": self.w_task,
-                     "J": j, "J_star": j_star, "ratio": ratio}  # fmt: skip
+        self.last = {
+            "w_task": w_used,
+            "lambda": self.lam,
+            "w_task_next": self.w_task,
+            "J": j,
+            "J_star": j_star,
+            "ratio": ratio,
+        }
         return self.last
 
     def state_dict(self) -> dict:

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from contrack.core.atomic import atomic_path
 from contrack.core.errors import field_error
@@ -29,7 +31,7 @@ def _tb_tag(key: str) -> str:
             return f"{group}/{key}" if key in keys else f"loss/{key}"
     for prefix in ("eval_", "reset_", "episode_", "reward_", "term_", "info_", "curriculum_"):
         if key.startswith(prefix):
-            return f"{prefix[:-1]}/{key[len(prefix):]}"
+            return f"{prefix[:-1]}/{key[len(prefix) :]}"
     return f"train/{key}"
 
 
@@ -53,7 +55,9 @@ class RunLogger:
                 with self.path.open(newline="") as fh:
                     header = next(csv.reader(fh), None)
             except (UnicodeDecodeError, csv.Error) as exc:
-                raise field_error(self.path, "<file>", f"unreadable ({exc})", "the CSV log contrack train writes") from None
+                raise field_error(
+                    self.path, "<file>", f"unreadable ({exc})", "the CSV log contrack train writes"
+                ) from None
             with atomic_path(self.path) as tmp, tmp.open("w", newline="") as fh:
                 writer = csv.DictWriter(fh, fieldnames=header or [], restval="", extrasaction="ignore")
                 writer.writeheader()
@@ -65,7 +69,9 @@ class RunLogger:
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
-            self.writer = SummaryWriter(str(Path(run_dir) / "tb"), purge_step=start_update + 1 if start_update else None)
+            self.writer = SummaryWriter(
+                str(Path(run_dir) / "tb"), purge_step=start_update + 1 if start_update else None
+            )
 
     def log(self, row: dict[str, float]) -> None:
         """Append one update's row (must contain ``update``)."""
@@ -89,7 +95,7 @@ class RunLogger:
             self.writer = None
 
 
-def _complete(row: dict[str, str | None]) -> bool:
+def _complete(row: Mapping[Any, str | None]) -> bool:
     """A whole row (every column present) with an integer update."""
     if None in row or any(v is None for v in row.values()):
         return False
