@@ -4,7 +4,8 @@ Every number here is the release's setting or the paper's, as ``docs/simulation.
 comment next to a field says where it comes from when it is a choice of ours.
 
 * :class:`SceneConfig`: how a clip becomes a MuJoCo model (objects, friction, contact detection).
-* :class:`SimConfig`: timing, action scaling, threads, instability thresholds.
+* :class:`SimConfig`: timing, action scaling, threads, the physics backend (and its :class:`WarpConfig`),
+  instability thresholds.
 * :class:`~contrack.sim.rewards.RewardConfig`: weight and kernel width of every reward term, keyed by the
   term's name (generated from the reward table :data:`contrack.sim.rewards.TERMS`).
 * :class:`TerminationConfig`: pose-break thresholds and the optional threshold curriculum.
@@ -21,6 +22,7 @@ Every command that builds an env reaches these fields with ``--set env.<group>.<
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -85,10 +87,35 @@ class SceneConfig:
     hulls: HullConfig = field(default_factory=HullConfig)
 
 
+PHYSICS_BACKENDS = ("mujoco", "warp")
+"""The physics backends (:mod:`contrack.sim.backends`): C MuJoCo (``mujoco.rollout``) and MuJoCo Warp."""
+
+
+@dataclass(frozen=True)
+class WarpConfig:
+    """MuJoCo Warp settings (``env.sim.physics = "warp"``, :mod:`contrack.sim.warp_physics`).
+
+    Attributes:
+        device: Warp device: ``auto`` (the first CUDA GPU Warp sees, else ``cpu``), ``cpu``, ``cuda`` or
+            ``cuda:N``.
+        nconmax: contacts per world (one shared pool of ``nconmax * envs``); at most 13 at the reference
+            states of the release clips (docs/warp_physics.md#sizing).
+        njmax: constraint rows per world (a strict per-world limit).
+        graph: capture one env step (all its physics sub-steps) as a graph and replay it (CUDA graphs;
+            Warp also captures on its CPU device).
+    """
+
+    device: str = "auto"
+    nconmax: int = 64
+    njmax: int = 256
+    graph: bool = True
+
+
 @dataclass(frozen=True)
 class SimConfig:
-    """Timing, actions, threads and instability detection."""
+    """Timing, actions, threads, the physics backend and instability detection."""
 
+    physics: str = field(default="mujoco", metadata={"choices": PHYSICS_BACKENDS})  # docs/warp_physics.md
     physics_dt: float = 1.0 / 120.0
     decimation: int = 2  # action rate 60 Hz
     arm_action_scale: float = 0.01  # rad
@@ -103,6 +130,7 @@ class SimConfig:
     max_joint_speed: float = 100.0  # rad/s, robot joints and hinges (the XHAND's fastest limit is 14.4 rad/s)
     max_object_speed: float = 20.0  # m/s, per component of an object's linear velocity
     max_object_angular_speed: float = 200.0  # rad/s, per component of an object's angular velocity
+    warp: WarpConfig = field(default_factory=WarpConfig)  # used when physics = "warp"
 
     @property
     def control_dt(self) -> float:
@@ -187,6 +215,18 @@ class EnvSettings:
             (s.decimation >= 1, "sim.decimation", s.decimation, ">= 1"),
             (s.nthread >= 0 and s.chunk_size >= 0, "sim.nthread / sim.chunk_size", (s.nthread, s.chunk_size), ">= 0"),
             (s.solver_iterations >= 1, "sim.solver_iterations", s.solver_iterations, ">= 1"),
+            (
+                s.warp.nconmax >= 1 and s.warp.njmax >= 1,
+                "sim.warp.nconmax / njmax",
+                (s.warp.nconmax, s.warp.njmax),
+                ">= 1",
+            ),
+            (
+                s.warp.device in ("auto", "cpu", "cuda") or bool(re.fullmatch(r"cuda:\d+", s.warp.device)),
+                "sim.warp.device",
+                s.warp.device,
+                "auto, cpu, cuda or cuda:N",
+            ),
             (
                 min(s.max_joint_speed, s.max_object_speed, s.max_object_angular_speed) > 0,
                 "sim.max_*_speed",

@@ -1,0 +1,42 @@
+"""The physics backends by name (``env.sim.physics``): the one place that builds a :class:`PhysicsBackend`.
+
+* ``mujoco``: C MuJoCo, :class:`contrack.sim.physics.MujocoRolloutBackend` (``mujoco.rollout`` thread pool,
+  float64, host numpy arrays);
+* ``warp``: MuJoCo Warp, :class:`contrack.sim.warp_physics.WarpBackend` (one Warp ``Data`` of ``nworld =
+  envs`` on a GPU or Warp's CPU device, float32, outputs as torch tensors on that device; the ``gpu`` extra).
+
+The env (:class:`contrack.sim.env.TrackingEnv`) and the benchmarks build theirs with :func:`make_backend`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import mujoco
+
+from contrack.sim.config import PHYSICS_BACKENDS, SimConfig
+from contrack.sim.physics import MujocoRolloutBackend, PhysicsBackend
+from contrack.sim.warp_physics import WarpBackend
+
+
+def _mujoco(model: mujoco.MjModel, num_envs: int, sim: SimConfig) -> PhysicsBackend:
+    return MujocoRolloutBackend(model, num_envs, sim.decimation, sim.nthread, sim.chunk_size)
+
+
+def _warp(model: mujoco.MjModel, num_envs: int, sim: SimConfig) -> PhysicsBackend:
+    return WarpBackend(model, num_envs, sim.decimation, sim.warp)
+
+
+BACKENDS: dict[str, Callable[[mujoco.MjModel, int, SimConfig], PhysicsBackend]] = {"mujoco": _mujoco, "warp": _warp}
+"""``env.sim.physics`` -> a builder ``(model, num_envs, sim settings) -> backend``."""
+if tuple(BACKENDS) != PHYSICS_BACKENDS:
+    raise ValueError("sim.backends.BACKENDS must list the backends of sim.config.PHYSICS_BACKENDS")
+
+
+def make_backend(model: mujoco.MjModel, num_envs: int, sim: SimConfig) -> PhysicsBackend:
+    """The ``sim.physics`` backend of ``model`` with ``num_envs`` states (``sim.decimation`` sub-steps a step)."""
+    try:
+        build = BACKENDS[sim.physics]
+    except KeyError:
+        raise ValueError(f"env.sim.physics={sim.physics!r} (expected one of {', '.join(BACKENDS)})") from None
+    return build(model, num_envs, sim)

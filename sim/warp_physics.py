@@ -1,0 +1,305 @@
+"""MuJoCo Warp physics behind the seam: one Warp ``Data`` with ``nworld = envs``, on a GPU or Warp's CPU device.
+
+:class:`WarpBackend` implements :class:`contrack.sim.physics.PhysicsBackend` (docs/warp_physics.md) with the
+semantics of the C backend, so the env above it is the same:
+
+* **States** are MuJoCo's ``mjSTATE_FULLPHYSICS`` vectors (``mjw.get_state`` / ``mjw.set_state``, the layout
+  of ``mj_getState``), stored in float32 (Warp's precision): a state set and captured comes back as the
+  float32 value of what was set. :meth:`~WarpBackend.set_states` writes only the given worlds (an
+  ``active`` mask).
+* **Warm start**: like ``mujoco.rollout`` without a warm start, every env step starts from a zero solver
+  warm start (``qacc_warmstart``), so the stored state alone determines the next step and a captured state
+  restored later reproduces the same trajectory exactly.
+* **A step** holds ``ctrl`` (and ``xfrc_applied``, zero when no wrench is given) for ``substeps`` physics
+  steps of every world. Worlds not in ``env_ids`` are stepped too (one launch for all) and then restored,
+  so they end where they were.
+* **Outputs** (:class:`~contrack.sim.physics.StepOutput`) are torch tensors on the device (views of Warp's
+  arrays through ``wp.to_torch``, no copy to the host): the env scores them there
+  (:mod:`contrack.sim.scoring`).
+* **Divergence**: Warp keeps stepping a world that blew up; a world is ``diverged`` when a step set one of
+  its overflow bits other than the solver's iteration limits (:data:`DIVERGENCE_BITS`: full contact or
+  constraint buffers, bad ``qacc``) or its state is not finite. The overflow bits are cleared every step.
+* **Graphs**: with ``WarpConfig.graph`` the env step (its sub-steps, the state reads, the warm-start and
+  overflow resets) is captured once and replayed (a CUDA graph on a GPU; Warp also captures on its CPU
+  device). Inputs are copied into the captured arrays, never replaced.
+
+Warp is imported when a backend is built (the ``gpu`` extra, ``pip install -e '.[gpu]'``); without it the
+backend refuses in one line. Kernels compile on first use into Warp's kernel cache
+(:func:`configure_warp`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterator
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from contrack.core.errors import UserError
+from contrack.sim.config import WarpConfig
+from contrack.sim.physics import FULLPHYSICS, StepOutput
+
+DIVERGENCE_BITS = (
+    "NEFC",
+    "NJMAX_NNZ",
+    "BROADPHASE",
+    "NARROWPHASE",
+    "CCD",
+    "NVMAX",
+    "EPA_HORIZON",
+    "BADQACC",
+)
+"""The ``mjw.OverflowType`` bits that make a world diverged (not ``ITERATIONS`` / ``LS_ITERATIONS``, which C
+MuJoCo does not warn about either, nor ``CONTACT_MATCH``: a contact sensor ignoring matches beyond its 64)."""
+
+
+def import_warp() -> tuple[Any, Any]:
+    """``(warp, mujoco_warp)``, configured (:func:`configure_warp`); a :class:`UserError` when not installed."""
+    try:
+        import mujoco_warp as mjw
+        import warp as wp
+    except ImportError as exc:
+        raise UserError(
+            f"env.sim.physics=warp: MuJoCo Warp is not installed ({exc}); install the gpu extra: "
+            "pip install -e '.[gpu]'"
+        ) from None
+    configure_warp(wp)
+    return wp, mjw
+
+
+def warp_cache_dir() -> str | None:
+    """Warp's kernel cache folder: ``$WARP_CACHE_PATH`` (Warp's own variable), else ``$CONTRACK_CACHE/warp``,
+    else None (Warp's default, ``~/.cache/warp/<version>``)."""
+    if "WARP_CACHE_PATH" in os.environ:
+        return os.environ["WARP_CACHE_PATH"]
+    root = os.environ.get("CONTRACK_CACHE")
+    return os.path.join(root, "warp") if root else None
+
+
+def configure_warp(wp: Any) -> None:
+    """Quiet logging and the kernel cache folder, before Warp initialises (later calls change nothing)."""
+    if getattr(wp, "_contrack_configured", False):
+        return
+    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no "Module ... load" line per kernel
+    cache = warp_cache_dir()
+    if cache is not None and wp.config.kernel_cache_dir is None:
+        wp.config.kernel_cache_dir = cache
+    wp.init()
+    wp._contrack_configured = True
+
+
+def resolve_device(wp: Any, name: str) -> str:
+    """The Warp device of ``WarpConfig.device``: ``auto`` is ``cuda:0`` when Warp sees a GPU, else ``cpu``;
+    a CUDA device that is not there is a :class:`UserError`."""
+    if name == "auto":
+        return "cuda:0" if wp.get_cuda_device_count() > 0 else "cpu"
+    if name.startswith("cuda"):
+        index = int(name.split(":")[1]) if ":" in name else 0
+        if index >= wp.get_cuda_device_count():
+            raise UserError(
+                f"env.sim.warp.device={name}: Warp sees {wp.get_cuda_device_count()} CUDA device(s) "
+                "(expected cpu, auto or an existing cuda:N)"
+            )
+        return f"cuda:{index}"
+    return name
+
+
+class WarpBackend:
+    """MuJoCo Warp with ``nworld = num_envs`` (see the module docstring). ``states`` is read from the device
+    on access (a copy); the step's outputs stay on the device as torch tensors."""
+
+    supports_xfrc = True
+    nthread = 1  # one launch per step; the device parallelises over worlds
+
+    def __init__(self, model: mujoco.MjModel, num_envs: int, substeps: int = 2, config: WarpConfig | None = None):
+        import torch
+
+        wp, mjw = import_warp()
+        self._wp, self._mjw, self._torch = wp, mjw, torch
+        cfg = config or WarpConfig()
+        self.config = cfg
+        self.model = model
+        self.num_envs = n = int(num_envs)
+        self.substeps = int(substeps)
+        if self.substeps < 1:
+            raise ValueError("substeps must be >= 1")
+        self.nstate = mujoco.mj_stateSize(model, FULLPHYSICS)
+        self.nsensordata = int(model.nsensordata)
+        self.nu = int(model.nu)
+        self.nbody = int(model.nbody)
+        self.device = resolve_device(wp, cfg.device)
+        self.torch_device = torch.device(wp.device_to_torch(self.device))
+        self._divergence_mask = 0
+        for bit in DIVERGENCE_BITS:
+            self._divergence_mask |= int(getattr(mjw.OverflowType, bit))
+        with wp.ScopedDevice(self.device):
+            self._m = mjw.put_model(model)
+            self._m.opt.warn_overflow = 0  # overflow is read from d.overflow, not printed
+            self._d = self._make_data(n)
+            self._cur = wp.zeros((n, self.nstate), dtype=float)  # the state after the last step / set
+            self._prev = wp.zeros((n, self.nstate), dtype=float)  # the state before the last sub-step
+            self._stage = wp.zeros((n, self.nstate), dtype=float)  # states to set
+            self._mask = wp.zeros(n, dtype=bool)
+        self._scratch: Any = None  # a second Data for sensors_at, made on first use
+        t = wp.to_torch
+        self.t_cur, self.t_prev, self.t_stage, self.t_mask = t(self._cur), t(self._prev), t(self._stage), t(self._mask)
+        self.t_ctrl = t(self._d.ctrl)
+        self.t_xfrc = t(self._d.xfrc_applied).view(n, self.nbody * 6)
+        self.t_sens = t(self._d.sensordata)
+        self.t_overflow = t(self._d.overflow)
+        self._keep = torch.empty_like(self.t_cur)
+        self._xfrc_set = False
+        self._stream: Any = None
+        self._torch_stream: Any = None
+        if self.torch_device.type == "cuda":
+            self._torch_stream = torch.cuda.Stream(device=self.torch_device)
+            self._stream = wp.stream_from_torch(self._torch_stream)
+        self._graph: Any = None
+        with self._on_device():
+            mjw.get_state(self._m, self._d, self._cur, FULLPHYSICS)
+        self._all = torch.arange(n, device=self.torch_device)
+
+    def _make_data(self, nworld: int) -> Any:
+        cfg = self.config
+        return self._mjw.make_data(
+            self.model, nworld=nworld, nconmax=cfg.nconmax, njmax=cfg.njmax, naconmax=cfg.nconmax * nworld
+        )
+
+    # ---- device plumbing ----------------------------------------------------------------------------
+    @contextlib.contextmanager
+    def _on_device(self) -> Iterator[None]:
+        """Warp calls on the backend's device; on a GPU on its own stream, ordered after torch's current
+        stream and before whatever torch does next."""
+        wp = self._wp
+        if self._stream is None:
+            with wp.ScopedDevice(self.device):
+                yield
+            return
+        torch = self._torch
+        current = torch.cuda.current_stream(self.torch_device)
+        self._torch_stream.wait_stream(current)
+        with wp.ScopedDevice(self.device), wp.ScopedStream(self._stream):
+            yield
+        current.wait_stream(self._torch_stream)
+
+    def _tensor(self, x: Any, dtype: Any = None) -> Any:
+        """``x`` (numpy or torch) as a tensor on the backend's device (float32 unless ``dtype``)."""
+        torch = self._torch
+        return torch.as_tensor(x, dtype=dtype or torch.float32, device=self.torch_device)
+
+    def _ids(self, env_ids: Any) -> Any:
+        return self._tensor(np.asarray(env_ids, dtype=np.int64), self._torch.int64)
+
+    def _physics(self) -> None:
+        """One env step of every world: zero warm start and overflow, the sub-steps, the state reads."""
+        wp, mjw, m, d = self._wp, self._mjw, self._m, self._d
+        d.qacc_warmstart.zero_()
+        d.overflow.zero_()
+        for _ in range(self.substeps - 1):
+            mjw.step(m, d)
+        if self.substeps > 1:
+            mjw.get_state(m, d, self._prev, FULLPHYSICS)
+        else:
+            wp.copy(self._prev, self._cur)
+        mjw.step(m, d)
+        mjw.get_state(m, d, self._cur, FULLPHYSICS)
+
+    def _launch(self) -> None:
+        wp = self._wp
+        if not self.config.graph:
+            self._physics()
+            return
+        if self._graph is None:
+            self._physics()  # compiles and loads every kernel first (no module load inside a capture)
+            with wp.ScopedCapture(device=self.device, stream=self._stream) as capture:
+                self._physics()
+            self._graph = capture.graph
+            return
+        wp.capture_launch(self._graph, stream=self._stream)
+
+    # ---- the PhysicsBackend interface --------------------------------------------------------------
+    @property
+    def states(self) -> np.ndarray:
+        """(N, nstate) float64 copy of the current states (a device -> host transfer)."""
+        return self.t_cur.detach().cpu().numpy().astype(np.float64)
+
+    def set_states(self, env_ids: np.ndarray, states: np.ndarray) -> None:
+        ids = self._ids(env_ids)
+        if ids.numel() == 0:
+            return
+        self.t_stage[ids] = self._tensor(states)
+        self.t_mask.zero_()
+        self.t_mask[ids] = True
+        with self._on_device():
+            self._mjw.set_state(self._m, self._d, self._stage, FULLPHYSICS, self._mask)
+        self.t_cur[ids] = self.t_stage[ids]
+
+    def step(self, ctrl: Any, env_ids: np.ndarray | None = None, xfrc: Any = None) -> StepOutput:
+        torch = self._torch
+        ids = None if env_ids is None else self._ids(env_ids)
+        n = self.num_envs if ids is None else int(ids.numel())
+        if n == 0:
+            empty = torch.empty((0, self.nstate), device=self.torch_device)
+            none = torch.zeros(0, dtype=torch.bool, device=self.torch_device)
+            return StepOutput(empty, empty, torch.empty((0, self.nsensordata), device=self.torch_device), none)
+        rows = slice(None) if ids is None else ids
+        self.t_ctrl[rows] = self._tensor(ctrl)
+        if xfrc is not None:
+            self.t_xfrc[rows] = self._tensor(xfrc).reshape(n, -1)
+            self._xfrc_set = True
+        elif self._xfrc_set:
+            self.t_xfrc.zero_()
+            self._xfrc_set = False
+        if ids is not None:
+            self._keep.copy_(self.t_cur)
+        with self._on_device():
+            self._launch()
+        if ids is not None:  # restore the worlds that were not to step
+            self.t_mask.fill_(True)
+            self.t_mask[ids] = False
+            frozen = self.t_mask
+            self.t_cur[frozen] = self._keep[frozen]
+            if xfrc is not None:
+                self.t_xfrc[frozen] = 0.0  # their wrench rows were never set; keep the zero invariant
+            with self._on_device():
+                self._mjw.set_state(self._m, self._d, self._cur, FULLPHYSICS, self._mask)
+        states, prev, sens = self.t_cur, self.t_prev, self.t_sens
+        bad = (self.t_overflow & self._divergence_mask) != 0
+        if ids is not None:
+            states, prev, sens, bad = states[ids], prev[ids], sens[ids], bad[ids]
+        diverged = bad | ~torch.isfinite(states).all(dim=1)
+        return StepOutput(states, prev, sens, diverged)
+
+    def sensors_at(self, states: np.ndarray) -> np.ndarray:
+        """Sensor values at ``states`` (``mjw.forward`` on a second Data of ``num_envs`` worlds, in chunks;
+        zeros for non-finite states, as the C backend)."""
+        states = np.asarray(states, dtype=np.float64).reshape(-1, self.nstate)
+        out = np.zeros((len(states), self.nsensordata))
+        ok = np.flatnonzero(np.isfinite(states).all(axis=1))
+        if ok.size == 0:
+            return out
+        wp, mjw = self._wp, self._mjw
+        n = self.num_envs
+        if self._scratch is None:
+            with wp.ScopedDevice(self.device):
+                self._scratch = (self._make_data(n), wp.zeros((n, self.nstate), dtype=float), wp.ones(n, dtype=bool))
+        data, stage, active = self._scratch
+        t_stage, t_sens = wp.to_torch(stage), wp.to_torch(data.sensordata)
+        for start in range(0, ok.size, n):
+            chunk = ok[start : start + n]
+            t_stage[: chunk.size] = self._tensor(states[chunk])
+            t_stage[chunk.size :] = t_stage[0]  # valid states in the unused worlds
+            with self._on_device():
+                mjw.set_state(self._m, data, stage, FULLPHYSICS, active)
+                wp.to_torch(data.ctrl).zero_()
+                mjw.forward(self._m, data)
+            out[chunk] = t_sens[: chunk.size].cpu().numpy()
+        return out
+
+    def close(self) -> None:
+        self._graph = None
+        self._scratch = None
