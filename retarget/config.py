@@ -22,6 +22,7 @@ from typing import Any, Literal
 
 Solver = Literal["mink", "placo"]
 SOLVERS: tuple[str, ...] = ("mink", "placo")
+ContactMode = Literal["point", "surface"]
 
 
 @dataclass(frozen=True)
@@ -42,24 +43,46 @@ class RetargetConfig:
         damping: Levenberg-Marquardt damping of every QP step (added to the Hessian diagonal). It
             slows steps, never biases the converged solution.
 
-    Iterations (per frame; a frame stops at the first iteration that meets every tolerance, or when
-    the step becomes smaller than ``step_tolerance``):
+    Iterations (per frame; a frame stops at the first iteration that meets every tolerance, when the
+    step becomes smaller than ``step_tolerance``, or when the objective stops decreasing):
         max_iterations: iteration cap per frame after the first.
         first_frame_iterations: cap for frame 0, solved without velocity limits from the best seed.
         seed_iterations: cap for each of the frame-0 seeds (:data:`contrack.retarget.ik.ARM_SEEDS`).
         max_step: largest joint change per iteration (rad), a trust region that keeps Gauss-Newton
             steps from far targets stable.
         tip_tolerance, palm_position_tolerance (m), palm_orientation_tolerance (rad): convergence.
-        step_tolerance: stop when no joint moved more than this (rad) in an iteration (a target
+        step_tolerance: converged when no joint moved more than this (rad) in an iteration (a target
             outside the reachable set, a joint against a limit).
-        stall_ratio: from the third step on, stop when the worst error (relative to its tolerance)
-            shrank by less than this factor in one step (a joint speed limit holds a target back).
+        objective_tolerance: converged when, from the second step on, the frame's objective fell by
+            less than this fraction in one step (a stationary point). A step that raises the objective
+            is undone and the trust region shrunk (:meth:`contrack.retarget.ik.FrameRetargeter._iterate`).
+        objective_floor: converged when the objective is below this (weighted residuals squared).
 
     Limits:
         velocity_limit_scale: joint speeds stay within ``scale x`` the URDF velocity limits between
             consecutive frames (0 disables the velocity limit).
         limit_gain: mink ``ConfigurationLimit`` gain: the fraction of the remaining distance to a joint
             limit one iteration may use.
+
+    Objects (``object_aware``; the per-frame mink IK and the ``--smooth`` program, see
+    :mod:`contrack.retarget.object_terms`):
+        object_aware: keep the hand collision primitives out of the objects' convex hulls and pull the
+            link groups the contact annotation names to their contact points (``--no-object``: off).
+        object_clearance: smallest allowed distance (m) between a hand primitive and a hull.
+        detection_distance: hand-hull pairs closer than this (m) enter the clearance limit.
+        clearance_gain: a pair may close at most this fraction of its gap above the clearance per step.
+        penetration_cost: weight (1/m) of the push out of a penetrating pair (much larger than the
+            tracking costs, so tracking cannot hold a primitive inside).
+        contact_cost: weight (1/m) of the pull of a link group toward its annotated contact point.
+        contact_tolerance: dead band (m) of that pull: no pull once the link's surface is this close.
+        contact_mode: ``"point"`` (toward the annotated point; retargeting human data) or ``"surface"``
+            (toward the nearest surface of the annotated object, for links within the detection
+            distance; ``refine``).
+        contact_threshold: link groups within this distance (m) of an object count as in contact
+            (diagnostics; the 5 mm of the contact annotation).
+
+    Reference motion (``refine``):
+        reference_arm_cost, reference_hand_cost: pull (1/rad) of every step toward the given motion.
 
     Human to robot:
         hand_scale: robot / human hand size; ``None`` estimates it per subject
@@ -91,7 +114,21 @@ class RetargetConfig:
     palm_position_tolerance: float = 1e-5
     palm_orientation_tolerance: float = 1e-4
     step_tolerance: float = 1e-7
-    stall_ratio: float = 0.9
+    objective_tolerance: float = 0.01
+    objective_floor: float = 1e-14
+
+    object_aware: bool = True
+    object_clearance: float = 0.0
+    detection_distance: float = 0.02
+    clearance_gain: float = 0.85
+    penetration_cost: float = 20.0
+    contact_cost: float = 2.0
+    contact_tolerance: float = 0.002
+    contact_mode: ContactMode = "point"
+    contact_threshold: float = 0.005
+
+    reference_arm_cost: float = 0.05
+    reference_hand_cost: float = 0.02
 
     velocity_limit_scale: float = 1.0
     limit_gain: float = 0.95
@@ -110,11 +147,17 @@ class RetargetConfig:
         if self.solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS} (got {self.solver!r})")
         for name in ("palm_position_cost", "palm_orientation_cost", "tip_cost", "arm_posture_cost",
-                     "hand_posture_cost", "damping", "velocity_limit_scale"):
+                     "hand_posture_cost", "damping", "velocity_limit_scale", "object_clearance",
+                     "detection_distance", "penetration_cost", "contact_cost", "contact_tolerance",
+                     "contact_threshold", "reference_arm_cost", "reference_hand_cost", "objective_tolerance"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
+        if self.contact_mode not in ("point", "surface"):
+            raise ValueError(f"contact_mode must be 'point' or 'surface' (got {self.contact_mode!r})")
         if self.max_iterations < 1 or self.first_frame_iterations < 1:
             raise ValueError("max_iterations and first_frame_iterations must be >= 1")
+        if not 0 < self.clearance_gain <= 1:
+            raise ValueError(f"clearance_gain must be in (0, 1] (got {self.clearance_gain})")
         if not 0 < self.limit_gain <= 1:
             raise ValueError(f"limit_gain must be in (0, 1] (got {self.limit_gain})")
         if self.hand_scale is not None and not self.hand_scale > 0:

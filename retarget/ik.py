@@ -38,7 +38,16 @@ import numpy as np
 
 from contrack.core.rotations import matrix_to_quat, xyzw_to_wxyz
 from contrack.retarget.config import RetargetConfig
+from contrack.contacts.link_groups import link_body_names
 from contrack.retarget.limits import FrameVelocityLimit
+from contrack.retarget.object_model import ObjectModel, ObjectPoses
+from contrack.retarget.object_terms import (
+    ContactTargets,
+    ContactTask,
+    HandObjectDistances,
+    ObjectClearanceLimit,
+    PenetrationTask,
+)
 from contrack.retarget.targets import HandTargets
 from contrack.retarget.tasks import SitePositionsTask
 from contrack.robot.mjcf import RobotModelConfig
@@ -75,14 +84,17 @@ class IKSolution:
     Attributes:
         qpos: (T, H, 19) joint angles, clip order, within the joint limits.
         iterations: (T,) QP steps taken per frame.
-        converged: (T,) every tolerance met on that frame.
+        converged: (T,) the frame's problem is solved: every tolerance met, the QP step vanished, or the
+            objective stopped decreasing (a stationary point; see :meth:`FrameRetargeter._iterate`).
         frame_seconds: (T,) wall time spent on each frame.
+        targets_met: (T,) every tracking tolerance met (reachable targets only).
     """
 
     qpos: np.ndarray
     iterations: np.ndarray
     converged: np.ndarray
     frame_seconds: np.ndarray
+    targets_met: np.ndarray | None = None
 
     @property
     def seconds(self) -> float:
@@ -119,12 +131,30 @@ def palm_quat_wxyz(palm_rot: np.ndarray) -> np.ndarray:
     return xyzw_to_wxyz(matrix_to_quat(np.asarray(palm_rot, float)))
 
 
+@dataclass(frozen=True)
+class FrameScene:
+    """What a frame sees besides its targets (all optional).
+
+    Attributes:
+        objects: world poses of the objects per frame (object-aware IK: the backend keeps the hand out of
+            them and pulls the annotated link groups to their contact points).
+        contacts: the contact annotation (link groups per object, object-frame points).
+        reference: (T, H, 19) a given motion to stay close to (``refine``): each frame starts from it
+            (within the velocity limits of the previous frame) and a posture task pulls toward it.
+    """
+
+    objects: ObjectPoses | None = None
+    contacts: ContactTargets | None = None
+    reference: np.ndarray | None = None
+
+
 class FrameRetargeter(abc.ABC):
     """The per-frame retargeting loop, independent of the IK backend.
 
     A backend implements :meth:`_set_q`, :meth:`_get_q`, :meth:`_set_targets`, :meth:`_begin_frame`,
-    :meth:`_step` and :meth:`_hand_errors`; this class sequences frames, seeds frame 0 and decides when
-    a frame is done (every tolerance met, the step vanished, or the worst error stopped shrinking).
+    :meth:`_step`, :meth:`_hand_errors` and :meth:`_objective`; this class sequences frames, seeds frame 0
+    and decides when a frame is done (every tolerance met, the step vanished, the objective stopped
+    decreasing, or the iteration cap).
     """
 
     def __init__(self, layout: RobotLayout, fps: float, config: RetargetConfig, hand_only: bool):
@@ -164,12 +194,31 @@ class FrameRetargeter(abc.ABC):
     def _hand_errors(self) -> np.ndarray:
         """(H, 3) worst tip distance (m), palm position error (m), palm rotation chord (~rad)."""
 
+    @abc.abstractmethod
+    def _objective(self) -> float:
+        """The frame's objective at the current state: every weighted residual squared, the posture
+        task of the first step excepted."""
+
+    def _object_excess(self) -> float:
+        """How far the object terms are from satisfied (m): deepest penetration past the clearance, largest
+        contact gap past its dead band; 0 without object terms."""
+        return 0.0
+
+    def _targets_met(self) -> bool:
+        return bool((self._hand_errors() / self._tol).max() <= 1.0 and self._object_excess() <= self.config.tip_tolerance)
+
+    def _set_frame_scene(self, t: int) -> None:
+        """Backends with object terms point them at frame ``t`` of the scene given to :meth:`solve`."""
+        if self._scene.objects is not None or self._scene.contacts is not None or self._scene.reference is not None:
+            raise ValueError(f"{type(self).__name__} has no object or reference terms (use the mink solver)")
+
     # ---- the loop --------------------------------------------------------------------------------
     def solve(
         self,
         targets: HandTargets,
         q_start: np.ndarray | None = None,
         progress: ProgressFn | None = None,
+        scene: FrameScene | None = None,
     ) -> IKSolution:
         """Track ``targets`` frame by frame.
 
@@ -177,13 +226,21 @@ class FrameRetargeter(abc.ABC):
             targets: world-frame targets (T frames, this retargeter's hands); see :func:`check_targets`.
             q_start: (H, 19) posture to start frame 0 from. Default: frame 0 is solved from every arm
                 seed of :data:`ARM_SEEDS` and, per hand, the converged solution closest to the neutral
-                posture is kept. With ``hand_only`` the arm joints of ``q_start`` stay fixed throughout.
+                posture is kept (``scene.reference[0]`` when a reference is given). With ``hand_only``
+                the arm joints of ``q_start`` stay fixed throughout.
             progress: called as ``progress(frame, T)`` every 50 frames and at the end.
+            scene: objects, contact annotation and reference motion (:class:`FrameScene`).
         """
         cfg = self.config
         T, H = targets.num_frames, targets.num_hands
         if H != self.layout.n_hands:
             raise ValueError(f"targets have {H} hands, the retargeter {self.layout.n_hands}")
+        self._scene = scene or FrameScene()
+        reference = self._scene.reference
+        if reference is not None:
+            reference = clip_to_limits(self.sides, np.asarray(reference, np.float64).transpose(1, 0, 2)).transpose(1, 0, 2)
+            if q_start is None:
+                q_start = reference[0]
         self._neutral = neutral_pose(self.sides, self.layout.base_translation, targets.palm_pos[0])
         self._set_posture_target(self._neutral)
         palm_pos = np.asarray(targets.palm_pos, float)
@@ -194,15 +251,20 @@ class FrameRetargeter(abc.ABC):
         qpos = np.empty((T, H, N_JOINTS))
         iterations = np.zeros(T, dtype=np.int32)
         converged = np.zeros(T, dtype=bool)
+        met = np.zeros(T, dtype=bool)
         frame_seconds = np.zeros(T)
         for t in range(T):
             tic = time.perf_counter()
             self._set_targets(palm_pos[t], palm_rot[t], palm_quat[t], tips[t])
+            self._set_frame_scene(t)
             if t == 0:
                 iterations[0], converged[0] = self._first_frame(q_start)
             else:
+                if reference is not None:  # start from the given motion, inside this frame's velocity box
+                    self._set_q(np.clip(reference[t], qpos[t - 1] - self.max_change, qpos[t - 1] + self.max_change))
                 self._begin_frame(qpos[t - 1])
                 iterations[t], converged[t] = self._iterate(cfg.max_iterations)
+            met[t] = self._targets_met()
             qpos[t] = self._get_q()
             if t > 0:
                 # The QP meets the velocity box to its tolerance (~1e-6 rad); make it exact.
@@ -215,7 +277,7 @@ class FrameRetargeter(abc.ABC):
                 progress(t + 1, T)
         # QP tolerances can leave a joint ~1e-6 rad past a limit; report the solution within them.
         qpos = clip_to_limits(self.sides, qpos.transpose(1, 0, 2)).transpose(1, 0, 2)
-        return IKSolution(qpos, iterations, converged, frame_seconds)
+        return IKSolution(qpos, iterations, converged, frame_seconds, met)
 
     def _set_posture_target(self, qpos: np.ndarray) -> None:
         """Backends with a posture task point it at ``qpos`` (H, 19)."""
@@ -248,21 +310,51 @@ class FrameRetargeter(abc.ABC):
         return total + k, ok
 
     def _iterate(self, cap: int) -> tuple[int, bool]:
-        """QP steps until converged, stalled or ``cap``; returns (steps, converged)."""
+        """QP steps until done or ``cap``; returns (steps, converged).
+
+        Each step is taken within a trust region (no joint moves more than the radius, at first
+        ``max_step``). From the second step on, a step that raises the frame's objective is undone and
+        the radius divided by 4: the distance rows of the object terms are linear only near the current
+        posture, and a contact set that changes within a step would otherwise make the steps oscillate.
+
+        Converged (the frame's problem is solved, whether or not its targets are reachable): every
+        tracking tolerance is met and no object term is active (or the objective is below
+        ``objective_floor``), the QP step vanished or the trust region shrank below ``step_tolerance``,
+        or from the second step on the objective decreased by less than ``objective_tolerance``
+        (relative): a stationary point, as when a joint position or speed limit, or the object, holds a
+        target out of reach. Not converged: the cap was reached while the objective still fell. The first
+        step carries the posture task, so the objective is compared from the second step on.
+        """
         cfg = self.config
-        worst = (self._hand_errors() / self._tol).max()
-        if worst <= 1.0:
+        radius = cfg.max_step
+        self._set_trust_region(radius)
+        f = self._objective()
+        if f <= cfg.objective_floor or self._targets_met():
             return 0, True
         for k in range(1, cap + 1):
+            before = self._get_q() if k >= 2 else None
             step = self._step(with_posture=k == 1)
-            previous, worst = worst, (self._hand_errors() / self._tol).max()
-            if worst <= 1.0:
+            trial = self._objective()
+            if before is not None and trial > f:
+                self._set_q(before)  # undo, and try again closer by
+                radius *= 0.25
+                if radius < cfg.step_tolerance:
+                    self._set_trust_region(cfg.max_step)
+                    return k, True
+                self._set_trust_region(radius)
+                continue
+            previous, f = f, trial
+            if f <= cfg.objective_floor or step < cfg.step_tolerance or self._targets_met():
+                self._set_trust_region(cfg.max_step)
                 return k, True
-            # Stalled: the step vanished, or (after the first steps) the worst error barely improves,
-            # as when a joint speed or position limit holds a target out of reach.
-            if step < cfg.step_tolerance or (k > 2 and worst > cfg.stall_ratio * previous):
-                return k, False
+            if k >= 2 and (previous - f) <= cfg.objective_tolerance * previous:
+                self._set_trust_region(cfg.max_step)
+                return k, True
+        self._set_trust_region(cfg.max_step)
         return cap, False
+
+    def _set_trust_region(self, radius: float) -> None:
+        """Backends bound every joint's change in one step by ``radius`` (rad)."""
 
 
 def clip_to_limits(sides: Sequence[str], qpos: np.ndarray) -> np.ndarray:
@@ -287,14 +379,20 @@ class MinkRetargeter(FrameRetargeter):
         fps: float,
         config: RetargetConfig | None = None,
         hand_only: bool = False,
+        object_model: ObjectModel | None = None,
     ):
         cfg = config or RetargetConfig()
-        spec, layout = build_robot_spec(
-            is_rhand, base_translation, config=RobotModelConfig(arm_visuals=False), ground=False
-        )
+        if object_model is None:
+            spec, layout = build_robot_spec(
+                is_rhand, base_translation, config=RobotModelConfig(arm_visuals=False), ground=False
+            )
+            model = spec.compile()
+        else:
+            model, layout = object_model.model, object_model.layout
         super().__init__(layout, fps, cfg, hand_only)
-        self.model: mujoco.MjModel = spec.compile()
+        self.model: mujoco.MjModel = model
         self.ids: BoundLayout = self.layout.bind(self.model)
+        self.object_model = object_model
         self.configuration = mink.Configuration(self.model)
         self._qadr = self.ids.qpos_adr.reshape(-1)
         self._dofadr = self.ids.dof_adr.reshape(-1)
@@ -323,6 +421,24 @@ class MinkRetargeter(FrameRetargeter):
         self._palm_pos = np.zeros((H, 3))
         self._palm_rot = np.tile(np.eye(3).reshape(1, 9), (H, 1))
 
+        # the given motion to stay close to (refine): a posture task in every step, target set per frame
+        self.reference_task: mink.PostureTask | None = None
+        # object terms (object_model given): clearance limit, push-out and contact tasks
+        self.distances: HandObjectDistances | None = None
+        self.contact_task: ContactTask | None = None
+        self.penetration_task: PenetrationTask | None = None
+        if object_model is not None:
+            self.distances = HandObjectDistances(object_model)
+            self.penetration_task = PenetrationTask(self.distances, cfg.object_clearance, cfg.penetration_cost)
+            geom_of_body = dict(zip(self.ids.collision_body.reshape(-1).tolist(), self.ids.collision_geom.reshape(-1).tolist()))
+            link_geoms = np.array([[geom_of_body[self.model.body(b).id] for b in link_body_names(side)]
+                                   for side in self.sides])
+            self.contact_task = ContactTask(self.model, link_geoms, cfg.contact_cost, cfg.contact_tolerance,
+                                            cfg.contact_mode, self.distances)
+            self.limits.append(ObjectClearanceLimit(self.distances, cfg.object_clearance, cfg.clearance_gain))
+            self.tasks += [self.penetration_task, self.contact_task]
+            self.first_step_tasks += [self.penetration_task, self.contact_task]
+
     def full_q(self, qpos: np.ndarray) -> np.ndarray:
         """Model ``qpos`` (nq,) of a clip-order posture (H, 19)."""
         q = self.model.qpos0.copy()
@@ -331,6 +447,40 @@ class MinkRetargeter(FrameRetargeter):
 
     def _set_q(self, qpos: np.ndarray) -> None:
         self.configuration.update(self.full_q(qpos))
+        self._update_object_terms()
+
+    def _update_object_terms(self) -> None:
+        if self.distances is not None:
+            self.distances.update(self.configuration.data)
+            assert self.contact_task is not None
+            self.contact_task.update(self.configuration.data)
+
+    def _set_frame_scene(self, t: int) -> None:
+        scene = self._scene
+        if scene.reference is not None:
+            if self.reference_task is None:
+                cost = np.zeros(self.model.nv)
+                cost[self._dofadr] = np.tile(reference_costs(self.config), self.layout.n_hands)
+                self.reference_task = mink.PostureTask(self.model, cost=cost)
+            if self.reference_task not in self.tasks:
+                self.tasks.append(self.reference_task)
+                self.first_step_tasks.append(self.reference_task)
+            target = self.full_q(scene.reference[t])
+            self.reference_task.set_target(target)
+            self.posture_task.set_target(target)  # the first-step posture pull goes to the given motion too
+        elif self.reference_task is not None and self.reference_task in self.tasks:
+            self.tasks.remove(self.reference_task)
+            self.first_step_tasks.remove(self.reference_task)
+        if self.object_model is None:
+            if scene.objects is not None or scene.contacts is not None:
+                raise ValueError("object terms need a retargeter built with an object model")
+            return
+        if scene.objects is not None:
+            scene.objects.apply(self.configuration.data, self.object_model.mocap_ids, t)
+        assert self.contact_task is not None
+        hand, link, obj, points = contact_points_world(scene.contacts, scene.objects, t)
+        self.contact_task.set_targets(hand, link, points, obj)
+        self._update_object_terms()
 
     def _get_q(self) -> np.ndarray:
         return self.configuration.q[self._qadr].reshape(self.layout.n_hands, N_JOINTS)
@@ -357,7 +507,30 @@ class MinkRetargeter(FrameRetargeter):
         tasks = self.first_step_tasks if with_posture else self.tasks
         dq = mink.solve_ik(conf, tasks, 1.0, cfg.qp_solver, cfg.damping, limits=self.limits)
         conf.integrate_inplace(dq, 1.0)
+        self._update_object_terms()
         return float(np.abs(dq).max())
+
+    def _set_trust_region(self, radius: float) -> None:
+        self.velocity_limit.max_step = float(radius)
+
+    def _objective(self) -> float:
+        conf = self.configuration
+        total = 0.0
+        for task in self.tasks:
+            if isinstance(task, (PenetrationTask, ContactTask)):
+                total += task.value()
+            else:
+                e = task.cost * task.compute_error(conf)
+                total += float(e @ e)
+        return total
+
+    def _object_excess(self) -> float:
+        if self.distances is None:
+            return 0.0
+        assert self.contact_task is not None
+        pen = float((self.config.object_clearance - self.distances.dist).max(initial=0.0))
+        gap = float(self.contact_task._err.max(initial=0.0))
+        return max(pen, gap)
 
     def _hand_errors(self) -> np.ndarray:
         data, H = self.configuration.data, self.layout.n_hands
@@ -369,6 +542,23 @@ class MinkRetargeter(FrameRetargeter):
             # ||R - R*||_F = 2 sqrt(2) sin(angle / 2) ~ sqrt(2) angle
             out[:, 2] = np.linalg.norm(data.xmat[palm] - self._palm_rot, axis=1) / np.sqrt(2.0)
         return out
+
+
+def reference_costs(config: RetargetConfig) -> np.ndarray:
+    """(19,) cost per joint of the pull toward a given motion (``refine``), clip order."""
+    return np.r_[np.full(N_ARM, config.reference_arm_cost), np.full(N_JOINTS - N_ARM, config.reference_hand_cost)]
+
+
+def contact_points_world(
+    contacts: ContactTargets | None, objects: ObjectPoses | None, t: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Frame ``t``'s active contacts: hand, link and object indices (K,) and world points (K, 3)."""
+    if contacts is None or objects is None:
+        return np.zeros(0, int), np.zeros(0, int), np.zeros(0, int), np.zeros((0, 3))
+    h, o, l = np.nonzero(contacts.flags[t])
+    local = contacts.points[t, h, o, l]
+    world = np.einsum("kij,kj->ki", objects.rot[t, o], local) + objects.pos[t, o]
+    return h, l, o, world
 
 
 def posture_costs(config: RetargetConfig, hand_only: bool) -> np.ndarray:
@@ -383,11 +573,17 @@ def make_retargeter(
     fps: float,
     config: RetargetConfig | None = None,
     hand_only: bool = False,
+    object_model: ObjectModel | None = None,
 ) -> FrameRetargeter:
-    """The per-frame backend named by ``config.solver`` (``mink`` or ``placo``), same interface."""
+    """The per-frame backend named by ``config.solver`` (``mink`` or ``placo``), same interface.
+
+    Object terms (``object_model``) and a reference motion exist in the mink backend only.
+    """
     cfg = config or RetargetConfig()
     if cfg.solver == "placo":
         from contrack.retarget.placo_ik import PlacoRetargeter
 
+        if object_model is not None:
+            raise ValueError("the placo backend has no object terms (use the mink solver, or no objects)")
         return PlacoRetargeter(is_rhand, base_translation, fps, cfg, hand_only=hand_only)
-    return MinkRetargeter(is_rhand, base_translation, fps, cfg, hand_only=hand_only)
+    return MinkRetargeter(is_rhand, base_translation, fps, cfg, hand_only=hand_only, object_model=object_model)

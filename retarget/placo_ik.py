@@ -149,5 +149,21 @@ class PlacoRetargeter(FrameRetargeter):
                 out[h, 2] = np.linalg.norm(pose[:3, :3] - self._palm_rot[h]) / np.sqrt(2.0)
         return out
 
+    def _set_trust_region(self, radius: float) -> None:
+        for names in self.joint_names:
+            for n in names:
+                self.robot.set_velocity_limit(n, float(radius))
+
+    def _objective(self) -> float:
+        cfg, total = self.config, 0.0
+        for h in range(self.layout.n_hands):
+            tips = np.array([self.robot.get_T_world_frame(f)[:3, 3] for f in self.tip_frames[h]])
+            total += cfg.tip_cost**2 * float(np.sum((tips - self._target_tips(h)) ** 2))
+            if not self.hand_only:
+                pose = self.robot.get_T_world_frame(self.palm_frames[h])
+                total += cfg.palm_position_cost**2 * float(np.sum((pose[:3, 3] - self._palm_pos[h]) ** 2))
+                total += cfg.palm_orientation_cost**2 * float(np.sum((pose[:3, :3] - self._palm_rot[h]) ** 2)) / 2.0
+        return total
+
     def _target_tips(self, h: int) -> np.ndarray:
         return np.array([task.target_world for task in self.tip_tasks[5 * h : 5 * h + 5]])
