@@ -31,6 +31,7 @@ COMMAND_MODULES = [
     "contrack.cli.robot_cmd",
     "contrack.cli.synth_cmd",
     "contrack.cli.retarget_cmd",
+    "contrack.cli.refine_cmd",
     "contrack.cli.contacts_cmd",
     "contrack.cli.sim_cmd",
     "contrack.cli.train_cmd",

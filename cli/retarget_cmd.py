@@ -2,8 +2,10 @@
 
 ``retarget``: human hand-object motion (GRAB ``.npz``, ARCTIC ``.mano.npy``, or a keypoint ``.npz``) ->
 a clip file for the xArm7 + XHAND1 arms (:mod:`contrack.retarget.pipeline`): per-frame IK (mink, or
-``--solver placo``), optionally refined over the whole clip (``--smooth``, casadi + IPOPT), with per-frame
-diagnostics stored under ``robot/diagnostics/`` and summarised on the terminal. Every field of
+``--solver placo``), object-aware by default (hand kept out of the objects' hulls, link groups pulled to
+the human's 5 mm contacts; ``--no-object`` turns that off), optionally refined over the whole clip
+(``--smooth``, casadi + IPOPT), with per-frame diagnostics stored under ``robot/diagnostics/`` and
+summarised on the terminal. Every field of
 :class:`contrack.retarget.config.RetargetConfig` / :class:`contrack.retarget.smooth.SmoothConfig` can be
 overridden with ``--set NAME=VALUE``.
 
@@ -106,7 +108,7 @@ def _config_from_args(args: argparse.Namespace) -> tuple[Any, Any]:
 
     config = RetargetConfig().replace(
         solver=args.solver, hand_scale=args.hand_scale, velocity_limit_scale=args.velocity_limit_scale,
-        base_y=args.base_y,
+        base_y=args.base_y, object_aware=False if getattr(args, "no_object", False) else None,
     )
     smooth = SmoothConfig() if args.smooth else None
     return apply_overrides(config, smooth, args.set or [])
@@ -209,6 +211,9 @@ def _add_common(p: argparse.ArgumentParser, mano: bool) -> None:
     p.add_argument("--solver", choices=("mink", "placo"), help="per-frame IK backend (default mink)")
     p.add_argument("--smooth", action="store_true",
                    help="refine the per-frame result with one whole-clip program (casadi + IPOPT)")
+    p.add_argument("--no-object", action="store_true",
+                   help="ignore the objects: no clearance from their hulls, no contact targets (the IK of before "
+                   "issue 16); diagnostics still measure penetration and contacts")
     p.add_argument("--velocity-limit-scale", type=NON_NEGATIVE_FLOAT, metavar="K",
                    help="joint speeds within K x the URDF velocity limits (0: off; default 1)")
     p.add_argument("--base-y", type=finite_float, metavar="M", help="bimanual arm bases at y = -M (right) / +M (left); default 0.4")

@@ -78,6 +78,24 @@ def hand_fk_function(side: Side, base: Sequence[float] = (0.0, 0.0, 0.0), name: 
     )
 
 
+def hand_links_function(side: Side, links: Sequence[str], base: Sequence[float] = (0.0, 0.0, 0.0)) -> ca.Function:
+    """casadi ``Function(q[19]) -> (pos[3xn], rx[3xn], ry[3xn], rz[3xn])``: world position and rotation
+    columns of the hand links ``links`` (keys of :data:`contrack.robot.model_data.HAND_JOINTS` children or
+    :data:`contrack.robot.model_data.PALM`, e.g. ``"hand_index_rota_link1"``), same chain as
+    :func:`hand_fk_function`."""
+    q = ca.SX.sym("q", N_JOINTS)
+    frame = ca.SX.eye(4)
+    frame[:3, 3] = ca.DM(np.asarray(base, dtype=np.float64))
+    for i, jd in enumerate(md.ARM_JOINTS):
+        frame = _joint(frame, jd, q[i])
+    frames = {md.PALM: ca.mtimes(frame, ca.DM(_origin(MOUNT_XYZ, MOUNT_RPY[side])))}
+    for k, jd in enumerate(md.HAND_JOINTS[side]):
+        frames[jd.child] = _joint(frames[jd.parent], jd, q[N_ARM + k])
+    chosen = [frames[name] for name in links]
+    outs = [ca.horzcat(*[f[:3, c] for f in chosen]) for c in (3, 0, 1, 2)]
+    return ca.Function(f"links_{side}", [q], outs, ["q"], ["pos", "rx", "ry", "rz"])
+
+
 def evaluate_fk(fn: ca.Function, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Evaluate :func:`hand_fk_function` on (T, 19) postures: (T, 3), (T, 3, 3), (T, 5, 3)."""
     q = np.asarray(qpos, dtype=np.float64).reshape(-1, N_JOINTS)

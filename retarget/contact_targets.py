@@ -43,7 +43,7 @@ def project_to_surface(mesh: MeshCollider, points: np.ndarray) -> np.ndarray:
     return out
 
 
-def targets_from_link_contacts(
+def contacts_from_links(
     links: ContactSet, objects: Sequence[ObjectTrack], meshes: Sequence[MeshCollider] | None = None
 ) -> ContactTargets:
     """:class:`ContactTargets` (T, H, O, L) from a link-group contact set, points projected to the surface."""
@@ -62,7 +62,7 @@ def targets_from_link_contacts(
     return ContactTargets(flags, points)
 
 
-def targets_from_clip(clip: Clip, meshes: Sequence[MeshCollider] | None = None) -> ContactTargets:
+def contacts_from_clip(clip: Clip, meshes: Sequence[MeshCollider] | None = None) -> ContactTargets:
     """The link contacts of a clip (``link_contacts``, else aggregated from ``contacts``) as targets."""
     where = str(clip.source_path) if clip.source_path is not None else clip.name
     links = clip.link_contacts
@@ -78,10 +78,10 @@ def targets_from_clip(clip: Clip, meshes: Sequence[MeshCollider] | None = None) 
     if shapes != {(clip.num_frames, clip.num_hands)}:
         raise field_error(where, "link_contacts", f"tracks of shape {sorted(shapes)}",
                           f"(T={clip.num_frames}, H={clip.num_hands}, 10) per object")
-    return targets_from_link_contacts(links, clip.objects, meshes)
+    return contacts_from_links(links, clip.objects, meshes)
 
 
-def targets_from_human(
+def contacts_from_human(
     hand_vertices: Sequence[np.ndarray],
     vertex_segment: np.ndarray,
     objects: Sequence[ObjectTrack],
@@ -89,7 +89,7 @@ def targets_from_human(
 ) -> ContactTargets:
     """Targets from MANO vertices: the 5 mm segment contacts of the contacts stage, by link group."""
     segments = segment_contacts(hand_vertices, vertex_segment, objects)
-    return targets_from_link_contacts(link_contacts(segments), objects, meshes)
+    return contacts_from_links(link_contacts(segments), objects, meshes)
 
 
-__all__ = ["project_to_surface", "targets_from_clip", "targets_from_human", "targets_from_link_contacts"]
+__all__ = ["project_to_surface", "contacts_from_clip", "contacts_from_human", "contacts_from_links"]

@@ -81,6 +81,8 @@ class HandObjectDistances:
         self.rows = np.zeros((0, nv))
         self.geom = np.zeros(0, int)  # robot geom slot of each pair
         self.obj = np.zeros(0, int)  # object of each pair
+        self.witness = np.zeros((0, 3))  # the hand's surface point of each pair (world)
+        self.normal = np.zeros((0, 3))  # unit normal out of the object toward the hand (world)
         self._jac = np.zeros((3, nv))
 
     def update(self, data: mujoco.MjData) -> None:
@@ -91,6 +93,7 @@ class HandObjectDistances:
         if n == 0:
             self.dist, self.rows = np.zeros(0), np.zeros((0, model.nv))
             self.geom, self.obj = np.zeros(0, int), np.zeros(0, int)
+            self.witness, self.normal = np.zeros((0, 3)), np.zeros((0, 3))
             return
         con = data.contact
         geoms = np.asarray(con.geom[:n])
@@ -111,6 +114,7 @@ class HandObjectDistances:
             mujoco.mj_jac(model, data, self._jac, None, p, int(model.geom_bodyid[g]))
             rows[k] = out[k] @ self._jac
         self.dist, self.rows, self.geom, self.obj = dist, rows, self.slot[robot_geom], self.object_of[hull_geom]
+        self.witness, self.normal = witness, out
 
     def deepest(self, num_slots: int) -> np.ndarray:
         """(num_slots,) the smallest signed distance per robot primitive (inf where none is close)."""

@@ -5,10 +5,14 @@ Steps (:func:`retarget_motion`):
 1. check every hand (shapes, finite values) and estimate the hand scale (or take ``config.hand_scale``);
 2. robot targets from the human hands (:func:`contrack.retarget.human_map.targets_from_human`);
 3. arm bases by the reach rule (:func:`contrack.retarget.placement.place_bases`);
-4. per-frame IK (mink or placo) and, with ``smooth``, the whole-clip program (kept only when it lowers
-   the program's objective);
-5. diagnostics, including the hand-object penetration depth;
-6. the clip: ``qpos`` (float32, within limits), ``base_translation``, ``is_rhand``, ``fps``, object tracks
+4. object-aware (``config.object_aware``, the default, mink only): the robot scene with the objects'
+   convex hulls (:mod:`contrack.retarget.object_model`) and, where the hands have MANO vertices, the
+   contact targets of their 5 mm segment contacts (:mod:`contrack.retarget.contact_targets`);
+5. per-frame IK (mink or placo) and, with ``smooth``, the whole-clip program with the same object terms
+   (kept only when it lowers the program's objective);
+6. diagnostics: tracking errors, penetration (meshes and hulls), kinematic contact agreement with the
+   human contacts, convergence;
+7. the clip: ``qpos`` (float32, within limits), ``base_translation``, ``is_rhand``, ``fps``, object tracks
    and meshes, articulations, ``human/`` (keypoints, wrist pose, vertices, MANO parameters,
    ``vertex_segment``), ``robot/`` (joint names, targets, alignment, scale, ``diagnostics/*``) and
    ``meta`` with the stage record.
@@ -16,6 +20,7 @@ Steps (:func:`retarget_motion`):
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -25,10 +30,16 @@ import numpy as np
 from contrack.core.errors import UserError
 from contrack.datasets.clip import Clip, ClipMeta, ObjectTrack
 from contrack.datasets.human_motion import HumanMotion
+from contrack.human.segments import vertex_segments
 from contrack.retarget.config import RetargetConfig
 from contrack.retarget.diagnostics import RetargetDiagnostics, compute_diagnostics
+from contrack.retarget.contact_targets import contacts_from_human
 from contrack.retarget.human_map import check_human_hand, estimate_hand_scale, palm_alignment, targets_from_human
-from contrack.retarget.ik import IKSolution, clip_to_limits, make_retargeter
+from contrack.retarget.ik import FrameScene, IKSolution, clip_to_limits, make_retargeter
+from contrack.retarget.object_model import ObjectModel, ObjectPoses, build_object_model
+from contrack.retarget.object_program import linearize
+from contrack.retarget.object_terms import ContactTargets
+from contrack.retarget.penetration import MeshCollider
 from contrack.retarget.placement import Placement, place_bases
 from contrack.retarget.smooth import SmoothConfig, SmoothResult, smooth_clip
 from contrack.retarget.targets import HandTargets, check_targets
@@ -48,9 +59,11 @@ class RetargetResult:
     placement: Placement
     hand_scale: float
     smooth: SmoothResult | None
+    contacts: ContactTargets | None = None
+    notes: tuple[str, ...] = ()
 
 
-def _human_group(motion: HumanMotion) -> dict[str, np.ndarray]:
+def _human_group(motion: HumanMotion, seg: np.ndarray | None) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     for h, hand in enumerate(motion.hands):
         out[f"{h}/keypoints"] = np.asarray(hand.keypoints, np.float32)
@@ -61,11 +74,8 @@ def _human_group(motion: HumanMotion) -> dict[str, np.ndarray]:
         for key, value in (hand.mano_params or {}).items():
             a = np.asarray(value)
             out[f"{h}/mano/{key}"] = a.astype(np.uint8) if a.dtype == bool else a
-    models = [hand.mano_model for hand in motion.hands if hand.mano_model is not None]
-    if models:
-        from contrack.human.segments import vertex_segments
-
-        out["vertex_segment"] = vertex_segments(models[-1]).astype(np.int8)
+    if seg is not None:
+        out["vertex_segment"] = np.asarray(seg).astype(np.int8)
     return out
 
 
@@ -76,21 +86,88 @@ def _objects(motion: HumanMotion) -> list[ObjectTrack]:
     ]
 
 
+def vertex_segment_of(motion: HumanMotion) -> np.ndarray | None:
+    """(778,) finger segment of each MANO vertex (``-1`` palm) from the hands' MANO model, or None."""
+    models = [hand.mano_model for hand in motion.hands if hand.mano_model is not None]
+    return vertex_segments(models[-1]) if models else None
+
+
+@dataclass(frozen=True)
+class ObjectSetup:
+    """Everything the object terms and diagnostics of one clip share (built once)."""
+
+    model: ObjectModel
+    poses: ObjectPoses
+    meshes: list[MeshCollider]
+    contacts: ContactTargets | None
+
+
+def object_setup(is_rhand: Any, base_translation: np.ndarray, objects: list[ObjectTrack], config: RetargetConfig,
+                 contacts: ContactTargets | None = None) -> ObjectSetup:
+    """The robot + hulls model (detection distance of ``config``), object poses and fcl meshes."""
+    model = build_object_model(is_rhand, base_translation, objects, detection_distance=config.detection_distance)
+    meshes = [MeshCollider.from_mesh(o.vertices, o.faces) for o in objects]
+    return ObjectSetup(model, ObjectPoses.from_tracks(objects), meshes, contacts)
+
+
+def solve_object_aware(
+    targets: HandTargets,
+    is_rhand: Any,
+    base_translation: np.ndarray,
+    fps: float,
+    cfg: RetargetConfig,
+    smooth: SmoothConfig | None,
+    setup: ObjectSetup | None,
+    reference: np.ndarray | None = None,
+    say: Log = lambda _line: None,
+) -> tuple[IKSolution, np.ndarray, SmoothResult | None]:
+    """Per-frame IK (object terms when ``setup`` is given) and, with ``smooth``, the whole-clip program.
+
+    Returns the per-frame solution, the kept motion (T, H, 19) and the smoothing result.
+    """
+    sides = [side_of(f) for f in is_rhand]
+    ik = make_retargeter(is_rhand, base_translation, fps, cfg, object_model=None if setup is None else setup.model)
+    scene = FrameScene(None if setup is None else setup.poses, None if setup is None else setup.contacts, reference)
+    T = targets.num_frames
+    solution = ik.solve(targets, progress=lambda t, n: say(f"  frame {t}/{n}") if t == n or t % 200 == 1 else None,
+                        scene=scene)
+    say(f"per-frame IK: {solution.seconds:.2f} s ({T / max(solution.seconds, 1e-9):.0f} frames/s), "
+        f"converged on {100 * solution.converged.mean():.1f} % of frames")
+    qpos, result = solution.qpos, None
+    if smooth is not None:
+        say("whole-clip smoothing (casadi / IPOPT) ...")
+        lin = None
+        if setup is not None:
+            lin = linearize(setup.model, qpos, setup.poses, setup.contacts, cfg)
+        result = smooth_clip(qpos, targets, sides, base_translation, fps, cfg, smooth, objects=lin, reference=reference)
+        say(f"smoothing: {result.status}, {result.iterations} iterations, {result.seconds:.1f} s, objective "
+            f"{result.objective_before:.4g} -> {result.objective_after:.4g}")
+        if result.improved:
+            qpos = result.qpos
+        else:
+            say("smoothing did not lower the objective; keeping the per-frame result")
+    qpos = clip_to_limits(sides, qpos.transpose(1, 0, 2)).transpose(1, 0, 2)
+    return solution, qpos, result
+
+
 def retarget_motion(
     motion: HumanMotion,
     config: RetargetConfig | None = None,
     smooth: SmoothConfig | None = None,
     log: Log | None = None,
     stage_params: dict[str, Any] | None = None,
+    vertex_segment: np.ndarray | None = None,
 ) -> RetargetResult:
     """Retarget ``motion`` onto the xArm7 + XHAND1 arms (see the module docstring).
 
     Args:
         motion: the human hands and objects (one or two hands, at most one per side).
-        config: IK, mapping and placement settings.
+        config: IK, mapping, placement and object settings.
         smooth: run the whole-clip program with these settings (None: per-frame result only).
         log: called with progress lines.
         stage_params: extra entries for the clip's stage record (e.g. the input file).
+        vertex_segment: (778,) MANO vertex segments, when the hands carry vertices but no MANO model
+            (a motion read back from a clip's ``human/`` group).
     """
     cfg = config or RetargetConfig()
     say = log or (lambda _line: None)
@@ -118,26 +195,34 @@ def retarget_motion(
     say(f"hand scale {scale:.3f}; retargeting {motion.n_frames} frames at {motion.fps:g} fps "
         f"({', '.join(sides)}) with {cfg.solver} ...")
 
-    ik = make_retargeter(is_rhand, placement.base_translation, motion.fps, cfg)
-    solution = ik.solve(targets, progress=lambda t, T: say(f"  frame {t}/{T}") if t == T or t % 200 == 1 else None)
-    say(f"per-frame IK: {solution.seconds:.2f} s ({motion.n_frames / max(solution.seconds, 1e-9):.0f} frames/s)")
-    qpos = solution.qpos
-    smooth_result = None
-    if smooth is not None:
-        say("whole-clip smoothing (casadi / IPOPT) ...")
-        smooth_result = smooth_clip(qpos, targets, sides, placement.base_translation, motion.fps, cfg, smooth)
-        say(f"smoothing: {smooth_result.status}, {smooth_result.iterations} iterations, "
-            f"{smooth_result.seconds:.1f} s, objective {smooth_result.objective_before:.4g} -> "
-            f"{smooth_result.objective_after:.4g}")
-        if smooth_result.improved:
-            qpos = smooth_result.qpos
-        else:
-            say("smoothing did not lower the objective; keeping the per-frame result")
-    qpos = clip_to_limits(sides, qpos.transpose(1, 0, 2)).transpose(1, 0, 2)
-
     objects = _objects(motion)
-    diagnostics = compute_diagnostics(qpos, targets, is_rhand, placement.base_translation, objects,
-                                      solution.iterations, solution.converged)
+    notes: list[str] = []
+    seg = vertex_segment if vertex_segment is not None else vertex_segment_of(motion)
+    verts = [hand.vertices for hand in motion.hands]
+    contacts = None
+    if objects and seg is not None and all(v is not None for v in verts):
+        tic = time.perf_counter()
+        contacts = contacts_from_human(verts, seg, objects)
+        say(f"human contacts (5 mm segment contacts by link group): {time.perf_counter() - tic:.2f} s, "
+            f"{int(contacts.flags.any(axis=(2, 3)).sum())} hand-frames in contact")
+    elif objects:
+        notes.append("no MANO vertices: no contact targets (penetration terms only) and no contact diagnostics")
+    object_aware = bool(cfg.object_aware and objects)
+    if object_aware and cfg.solver != "mink":
+        notes.append(f"--solver {cfg.solver} has no object terms: retargeted without them (use the mink solver)")
+        object_aware = False
+    for note in notes:
+        say(f"note: {note}")
+    setup = object_setup(is_rhand, placement.base_translation, objects, cfg, contacts) if objects else None
+    solution, qpos, smooth_result = solve_object_aware(
+        targets, is_rhand, placement.base_translation, motion.fps, cfg, smooth, setup if object_aware else None,
+        say=say,
+    )
+    diagnostics = compute_diagnostics(
+        qpos, targets, is_rhand, placement.base_translation, objects, solution.iterations, solution.converged,
+        targets_met=solution.targets_met, contacts=contacts, meshes=None if setup is None else setup.meshes,
+        object_model=None if setup is None else setup.model, contact_threshold=cfg.contact_threshold,
+    )
     robot: dict[str, np.ndarray] = {
         "joint_names": np.array([urdf_joint_names(side_of(f)) for f in is_rhand], dtype="S"),
         "model_joint_names": np.array([model_joint_names(side_of(f)) for f in is_rhand], dtype="S"),
@@ -157,7 +242,7 @@ def retarget_motion(
         fps=np.full(len(sides), motion.fps, np.float32),
         objects=objects,
         articulations=dict(motion.articulations),
-        human=_human_group(motion),
+        human=_human_group(motion, seg),
         robot=robot,
         meta=meta,
     )
@@ -168,7 +253,10 @@ def retarget_motion(
         "hand_scale": scale,
         "base_translation": placement.base_translation,
         "base_moved": placement.moved,
+        "object_aware": object_aware,
+        "notes": notes,
         "summary": diagnostics.summary(),
     }
     clip = clip.with_stage("retarget", params)
-    return RetargetResult(clip, targets, solution, diagnostics, placement, float(scale), smooth_result)
+    return RetargetResult(clip, targets, solution, diagnostics, placement, float(scale), smooth_result, contacts,
+                          tuple(notes))

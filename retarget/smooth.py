@@ -13,6 +13,11 @@ with the palm (``p``, ``R``) and fingertip (``tip``) forward kinematics written 
 the squared rotation angle for small angles), an acceleration cost ``ca`` (per rad/s^2), and the per-frame
 solution as the warm start (it is feasible). IPOPT solves it with the exact Hessian, which is sparse
 (block-diagonal tracking terms plus the banded acceleration term).
+
+Object-aware (``objects``), the residuals also carry the penetration of every hand primitive that was
+close to an object hull in the warm start and the contact pull of the annotated link groups, linearised
+at the warm start (:mod:`contrack.retarget.object_program`); with a given motion (``refine``) they carry
+its joint angles and velocities.
 """
 
 from __future__ import annotations
@@ -27,6 +32,8 @@ import numpy as np
 
 from contrack.retarget.casadi_fk import hand_fk_function
 from contrack.retarget.config import RetargetConfig
+from contrack.retarget.ik import reference_costs
+from contrack.retarget.object_program import ObjectLinearization, object_residuals
 from contrack.retarget.targets import HandTargets
 from contrack.robot.spec import N_JOINTS, joint_limits
 
@@ -45,6 +52,8 @@ class SmoothConfig:
         acceleration_cost: weight of the joint acceleration (per rad/s^2): an acceleration of
             ``1 / acceleration_cost`` rad/s^2 costs as much as 1 m of tracking error at cost 1. The
             default makes 10 rad/s^2 weigh like 0.2 mm.
+        reference_velocity_cost: weight (per rad/s) of a joint velocity differing from the given
+            motion's (``refine`` only): 1 rad/s costs like 5 mm of tracking error at cost 1.
         max_iterations: IPOPT iteration cap.
         tolerance: IPOPT convergence tolerance (``tol``, on the mm^2-scaled objective).
         acceptable_tolerance: IPOPT ``acceptable_tol``: it stops there once three iterations in a row
@@ -58,6 +67,7 @@ class SmoothConfig:
     """
 
     acceleration_cost: float = 2e-5
+    reference_velocity_cost: float = 0.005
     max_iterations: int = 200
     tolerance: float = 1e-5
     acceptable_tolerance: float = 1e-3
@@ -112,8 +122,16 @@ def smooth_clip(
     fps: float,
     config: RetargetConfig | None = None,
     smooth: SmoothConfig | None = None,
+    objects: ObjectLinearization | None = None,
+    reference: np.ndarray | None = None,
 ) -> SmoothResult:
-    """Solve the program of the module docstring from the per-frame solution ``qpos`` (T, H, 19)."""
+    """Solve the program of the module docstring from the per-frame solution ``qpos`` (T, H, 19).
+
+    ``objects`` adds the penetration and contact residuals linearised at ``qpos``
+    (:mod:`contrack.retarget.object_program`); ``reference`` (T, H, 19) adds the pull toward a given
+    motion (``refine``): joint angles (``reference_arm_cost`` / ``reference_hand_cost``) and joint
+    velocities (``SmoothConfig.reference_velocity_cost``).
+    """
     cfg, scfg = config or RetargetConfig(), smooth or SmoothConfig()
     q0 = np.asarray(qpos, dtype=np.float64)
     T, H, _ = q0.shape
@@ -132,6 +150,14 @@ def smooth_clip(
         terms.append(ct * (tips - ca.DM(targets.tips[:, h].reshape(T * 5, 3).T)))
     if T >= 3:
         terms.append(scfg.acceleration_cost * fps**2 * (Q[:, 2:] - 2 * Q[:, 1:-1] + Q[:, :-2]))
+    if objects is not None:
+        terms += object_residuals(objects, Q, sides, base, cfg)
+    if reference is not None:
+        R = ca.DM(np.asarray(reference, np.float64).reshape(T, n).T)
+        weight = ca.DM(np.tile(reference_costs(cfg), H))
+        terms.append(ca.repmat(weight, 1, T) * (Q - R))
+        if T >= 2:
+            terms.append(scfg.reference_velocity_cost * fps * ((Q[:, 1:] - Q[:, :-1]) - (R[:, 1:] - R[:, :-1])))
     # In mm^2 rather than m^2: IPOPT's barrier and tolerances assume an objective of order one.
     residual = np.sqrt(OBJECTIVE_SCALE / T) * ca.vertcat(*(ca.reshape(r, -1, 1) for r in terms))
     objective = ca.sumsqr(residual)
