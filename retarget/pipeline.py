@@ -20,6 +20,7 @@ Steps (:func:`retarget_motion`):
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -32,7 +33,7 @@ from contrack.datasets.clip import Clip, ClipMeta, ObjectTrack
 from contrack.datasets.human_motion import HumanMotion
 from contrack.human.segments import vertex_segments
 from contrack.retarget.config import RetargetConfig
-from contrack.retarget.diagnostics import RetargetDiagnostics, compute_diagnostics
+from contrack.retarget.diagnostics import RetargetDiagnostics, compute_diagnostics, hull_penetration
 from contrack.retarget.contact_targets import contacts_from_human
 from contrack.retarget.human_map import check_human_hand, estimate_hand_scale, palm_alignment, targets_from_human
 from contrack.retarget.ik import FrameScene, IKSolution, clip_to_limits, make_retargeter
@@ -46,6 +47,12 @@ from contrack.retarget.targets import HandTargets, check_targets
 from contrack.robot.spec import model_joint_names, side_of, urdf_joint_names
 
 Log = Callable[[str], None]
+
+OBJECT_ROUNDS = 3
+"""Whole-clip solves, each linearising the object terms at the previous result, before giving up."""
+
+PENETRATION_SLACK = 1e-4
+"""The smoothed motion is kept when it penetrates the hulls at most this much (m) deeper than the per-frame one."""
 
 
 @dataclass(frozen=True)
@@ -136,16 +143,31 @@ def solve_object_aware(
     qpos, result = solution.qpos, None
     if smooth is not None:
         say("whole-clip smoothing (casadi / IPOPT) ...")
-        lin = None
-        if setup is not None:
-            lin = linearize(setup.model, qpos, setup.poses, setup.contacts, cfg)
-        result = smooth_clip(qpos, targets, sides, base_translation, fps, cfg, smooth, objects=lin, reference=reference)
-        say(f"smoothing: {result.status}, {result.iterations} iterations, {result.seconds:.1f} s, objective "
-            f"{result.objective_before:.4g} -> {result.objective_after:.4g}")
-        if result.improved:
-            qpos = result.qpos
+        start = qpos
+        limit = None if setup is None else hull_penetration(setup.model, qpos, setup.poses).max() + PENETRATION_SLACK
+        for round_ in range(1, (1 if setup is None else OBJECT_ROUNDS) + 1):
+            lin = None if setup is None else linearize(setup.model, start, setup.poses, setup.contacts, cfg)
+            result = smooth_clip(start, targets, sides, base_translation, fps, cfg, smooth, objects=lin,
+                                 reference=reference)
+            say(f"smoothing: {result.status}, {result.iterations} iterations, {result.seconds:.1f} s, objective "
+                f"{result.objective_before:.4g} -> {result.objective_after:.4g}")
+            if not result.improved:
+                say("smoothing did not lower the objective; keeping the per-frame result")
+                break
+            if setup is None:
+                qpos = result.qpos
+                break
+            # the object terms were linear around the start: measure the result with the true distances
+            deepest = hull_penetration(setup.model, result.qpos, setup.poses).max()
+            if deepest <= limit:
+                qpos = result.qpos
+                break
+            say(f"  round {round_}: the result penetrates a hull by {1000 * deepest:.2f} mm (per-frame "
+                f"{1000 * (limit - PENETRATION_SLACK):.2f} mm); linearising again there")
+            start = result.qpos
         else:
-            say("smoothing did not lower the objective; keeping the per-frame result")
+            say("smoothing kept penetrating after re-linearising; keeping the per-frame result")
+            result = dataclasses.replace(result, objective_after=np.inf)  # not improved: not kept
     qpos = clip_to_limits(sides, qpos.transpose(1, 0, 2)).transpose(1, 0, 2)
     return solution, qpos, result
 
