@@ -68,7 +68,8 @@ class RetargetConfig:
     :mod:`contrack.retarget.object_terms`):
         object_aware: keep the hand collision primitives out of the objects' convex hulls and pull the
             link groups the contact annotation names to their contact points (``--no-object``: off).
-        object_clearance: smallest allowed distance (m) between a hand primitive and a hull.
+        object_clearance: smallest allowed distance (m) between a hand primitive and a hull (negative:
+            that much penetration is allowed).
         detection_distance: hand-hull pairs closer than this (m) enter the clearance limit.
         clearance_gain: a pair may close at most this fraction of its gap above the clearance per step.
         penetration_cost: weight (1/m) of the push out of a penetrating pair (much larger than the
@@ -147,7 +148,7 @@ class RetargetConfig:
         if self.solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS} (got {self.solver!r})")
         for name in ("palm_position_cost", "palm_orientation_cost", "tip_cost", "arm_posture_cost",
-                     "hand_posture_cost", "damping", "velocity_limit_scale", "object_clearance",
+                     "hand_posture_cost", "damping", "velocity_limit_scale",
                      "detection_distance", "penetration_cost", "contact_cost", "contact_tolerance",
                      "contact_threshold", "reference_arm_cost", "reference_hand_cost", "objective_tolerance"):
             if getattr(self, name) < 0:
