@@ -7,10 +7,17 @@ task settles the arm's redundant direction and undetermined finger joints. Joint
 mink's :class:`mink.ConfigurationLimit`; joint velocity limits bound the change between consecutive frames
 (:class:`contrack.retarget.limits.FrameVelocityLimit`).
 
-Frame by frame, warm-started from the previous frame's solution, the QP step is repeated until every
-tolerance of :class:`contrack.retarget.config.RetargetConfig` is met (often after one or two steps at
-120 Hz), the step stalls, or the iteration cap is reached. The posture task joins only the first step of
-a frame, so it steers the redundancy without biasing the converged solution. Frame 0 is solved without
+Object-aware (an :class:`contrack.retarget.object_model.ObjectModel` given, and a :class:`FrameScene`
+with the objects' poses per frame): the hand primitives are kept out of the object hulls and the
+annotated link groups pulled to their contacts (:mod:`contrack.retarget.object_terms`). With a reference
+motion (``refine``) each frame starts from it and a posture task pulls toward it.
+
+Frame by frame, warm-started from the previous frame's solution, the QP step is repeated within a trust
+region until the frame's problem is solved: every tolerance of
+:class:`contrack.retarget.config.RetargetConfig` met (often after one or two steps at 120 Hz), the step
+vanished, or the objective stopped decreasing (a stationary point, reachable target or not); or until the
+iteration cap (not converged). The posture task joins only the first step of a frame, so it steers the
+redundancy without biasing the converged solution. Frame 0 is solved without
 velocity limits from several arm seeds (:data:`ARM_SEEDS`); per hand the converged solution closest to
 the neutral posture is kept.
 
