@@ -51,27 +51,11 @@ class ObjectPoses:
         xyzw = xyzw / np.linalg.norm(xyzw, axis=-1, keepdims=True)
         return cls(pos, xyzw_to_wxyz(xyzw), quat_to_matrix(xyzw))
 
-    @property
-    def num_objects(self) -> int:
-        return int(self.pos.shape[1]) if self.pos.ndim == 3 else 0
-
     def apply(self, data: mujoco.MjData, mocap_ids: np.ndarray, t: int) -> None:
         """Write frame ``t``'s object poses into ``data`` (call ``mj_kinematics`` afterwards)."""
         if len(mocap_ids):
             data.mocap_pos[mocap_ids] = self.pos[t]
             data.mocap_quat[mocap_ids] = self.quat_wxyz[t]
-
-    def to_object(self, t: np.ndarray | int, o: int, points: np.ndarray) -> np.ndarray:
-        """World points (..., 3) of frame(s) ``t`` into object ``o``'s frame."""
-        return np.einsum("...ij,...i->...j", self.rot[t, o], points - self.pos[t, o])
-
-    def to_world(self, o: int, points: np.ndarray) -> np.ndarray:
-        """Object-frame points (T, ..., 3) of object ``o`` into world, frame by frame."""
-        rot, pos = self.rot[:, o], self.pos[:, o]
-        extra = points.ndim - 2
-        rot = rot.reshape(rot.shape[:1] + (1,) * extra + (3, 3))
-        pos = pos.reshape(pos.shape[:1] + (1,) * extra + (3,))
-        return np.einsum("...ij,...j->...i", rot, points) + pos
 
 
 @dataclass
@@ -90,10 +74,6 @@ class ObjectModel:
     ids: BoundLayout
     mocap_ids: np.ndarray
     hull_geoms: list[np.ndarray]
-
-    @property
-    def all_hull_geoms(self) -> np.ndarray:
-        return np.concatenate(self.hull_geoms) if self.hull_geoms else np.zeros(0, int)
 
 
 def build_object_model(

@@ -50,14 +50,6 @@ class ContactTargets:
     flags: np.ndarray
     points: np.ndarray
 
-    @classmethod
-    def none(cls, T: int, H: int, O: int, L: int) -> ContactTargets:
-        return cls(np.zeros((T, H, O, L), bool), np.zeros((T, H, O, L, 3)))
-
-    @property
-    def num_frames(self) -> int:
-        return int(self.flags.shape[0])
-
 
 class HandObjectDistances:
     """Signed distances and distance Jacobians of every close hand-primitive / object-hull pair.
