@@ -171,6 +171,10 @@ class FrameRetargeter(abc.ABC):
         self.hand_only = hand_only
         self.max_change = velocity_bounds(layout.sides, self.fps, cfg.velocity_limit_scale, hand_only)
         self._tol = np.array([cfg.tip_tolerance, cfg.palm_position_tolerance, cfg.palm_orientation_tolerance])
+        # Met tolerances bound the tracking objective; above (4x) this it is not worth checking them.
+        self._met_bound = 4.0 * layout.n_hands * (
+            5 * (cfg.tip_cost * cfg.tip_tolerance) ** 2 + (cfg.palm_position_cost * cfg.palm_position_tolerance) ** 2
+            + (cfg.palm_orientation_cost * cfg.palm_orientation_tolerance) ** 2)
 
     @property
     def sides(self) -> tuple[str, ...]:
@@ -336,7 +340,7 @@ class FrameRetargeter(abc.ABC):
         radius = cfg.max_step
         self._set_trust_region(radius)
         f = self._objective()
-        if f <= cfg.objective_floor or self._targets_met():
+        if f <= cfg.objective_floor or (f <= self._met_bound and self._targets_met()):
             return 0, True
         for k in range(1, cap + 1):
             before = self._get_q() if k >= 2 else None
@@ -351,7 +355,7 @@ class FrameRetargeter(abc.ABC):
                 self._set_trust_region(radius)
                 continue
             previous, f = f, trial
-            if f <= cfg.objective_floor or step < cfg.step_tolerance or self._targets_met():
+            if f <= cfg.objective_floor or step < cfg.step_tolerance or (f <= self._met_bound and self._targets_met()):
                 self._set_trust_region(cfg.max_step)
                 return k, True
             if k >= 2 and (previous - f) <= cfg.objective_tolerance * previous:
