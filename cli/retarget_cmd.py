@@ -2,8 +2,10 @@
 
 ``retarget``: human hand-object motion (GRAB ``.npz``, ARCTIC ``.mano.npy``, or a keypoint ``.npz``) ->
 a clip file for the xArm7 + XHAND1 arms (:mod:`contrack.retarget.pipeline`): per-frame IK (mink, or
-``--solver placo``), optionally refined over the whole clip (``--smooth``, casadi + IPOPT), with per-frame
-diagnostics stored under ``robot/diagnostics/`` and summarised on the terminal. Every field of
+``--solver placo``), object-aware by default (hand kept out of the objects' hulls, link groups pulled to
+the human's 5 mm contacts; ``--no-object`` turns that off), optionally refined over the whole clip
+(``--smooth``, casadi + IPOPT), with per-frame diagnostics stored under ``robot/diagnostics/`` and
+summarised on the terminal. Every field of
 :class:`contrack.retarget.config.RetargetSettings` can be overridden with ``--set PATH=VALUE``
 (:mod:`contrack.core.config_tree`): the IK's by name (``--set tip_cost=2``), the whole-clip program's under
 ``smooth.`` (``--set smooth.acceleration_cost=1e-4``, which implies ``--smooth``).
@@ -61,6 +63,12 @@ RETARGET_FLAGS: dict[config_tree.Path, Flag] = {
         metavar="K",
     ),
     ("base_y",): Flag("base-y", "bimanual arm bases at y = -M (right) / +M (left)", metavar="M"),
+    ("object_aware",): Flag(
+        "no-object",
+        "ignore the objects: no clearance from their hulls, no contact targets (the IK of before issue 16); "
+        "diagnostics still measure penetration and contacts (same as --set object_aware=false)",
+        const=False,
+    ),
 }
 """Named flags of :class:`~contrack.retarget.config.RetargetSettings` fields (the rest: ``--set``)."""
 
