@@ -73,10 +73,13 @@ RETARGET_FLAGS: dict[config_tree.Path, Flag] = {
 """Named flags of :class:`~contrack.retarget.config.RetargetSettings` fields (the rest: ``--set``)."""
 
 
-def _config_from_args(args: argparse.Namespace) -> tuple[Any, Any]:
-    """The IK config and the smoothing config (None without ``--smooth`` or a ``smooth.*`` setting)."""
-    overrides = config_tree.given(args, RetargetSettings, RETARGET_FLAGS)
-    config, smooth = config_tree.replace(RetargetSettings(), overrides).split()
+def config_from_args(
+    args: argparse.Namespace, base: RetargetSettings | None = None, flags: dict[config_tree.Path, Flag] = RETARGET_FLAGS
+) -> tuple[Any, Any]:
+    """The IK config and the smoothing config (None without ``--smooth`` or a ``smooth.*`` setting): ``base``
+    (default: :class:`RetargetSettings`'s defaults) with the flags and ``--set`` items of ``args`` applied."""
+    overrides = config_tree.given(args, RetargetSettings, flags)
+    config, smooth = config_tree.replace(base or RetargetSettings(), overrides).split()
     use_smooth = args.smooth or any(path[0] == "smooth" for path in overrides)
     return config, smooth if use_smooth else None
 
@@ -109,7 +112,7 @@ def _read_motion(args: argparse.Namespace):
     return read_keypoints(args.sequence, frames=frames, force=args.force)
 
 
-def _write_valid(clip: Any, out: Path) -> Path:
+def write_valid(clip: Any, out: Path) -> Path:
     """Write ``clip`` to ``out`` only if it passes the clip validation (``inspect``); else one error line.
 
     Input accepted with ``--force`` can still give a clip nothing downstream could use (arm bases hundreds of
@@ -152,7 +155,7 @@ def _retarget(args: argparse.Namespace) -> int:
     from contrack.retarget.pipeline import retarget_motion
 
     check_output(args.out, [args.sequence, *_input_paths(args)])
-    config, smooth = _config_from_args(args)
+    config, smooth = config_from_args(args)
     t0 = time.perf_counter()
     motion = _read_motion(args)
     quiet = args.json
@@ -169,7 +172,7 @@ def _retarget(args: argparse.Namespace) -> int:
         "force": bool(args.force),
     }
     result = retarget_motion(motion, config, smooth, log=log, stage_params=params)
-    out = _write_valid(result.clip, Path(args.out))
+    out = write_valid(result.clip, Path(args.out))
     summary = result.diagnostics.summary()
     if args.json:
         print(

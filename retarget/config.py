@@ -4,7 +4,8 @@
 velocity-limit handling, the human-to-robot mapping and the arm base placement. The whole-clip smoothing
 program (:mod:`contrack.retarget.smooth`) has its own :class:`SmoothConfig`. :class:`RetargetSettings` is
 the ``retarget`` command's configuration tree: every field of both, ``--set tip_cost=2`` /
-``--set smooth.acceleration_cost=1e-4`` (:mod:`contrack.core.config_tree`). Units: m, rad, s.
+``--set smooth.acceleration_cost=1e-4`` (:mod:`contrack.core.config_tree`); ``refine`` starts from
+:func:`refine_settings`. Units: m, rad, s.
 
 Cost convention (both backends): a task's weighted residual is ``cost * error``, so a position cost of
 1 per metre and an orientation cost of ``c`` per radian make 1 rad of palm rotation weigh as much as
@@ -233,8 +234,9 @@ class SmoothConfig:
 
 @dataclass(frozen=True)
 class RetargetSettings(RetargetConfig):
-    """The ``retarget`` command's configuration tree: the per-frame IK settings at the top (``tip_cost``) and
-    the whole-clip program's under ``smooth`` (used with ``--smooth``, or when one of them is set)."""
+    """The ``retarget`` and ``refine`` commands' configuration tree: the per-frame IK settings at the top
+    (``tip_cost``) and the whole-clip program's under ``smooth`` (used with ``--smooth``, or when one of them
+    is set)."""
 
     smooth: SmoothConfig = field(default_factory=SmoothConfig)
 
@@ -242,3 +244,10 @@ class RetargetSettings(RetargetConfig):
         """The :class:`RetargetConfig` and :class:`SmoothConfig` these settings hold."""
         ik = RetargetConfig(**{f.name: getattr(self, f.name) for f in dataclasses.fields(RetargetConfig)})
         return ik, self.smooth
+
+
+def refine_settings() -> RetargetSettings:
+    """The settings ``refine`` starts from: the retarget defaults with the annotated link groups pulled to the
+    nearest surface of their object (``contact_mode = "surface"``), since a clip without human data has no
+    contact points of its own."""
+    return RetargetSettings(contact_mode="surface")

@@ -2,7 +2,7 @@
 
 :func:`build_object_spec` adds each object (part) of a clip to the robot scene of
 :func:`contrack.robot.scene.build_robot_spec` as a **mocap body** carrying the object's convex hulls
-(:func:`contrack.sim.hulls.convex_hulls`, the decomposition the simulator uses, cached on disk). A mocap
+(:func:`contrack.datasets.hulls.convex_hulls`, the decomposition the simulator uses, cached on disk). A mocap
 body has no joint, so the IK's configuration vector (``nq == nv``, the arms' hinges only) is unchanged; its
 world pose is written per frame into ``data.mocap_pos`` / ``data.mocap_quat``
 (:meth:`ObjectPoses.apply`). Hull geoms get the object contact bits, so MuJoCo's distance queries between a
@@ -26,8 +26,7 @@ from contrack.core.rotations import quat_to_matrix, xyzw_to_wxyz
 from contrack.datasets.clip import ObjectTrack
 from contrack.robot.mjcf import RobotModelConfig
 from contrack.robot.scene import BoundLayout, PhysicsOptions, RobotLayout, build_robot_spec, object_contact_kwargs
-from contrack.sim.config import HullConfig
-from contrack.sim.hulls import convex_hulls
+from contrack.datasets.hulls import HullConfig, convex_hulls
 
 
 def object_body_name(i: int) -> str:

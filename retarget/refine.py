@@ -31,7 +31,7 @@ import numpy as np
 
 from contrack.core.errors import UserError
 from contrack.datasets.clip import Clip
-from contrack.retarget.config import RetargetConfig
+from contrack.retarget.config import RetargetConfig, refine_settings
 from contrack.retarget.contact_targets import contacts_from_clip
 from contrack.retarget.diagnostics import RetargetDiagnostics, compute_diagnostics
 from contrack.retarget.ik import IKSolution
@@ -45,8 +45,9 @@ Log = Callable[[str], None]
 
 
 def refine_config(**changes: Any) -> RetargetConfig:
-    """The retarget configuration ``refine`` starts from: contacts pulled to the nearest surface."""
-    return RetargetConfig(contact_mode="surface").replace(**changes)
+    """The retarget configuration ``refine`` starts from (:func:`~contrack.retarget.config.refine_settings`:
+    contacts pulled to the nearest surface), with ``changes``."""
+    return refine_settings().split()[0].replace(**changes)
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,8 @@ def refine_clip(
     say = log or (lambda _line: None)
     if cfg.solver != "mink":
         raise UserError(f"--solver {cfg.solver}: refine needs the object terms of the mink solver (expected mink)")
+    if not cfg.object_aware:
+        raise UserError("object_aware=false: refine is the object-aware program (expected object_aware=true)")
     if clip.num_objects == 0:
         raise UserError(f"{_where(clip)}: objects: none (expected at least one object track to refine against)")
     q_ref = clip.qpos.astype(np.float64)

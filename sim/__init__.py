@@ -10,7 +10,8 @@
 * :mod:`contrack.sim.factory`: the one place envs are built (``make_env`` by kind, ``make_replay_env``);
 * :mod:`contrack.sim.point_mass_env`: ``PointMassTrackingEnv``, the analytic env of ``--env toy``;
 * :mod:`contrack.sim.scene`: the clip's MuJoCo model (robot, object hulls, ARCTIC hinge, contact sensors),
-  with :mod:`contrack.sim.hulls` (coacd, cached) and :mod:`contrack.sim.hinge` (joint fit);
+  with the object hulls of :mod:`contrack.datasets.hulls` (coacd, cached) and :mod:`contrack.sim.hinge`
+  (joint fit);
 * :mod:`contrack.sim.physics`: the physics seam (``PhysicsBackend``; ``MujocoRolloutBackend`` on CPU);
 * :mod:`contrack.sim.state`: the state-vector layout; :mod:`contrack.sim.reference`: the 60 Hz reference;
 * :mod:`contrack.sim.rewards`, :mod:`contrack.sim.observations`, :mod:`contrack.sim.contacts`: the

@@ -25,25 +25,8 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from contrack.core.errors import UserError
+from contrack.datasets.hulls import HullConfig
 from contrack.sim.rewards import RewardConfig
-
-
-@dataclass(frozen=True)
-class HullConfig:
-    """Convex decomposition of object meshes (coacd), as the release: at most 8 hulls of at most 32 vertices.
-
-    A watertight mesh whose convex hull has at most ``convex_tolerance`` more volume than the mesh is taken
-    as convex and becomes one hull without running coacd (the DexterHand box and cylinder, the GRAB cube).
-    """
-
-    max_hulls: int = 8
-    max_hull_vertices: int = 32  # release: hull vertex limit 32 (also MuJoCo ``maxhullvert``)
-    threshold: float = 0.05  # coacd concavity threshold (coacd default)
-    preprocess_resolution: int = 50  # coacd default
-    resolution: int = 2000  # coacd default
-    mcts_iterations: int = 150  # coacd default
-    seed: int = 0
-    convex_tolerance: float = 0.02
 
 
 @dataclass(frozen=True)

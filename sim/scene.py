@@ -4,7 +4,7 @@
 xArm7 + XHAND1 per hand at ``base_translation`` and a ground plane at z = 0), then adds
 
 * **objects**: object ``i`` is body ``object_<i>``, a free body whose collision geoms are the convex hulls
-  of the clip mesh (:mod:`contrack.sim.hulls`, at most 8), density 200 kg/m^3 (mass and inertia from the
+  of the clip mesh (:mod:`contrack.datasets.hulls`, at most 8), density 200 kg/m^3 (mass and inertia from the
   hulls, as PhysX does in the release). For an articulation ``articulation_<i>_<j>`` (ARCTIC) part ``j``
   is instead a **child body of part i** joined by a hinge fitted from the tracks
   (:mod:`contrack.sim.hinge`), limited to the clip's range, with the contact between the two parts
@@ -48,7 +48,7 @@ from contrack.robot.scene import (
 )
 from contrack.sim.config import SceneConfig, SimConfig
 from contrack.sim.hinge import HingeFit, fit_hinge
-from contrack.sim.hulls import convex_hulls
+from contrack.datasets.hulls import convex_hulls
 
 CONTACT_DATASPEC = (1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)) | (1 << int(mujoco.mjtConDataField.mjCONDATA_POS))
 """Contact-sensor fields: per slot ``[found, x, y, z]`` (found = number of matching contacts; world pos)."""

@@ -295,10 +295,10 @@ def test_other_commands_share_the_mechanism(toy_clip, tmp_path, capfd):
             "smooth.acceleration_cost=1e-4",
         ]
     )
-    ik, smooth = retarget_cmd._config_from_args(args)
+    ik, smooth = retarget_cmd.config_from_args(args)
     assert (ik.solver, ik.tip_cost, smooth.acceleration_cost) == ("placo", 2.0, 1e-4)
     assert (
-        retarget_cmd._config_from_args(parser.parse_args(["retarget", "keypoints", "k.npz", "--out", "c.h5"]))[1]
+        retarget_cmd.config_from_args(parser.parse_args(["retarget", "keypoints", "k.npz", "--out", "c.h5"]))[1]
         is None
     )
 

@@ -195,8 +195,7 @@ def test_fuzz_keypoint_npz(tmp_path):
 def test_coacd_abort_is_one_error(tmp_path):
     """A fuzz finding: coacd aborts the process (a C++ assertion) on a collapsed mesh; it now runs in a child."""
     from contrack.core.errors import UserError
-    from contrack.sim.config import HullConfig
-    from contrack.sim.hulls import decompose
+    from contrack.datasets.hulls import HullConfig, decompose
 
     faces = np.array(
         [

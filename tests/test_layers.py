@@ -19,15 +19,15 @@ LAYERS = (
     "core",  # errors, atomic writes, rotations, versions (and the package root `contrack`)
     "robot",  # the embodiment as data, our MuJoCo model, FK
     "human",  # MANO layer, vertex -> finger segment map
-    "datasets",  # the clip file, readers, synthetic data, trajectory files
-    "retarget",  # human motion -> robot qpos
-    "contacts",  # segment and link-group contacts
+    "datasets",  # the clip file, readers, synthetic data, trajectory files, object hulls
+    "contacts",  # segment and link-group contacts (from the human's vertices: no robot motion needed)
+    "retarget",  # human motion -> robot qpos; object-aware terms use the contacts and the hulls below
     "sim",  # the batched tracking env, its factory, the point-mass env
     "evaluation",  # metrics, the episode runner, the reference replay, tables
     "train",  # PPO + ConTrack, run folders
     "baselines",  # the SPIDER-like sampler
     "export",  # CSV export, TCP stream, rendering, their sources
-    "experiments",  # benchmark report, ablation study: orchestrate train, baselines, evaluation
+    "experiments",  # benchmark report, ablation study, retarget quality: orchestrate the stages
     "cli",  # the contrack command
 )
 """Bottom to top: each package imports only packages listed before it."""

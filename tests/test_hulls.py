@@ -7,8 +7,8 @@ import pytest
 import trimesh
 
 from contrack.datasets.toy import box_mesh
-from contrack.sim import hulls
-from contrack.sim.config import HullConfig
+from contrack.datasets import hulls
+from contrack.datasets.hulls import HullConfig
 
 
 @pytest.fixture()

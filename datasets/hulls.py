@@ -1,14 +1,17 @@
 """Convex decomposition of object meshes (coacd), cached on disk.
 
 :func:`convex_hulls` turns an object mesh into at most ``max_hulls`` convex pieces (each a vertex array
-and a triangle array, in the object frame), the collision model of the object in simulation. A convex
+and a triangle array, in the object frame), the collision model of the object: the simulator's scene
+(:mod:`contrack.sim.scene`) and the object-aware retargeting (:mod:`contrack.retarget.object_model`) both
+collide the hand with them, so they live here, with the clip's object meshes, below both. A convex
 mesh (watertight, hull volume within ``convex_tolerance`` of the mesh volume) becomes its own hull
 without running coacd. coacd runs in a child process (it aborts the process on some degenerate meshes;
 that becomes one error line). Results are cached under :func:`cache_dir` keyed by a SHA-256 of the vertices,
 the faces and the decomposition parameters, so building a clip's scene a second time takes seconds.
 
 The cache folder is ``$CONTRACK_CACHE/hulls`` when ``CONTRACK_CACHE`` is set, else
-``~/.cache/contrack/hulls``. Files are written atomically (``.npz``).
+``~/.cache/contrack/hulls``. Files are written atomically (``.npz``). trimesh is imported where it is
+used, so that importing :class:`HullConfig` (part of the env configuration) stays light.
 """
 
 from __future__ import annotations
@@ -20,19 +23,40 @@ import os
 import subprocess
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 
 from contrack.core.atomic import atomic_path
 from contrack.core.errors import UserError
-from contrack.sim.config import HullConfig
+
+if TYPE_CHECKING:
+    import trimesh
 
 Hull = tuple[np.ndarray, np.ndarray]
 """(vertices (V, 3) float64, faces (F, 3) int32) of one convex piece."""
 
 _CACHE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class HullConfig:
+    """Convex decomposition of object meshes (coacd), as the release: at most 8 hulls of at most 32 vertices.
+
+    A watertight mesh whose convex hull has at most ``convex_tolerance`` more volume than the mesh is taken
+    as convex and becomes one hull without running coacd (the DexterHand box and cylinder, the GRAB cube).
+    """
+
+    max_hulls: int = 8
+    max_hull_vertices: int = 32  # release: hull vertex limit 32 (also MuJoCo ``maxhullvert``)
+    threshold: float = 0.05  # coacd concavity threshold (coacd default)
+    preprocess_resolution: int = 50  # coacd default
+    resolution: int = 2000  # coacd default
+    mcts_iterations: int = 150  # coacd default
+    seed: int = 0
+    convex_tolerance: float = 0.02
 
 
 def cache_dir() -> Path:
@@ -60,6 +84,8 @@ def is_convex(mesh: trimesh.Trimesh, tolerance: float) -> bool:
 
 
 def _hull_of(points: np.ndarray) -> Hull:
+    import trimesh
+
     hull = trimesh.convex.convex_hull(np.asarray(points, dtype=np.float64))
     return np.asarray(hull.vertices, dtype=np.float64), np.asarray(hull.faces, dtype=np.int32)
 
@@ -113,6 +139,8 @@ def _isolated_coacd(vertices: np.ndarray, faces: np.ndarray, config: HullConfig)
 
 def decompose(vertices: np.ndarray, faces: np.ndarray, config: HullConfig) -> list[Hull]:
     """Run the decomposition (no cache): one hull for a convex mesh, else coacd with ``config``."""
+    import trimesh
+
     mesh = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), process=False)
     with np.errstate(invalid="ignore", divide="ignore"):  # a degenerate (zero-volume) mesh is simply not convex
         convex = is_convex(mesh, config.convex_tolerance)

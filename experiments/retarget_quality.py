@@ -12,10 +12,12 @@ Figures per version: penetration median / max against the meshes (the fcl meter)
 the simulator collides), kinematic contact P / R / F1 (link groups within 5 mm vs the contact annotation:
 the clip's for ``refine``, the human's 5 mm contacts for retargeting), palm and fingertip error against
 the targets, frames/s of the per-frame IK (the solve alone, on this machine), the convergence fraction,
-and the zero-residual replay in simulation (``replay``: a function of a clip path returning the replay
-metrics, passed in by the command so that one call site names the library's replay). A retargeted
-version goes through the contacts stage first (same human contacts for both), so the replay scores its
-contacts too.
+and the zero-residual replay in simulation (:func:`contrack.evaluation.replay.replay_clip`, unless
+``replay=False``). A retargeted version goes through the contacts stage first (same human contacts for
+both), so the replay scores its contacts too.
+
+It runs the retarget stage, the contacts stage and the evaluation's replay together, so it lives here, in
+the experiments layer above all three (``docs/pipeline.md#layers``).
 """
 
 from __future__ import annotations
@@ -34,13 +36,12 @@ from contrack.core.errors import UserError
 from contrack.core.versions import physics_versions
 from contrack.datasets.clip import Clip, read_clip, write_clip
 from contrack.datasets.human_motion import HandMotion, HumanMotion, ObjectMotion
+from contrack.evaluation.replay import replay_clip
 from contrack.retarget.config import RetargetConfig
 from contrack.retarget.diagnostics import RetargetDiagnostics
 from contrack.retarget.pipeline import retarget_motion
 from contrack.retarget.refine import refine_clip, refine_config
 from contrack.retarget.smooth import SmoothConfig
-
-Replay = Callable[[Path], dict]
 
 TARGET_MEDIAN_MM = 1.0
 TARGET_MAX_MM = 5.0
@@ -88,18 +89,18 @@ def version_figures(diag: RetargetDiagnostics, seconds: float | None) -> dict[st
     return out
 
 
-def _replayed(replay: Replay | None, clip: Clip, folder: Path, name: str) -> dict[str, Any]:
-    if replay is None:
+def _replayed(replay: bool, clip: Clip, folder: Path, name: str) -> dict[str, Any]:
+    if not replay:
         return {}
     if clip.contacts is None and clip.link_contacts is None and "0/vertices" in clip.human:
         clip = annotate_clip(clip)[0]  # the contacts stage, so that the replay scores contacts too
     path = folder / f"{name}.h5"
     write_clip(clip, path)
-    metrics = replay(path)
+    metrics = replay_clip(path)
     return {f"replay_{k}": metrics.get(k) for k in REPLAY_KEYS}
 
 
-def bench_clip(path: Path, replay: Replay | None, smooth: SmoothConfig | None, say: Callable[[str], None],
+def bench_clip(path: Path, replay: bool, smooth: SmoothConfig | None, say: Callable[[str], None],
                folder: Path) -> dict[str, Any]:
     """Before / after figures of one clip file."""
     clip = read_clip(path)
@@ -121,7 +122,7 @@ def bench_clip(path: Path, replay: Replay | None, smooth: SmoothConfig | None, s
         runs = {"before": (clip, res.before, None), "after": (res.clip, res.after, res.solution.seconds)}
     row: dict[str, Any] = {"clip": path.name, "mode": mode, "frames": clip.num_frames, "hands": clip.sides}
     for label, (version, diag, seconds) in runs.items():
-        say(f"  {label}: replay ..." if replay is not None else f"  {label}")
+        say(f"  {label}: replay ..." if replay else f"  {label}")
         row[label] = {**version_figures(diag, seconds), **_replayed(replay, version, folder, label)}
     return row
 
@@ -133,7 +134,7 @@ def _median(rows: list[dict[str, Any]], side: str, key: str) -> float | None:
 
 def run_quality_bench(
     clips: Sequence[Path],
-    replay: Replay | None = None,
+    replay: bool = True,
     log: Callable[[str], None] | None = None,
     smooth: bool = False,
 ) -> dict[str, Any]:
