@@ -47,8 +47,15 @@ TARGET_MEDIAN_MM = 1.0
 TARGET_MAX_MM = 5.0
 TARGET_FPS = 300.0
 
-REPLAY_KEYS = ("progress", "success_rate", "obj_pos_err_m", "obj_rot_err_rad", "contact_precision", "contact_recall",
-               "contact_f1")
+REPLAY_KEYS = (
+    "progress",
+    "success_rate",
+    "obj_pos_err_m",
+    "obj_rot_err_rad",
+    "contact_precision",
+    "contact_recall",
+    "contact_f1",
+)
 
 
 def has_human(clip: Clip) -> bool:
@@ -62,16 +69,34 @@ def motion_from_clip(clip: Clip) -> tuple[HumanMotion, np.ndarray | None]:
         g = clip.human
         rot = Rotation.from_quat(np.asarray(g[f"{h}/wrist_quat_xyzw"], np.float64)).as_matrix()
         verts = g.get(f"{h}/vertices")
-        hands.append(HandMotion(side, np.asarray(g[f"{h}/keypoints"], np.float64),
-                                np.asarray(g[f"{h}/wrist_pos"], np.float64), rot,
-                                vertices=None if verts is None else np.asarray(verts, np.float64)))
-    objects = [ObjectMotion(o.name or f"object_{i}", o.vertices.astype(np.float64), o.faces.astype(np.int64),
-                            o.translations.astype(np.float64), o.orientations_xyzw.astype(np.float64))
-               for i, o in enumerate(clip.objects)]
+        hands.append(
+            HandMotion(
+                side,
+                np.asarray(g[f"{h}/keypoints"], np.float64),
+                np.asarray(g[f"{h}/wrist_pos"], np.float64),
+                rot,
+                vertices=None if verts is None else np.asarray(verts, np.float64),
+            )
+        )
+    objects = [
+        ObjectMotion(
+            o.name or f"object_{i}",
+            o.vertices.astype(np.float64),
+            o.faces.astype(np.int64),
+            o.translations.astype(np.float64),
+            o.orientations_xyzw.astype(np.float64),
+        )
+        for i, o in enumerate(clip.objects)
+    ]
     meta = clip.meta
     motion = HumanMotion(
-        fps=clip.frame_rate, source=meta.source_dataset if meta else "", sequence_id=clip.name,
-        frame_range=(0, clip.num_frames), hands=hands, objects=objects, articulations=dict(clip.articulations),
+        fps=clip.frame_rate,
+        source=meta.source_dataset if meta else "",
+        sequence_id=clip.name,
+        frame_range=(0, clip.num_frames),
+        hands=hands,
+        objects=objects,
+        articulations=dict(clip.articulations),
         meta={"file": str(clip.source_path)},
     )
     seg = clip.human.get("vertex_segment")
@@ -81,9 +106,21 @@ def motion_from_clip(clip: Clip) -> tuple[HumanMotion, np.ndarray | None]:
 def version_figures(diag: RetargetDiagnostics, seconds: float | None) -> dict[str, Any]:
     """The kinematic figures of one version of a clip's motion."""
     s = diag.summary()
-    keys = ("penetration_mm_median", "penetration_mm_max", "hull_penetration_mm_median", "hull_penetration_mm_max",
-            "frames_penetrating_over_5mm", "contact_precision", "contact_recall", "contact_f1", "tip_err_mm_median",
-            "tip_err_mm_p95", "wrist_pos_err_mm_median", "wrist_rot_err_deg_median", "ik_converged_fraction")
+    keys = (
+        "penetration_mm_median",
+        "penetration_mm_max",
+        "hull_penetration_mm_median",
+        "hull_penetration_mm_max",
+        "frames_penetrating_over_5mm",
+        "contact_precision",
+        "contact_recall",
+        "contact_f1",
+        "tip_err_mm_median",
+        "tip_err_mm_p95",
+        "wrist_pos_err_mm_median",
+        "wrist_rot_err_deg_median",
+        "ik_converged_fraction",
+    )
     out: dict[str, Any] = {k: s[k] for k in keys}
     out["frames_per_second"] = None if not seconds else s["frames"] / seconds
     return out
@@ -100,26 +137,30 @@ def _replayed(replay: bool, clip: Clip, folder: Path, name: str) -> dict[str, An
     return {f"replay_{k}": metrics.get(k) for k in REPLAY_KEYS}
 
 
-def bench_clip(path: Path, replay: bool, smooth: SmoothConfig | None, say: Callable[[str], None],
-               folder: Path) -> dict[str, Any]:
+def bench_clip(
+    path: Path, replay: bool, smooth: SmoothConfig | None, say: Callable[[str], None], folder: Path
+) -> dict[str, Any]:
     """Before / after figures of one clip file."""
     clip = read_clip(path)
     if has_human(clip):
         mode = "retarget"
         motion, seg = motion_from_clip(clip)
         cfg = RetargetConfig()
-        runs = {}
+        runs: dict[str, tuple[Clip, RetargetDiagnostics, float | None]] = {}
         for label, config in (("before", cfg.replace(object_aware=False)), ("after", cfg)):
             say(f"{path.name}: retarget {'--no-object' if label == 'before' else 'object-aware'} ...")
-            res = retarget_motion(motion, config, smooth, vertex_segment=seg)
-            runs[label] = (res.clip, res.diagnostics, res.solution.seconds)
+            retargeted = retarget_motion(motion, config, smooth, vertex_segment=seg)
+            runs[label] = (retargeted.clip, retargeted.diagnostics, retargeted.solution.seconds)
     else:
         mode = "refine"
         say(f"{path.name}: refine ...")
         tic = time.perf_counter()
-        res = refine_clip(clip, refine_config(), smooth)
+        refined = refine_clip(clip, refine_config(), smooth)
         say(f"  {time.perf_counter() - tic:.1f} s")
-        runs = {"before": (clip, res.before, None), "after": (res.clip, res.after, res.solution.seconds)}
+        runs = {
+            "before": (clip, refined.before, None),
+            "after": (refined.clip, refined.after, refined.solution.seconds),
+        }
     row: dict[str, Any] = {"clip": path.name, "mode": mode, "frames": clip.num_frames, "hands": clip.sides}
     for label, (version, diag, seconds) in runs.items():
         say(f"  {label}: replay ..." if replay else f"  {label}")
@@ -151,14 +192,26 @@ def run_quality_bench(
             rows.append(bench_clip(Path(path), replay, SmoothConfig() if smooth else None, say, folder))
     summary: dict[str, Any] = {}
     for side in ("before", "after"):
-        for key in ("penetration_mm_median", "penetration_mm_max", "hull_penetration_mm_max", "contact_f1",
-                    "frames_per_second", "replay_progress"):
+        for key in (
+            "penetration_mm_median",
+            "penetration_mm_max",
+            "hull_penetration_mm_max",
+            "contact_f1",
+            "frames_per_second",
+            "replay_progress",
+        ):
             summary[f"{side}_{key}_median_over_clips"] = _median(rows, side, key)
     after = [r["after"] for r in rows]
-    f1_kept = [r["after"]["contact_f1"] >= r["before"]["contact_f1"] for r in rows
-               if r["after"]["contact_f1"] is not None and r["before"]["contact_f1"] is not None]
-    progress_up = [r["after"]["replay_progress"] > r["before"]["replay_progress"] for r in rows
-                   if r["after"].get("replay_progress") is not None]
+    f1_kept = [
+        r["after"]["contact_f1"] >= r["before"]["contact_f1"]
+        for r in rows
+        if r["after"]["contact_f1"] is not None and r["before"]["contact_f1"] is not None
+    ]
+    progress_up = [
+        r["after"]["replay_progress"] > r["before"]["replay_progress"]
+        for r in rows
+        if r["after"].get("replay_progress") is not None
+    ]
     return {
         "clips": rows,
         **summary,
@@ -173,8 +226,11 @@ def run_quality_bench(
 
 
 def _fps_ratio(rows: list[dict[str, Any]]) -> float | None:
-    pairs = [(r["after"]["frames_per_second"], r["before"]["frames_per_second"]) for r in rows
-             if r["after"]["frames_per_second"] and r["before"]["frames_per_second"]]
+    pairs = [
+        (r["after"]["frames_per_second"], r["before"]["frames_per_second"])
+        for r in rows
+        if r["after"]["frames_per_second"] and r["before"]["frames_per_second"]
+    ]
     return float(np.median([a / b for a, b in pairs])) if pairs else None
 
 

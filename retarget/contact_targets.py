@@ -68,16 +68,24 @@ def contacts_from_clip(clip: Clip, meshes: Sequence[MeshCollider] | None = None)
     links = clip.link_contacts
     if links is None:
         if clip.contacts is None:
-            raise field_error(where, "link_contacts", "missing, and no contacts/ group either",
-                              "link-group contacts (run 'contrack contacts') or segment contacts")
+            raise field_error(
+                where,
+                "link_contacts",
+                "missing, and no contacts/ group either",
+                "link-group contacts (run 'contrack contacts') or segment contacts",
+            )
         links = link_contacts(clip.contacts)
     missing = [n for n in link_names() if n not in links.names]
     if missing:
         raise field_error(where, "link_contacts/link_names", f"missing {missing}", "the 10 link groups")
     shapes = {t.is_contact.shape[:2] for t in links.per_object}
     if shapes != {(clip.num_frames, clip.num_hands)}:
-        raise field_error(where, "link_contacts", f"tracks of shape {sorted(shapes)}",
-                          f"(T={clip.num_frames}, H={clip.num_hands}, 10) per object")
+        raise field_error(
+            where,
+            "link_contacts",
+            f"tracks of shape {sorted(shapes)}",
+            f"(T={clip.num_frames}, H={clip.num_hands}, 10) per object",
+        )
     return contacts_from_links(links, clip.objects, meshes)
 
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -127,7 +128,7 @@ class RetargetDiagnostics:
             out[prefix + f.name] = a.astype(kind)
         return out
 
-    def summary(self) -> dict[str, float]:
+    def summary(self) -> dict[str, Any]:
         """Medians, 95th percentiles and maxima in mm / deg, plus counts."""
         tip = 1000 * self.tip_error
         wp = 1000 * self.wrist_position_error
@@ -149,7 +150,8 @@ class RetargetDiagnostics:
             "penetration_mm_median": float(np.median(pen)),
             "penetration_mm_max": float(pen.max()),
             "frames_penetrating_over_5mm": int((pen > 5.0).any(axis=1).sum()),
-            "hull_penetration_mm_median": float(np.median(hull)), "hull_penetration_mm_max": float(hull.max()),
+            "hull_penetration_mm_median": float(np.median(hull)),
+            "hull_penetration_mm_max": float(hull.max()),
             **contact,
             "ik_converged_fraction": float(np.mean(self.ik_converged)),
             "ik_targets_met_fraction": float(np.mean(self.ik_targets_met)),
@@ -158,22 +160,32 @@ class RetargetDiagnostics:
         }
 
 
-def format_summary(summary: dict[str, float]) -> str:
+def format_summary(summary: dict[str, Any]) -> str:
     """A few aligned lines for the terminal."""
     s = summary
-    return "\n".join([
-        f"fingertip error   median {s['tip_err_mm_median']:.2f} mm   p95 {s['tip_err_mm_p95']:.2f} mm   max {s['tip_err_mm_max']:.2f} mm",
-        f"wrist position    median {s['wrist_pos_err_mm_median']:.2f} mm   p95 {s['wrist_pos_err_mm_p95']:.2f} mm   max {s['wrist_pos_err_mm_max']:.2f} mm",
-        f"wrist rotation    median {s['wrist_rot_err_deg_median']:.2f} deg  p95 {s['wrist_rot_err_deg_p95']:.2f} deg  max {s['wrist_rot_err_deg_max']:.2f} deg",
-        f"penetration       median {s['penetration_mm_median']:.2f} mm   max {s['penetration_mm_max']:.2f} mm   "
-        f"frames > 5 mm: {s['frames_penetrating_over_5mm']}   (hulls: median {s['hull_penetration_mm_median']:.2f} mm, "
-        f"max {s['hull_penetration_mm_max']:.2f} mm)",
-        "contacts          " + (f"links within 5 mm vs annotation: P {s['contact_precision']:.3f}  R {s['contact_recall']:.3f}  "
-                                f"F1 {s['contact_f1']:.3f}" if s["contact_f1"] is not None else "no contact annotation"),
-        f"joint limits      frames with a joint at a limit: {s['frames_with_joint_at_limit']} of {s['frames']}",
-        f"IK                converged on {100 * s['ik_converged_fraction']:.1f} % of frames (targets met on "
-        f"{100 * s['ik_targets_met_fraction']:.1f} %), {s['ik_iterations_mean']:.2f} steps per frame",
-    ])
+    return "\n".join(
+        [
+            f"fingertip error   median {s['tip_err_mm_median']:.2f} mm   p95 {s['tip_err_mm_p95']:.2f} mm   "
+            f"max {s['tip_err_mm_max']:.2f} mm",
+            f"wrist position    median {s['wrist_pos_err_mm_median']:.2f} mm   "
+            f"p95 {s['wrist_pos_err_mm_p95']:.2f} mm   max {s['wrist_pos_err_mm_max']:.2f} mm",
+            f"wrist rotation    median {s['wrist_rot_err_deg_median']:.2f} deg  "
+            f"p95 {s['wrist_rot_err_deg_p95']:.2f} deg  max {s['wrist_rot_err_deg_max']:.2f} deg",
+            f"penetration       median {s['penetration_mm_median']:.2f} mm   max {s['penetration_mm_max']:.2f} mm   "
+            f"frames > 5 mm: {s['frames_penetrating_over_5mm']}   "
+            f"(hulls: median {s['hull_penetration_mm_median']:.2f} mm, max {s['hull_penetration_mm_max']:.2f} mm)",
+            "contacts          "
+            + (
+                f"links within 5 mm vs annotation: P {s['contact_precision']:.3f}  R {s['contact_recall']:.3f}  "
+                f"F1 {s['contact_f1']:.3f}"
+                if s["contact_f1"] is not None
+                else "no contact annotation"
+            ),
+            f"joint limits      frames with a joint at a limit: {s['frames_with_joint_at_limit']} of {s['frames']}",
+            f"IK                converged on {100 * s['ik_converged_fraction']:.1f} % of frames (targets met on "
+            f"{100 * s['ik_targets_met_fraction']:.1f} %), {s['ik_iterations_mean']:.2f} steps per frame",
+        ]
+    )
 
 
 def contact_summary(counts: tuple[int, int, int] | None) -> dict[str, float | None]:
@@ -259,18 +271,26 @@ def compute_diagnostics(
         q = np.asarray(qpos[:, h], np.float64)
         at_limit[:, h] = ((q <= lim.lower + AT_LIMIT_TOL) | (q >= lim.upper - AT_LIMIT_TOL)).sum(axis=1)
     penetration, hull = np.zeros((T, H)), np.zeros((T, H))
-    links = [[list(kin.ids.collision_body[h]).index(kin.model.body(b).id) for b in link_body_names(side)]
-             for h, side in enumerate(kin.layout.sides)]
+    links = [
+        [list(kin.ids.collision_body[h]).index(kin.model.body(b).id) for b in link_body_names(side)]
+        for h, side in enumerate(kin.layout.sides)
+    ]
     kinematic = np.zeros((T, H, O, len(links[0])), bool)
     if objects:
         G = poses.geom_pos.shape[2]
-        meter = PenetrationMeter(primitives_of(kin.model, kin.ids.collision_geom.reshape(-1)),
-                                 [(o.vertices, o.faces) for o in objects])
+        meter = PenetrationMeter(
+            primitives_of(kin.model, kin.ids.collision_geom.reshape(-1)), [(o.vertices, o.faces) for o in objects]
+        )
         if meshes is not None:
             meter.meshes = list(meshes)
         track = ObjectPoses.from_tracks(objects)
-        sd = meter.signed_distance(poses.geom_pos.reshape(T, H * G, 3), poses.geom_rot.reshape(T, H * G, 3, 3),
-                                   track.pos, track.rot, max_distance=contact_threshold).reshape(T, H, G, O)
+        sd = meter.signed_distance(
+            poses.geom_pos.reshape(T, H * G, 3),
+            poses.geom_rot.reshape(T, H * G, 3, 3),
+            track.pos,
+            track.rot,
+            max_distance=contact_threshold,
+        ).reshape(T, H, G, O)
         penetration = np.maximum(-sd, 0.0).max(axis=(2, 3))
         for h in range(H):
             kinematic[:, h] = (sd[:, h, links[h]] <= contact_threshold).transpose(0, 2, 1)

@@ -43,9 +43,9 @@ import mink
 import mujoco
 import numpy as np
 
+from contrack.contacts.link_groups import link_body_names
 from contrack.core.rotations import matrix_to_quat, xyzw_to_wxyz
 from contrack.retarget.config import RetargetConfig
-from contrack.contacts.link_groups import link_body_names
 from contrack.retarget.limits import FrameVelocityLimit
 from contrack.retarget.object_model import ObjectModel, ObjectPoses
 from contrack.retarget.object_terms import (
@@ -172,9 +172,15 @@ class FrameRetargeter(abc.ABC):
         self.max_change = velocity_bounds(layout.sides, self.fps, cfg.velocity_limit_scale, hand_only)
         self._tol = np.array([cfg.tip_tolerance, cfg.palm_position_tolerance, cfg.palm_orientation_tolerance])
         # Met tolerances bound the tracking objective; above (4x) this it is not worth checking them.
-        self._met_bound = 4.0 * layout.n_hands * (
-            5 * (cfg.tip_cost * cfg.tip_tolerance) ** 2 + (cfg.palm_position_cost * cfg.palm_position_tolerance) ** 2
-            + (cfg.palm_orientation_cost * cfg.palm_orientation_tolerance) ** 2)
+        self._met_bound = (
+            4.0
+            * layout.n_hands
+            * (
+                5 * (cfg.tip_cost * cfg.tip_tolerance) ** 2
+                + (cfg.palm_position_cost * cfg.palm_position_tolerance) ** 2
+                + (cfg.palm_orientation_cost * cfg.palm_orientation_tolerance) ** 2
+            )
+        )
 
     @property
     def sides(self) -> tuple[str, ...]:
@@ -216,7 +222,9 @@ class FrameRetargeter(abc.ABC):
         return 0.0
 
     def _targets_met(self) -> bool:
-        return bool((self._hand_errors() / self._tol).max() <= 1.0 and self._object_excess() <= self.config.tip_tolerance)
+        return bool(
+            (self._hand_errors() / self._tol).max() <= 1.0 and self._object_excess() <= self.config.tip_tolerance
+        )
 
     def _set_frame_scene(self, t: int) -> None:
         """Backends with object terms point them at frame ``t`` of the scene given to :meth:`solve`."""
@@ -249,7 +257,9 @@ class FrameRetargeter(abc.ABC):
         self._scene = scene or FrameScene()
         reference = self._scene.reference
         if reference is not None:
-            reference = clip_to_limits(self.sides, np.asarray(reference, np.float64).transpose(1, 0, 2)).transpose(1, 0, 2)
+            reference = clip_to_limits(self.sides, np.asarray(reference, np.float64).transpose(1, 0, 2)).transpose(
+                1, 0, 2
+            )
             if q_start is None:
                 q_start = reference[0]
         self._neutral = neutral_pose(self.sides, self.layout.base_translation, targets.palm_pos[0])
@@ -364,7 +374,7 @@ class FrameRetargeter(abc.ABC):
         self._set_trust_region(cfg.max_step)
         return cap, False
 
-    def _set_trust_region(self, radius: float) -> None:
+    def _set_trust_region(self, radius: float) -> None:  # noqa: B027 - optional hook, a no-op by default
         """Backends bound every joint's change in one step by ``radius`` (rad)."""
 
 
@@ -445,11 +455,15 @@ class MinkRetargeter(FrameRetargeter):
         if object_model is not None:
             self.distances = HandObjectDistances(object_model)
             self.penetration_task = PenetrationTask(self.distances, cfg.object_clearance, cfg.penetration_cost)
-            geom_of_body = dict(zip(self.ids.collision_body.reshape(-1).tolist(), self.ids.collision_geom.reshape(-1).tolist()))
-            link_geoms = np.array([[geom_of_body[self.model.body(b).id] for b in link_body_names(side)]
-                                   for side in self.sides])
-            self.contact_task = ContactTask(self.model, link_geoms, cfg.contact_cost, cfg.contact_tolerance,
-                                            cfg.contact_mode, self.distances)
+            geom_of_body = dict(
+                zip(self.ids.collision_body.reshape(-1).tolist(), self.ids.collision_geom.reshape(-1).tolist())
+            )
+            link_geoms = np.array(
+                [[geom_of_body[self.model.body(b).id] for b in link_body_names(side)] for side in self.sides]
+            )
+            self.contact_task = ContactTask(
+                self.model, link_geoms, cfg.contact_cost, cfg.contact_tolerance, cfg.contact_mode, self.distances
+            )
             self.limits.append(ObjectClearanceLimit(self.distances, cfg.object_clearance, cfg.clearance_gain))
             self.tasks += [self.penetration_task, self.contact_task]
             self.first_step_tasks += [self.penetration_task, self.contact_task]
@@ -568,7 +582,7 @@ def reference_costs(config: RetargetConfig) -> np.ndarray:
 
 def contact_points_world(
     contacts: ContactTargets | None, objects: ObjectPoses | None, t: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Frame ``t``'s active contacts: hand, link and object indices (K,) and world points (K, 3)."""
     if contacts is None or objects is None:
         return np.zeros(0, int), np.zeros(0, int), np.zeros(0, int), np.zeros((0, 3))

@@ -24,9 +24,9 @@ import numpy as np
 
 from contrack.core.rotations import quat_to_matrix, xyzw_to_wxyz
 from contrack.datasets.clip import ObjectTrack
+from contrack.datasets.hulls import HullConfig, convex_hulls
 from contrack.robot.mjcf import RobotModelConfig
 from contrack.robot.scene import BoundLayout, PhysicsOptions, RobotLayout, build_robot_spec, object_contact_kwargs
-from contrack.datasets.hulls import HullConfig, convex_hulls
 
 
 def object_body_name(i: int) -> str:
@@ -76,7 +76,7 @@ class ObjectModel:
 
 
 def build_object_model(
-    is_rhand: Sequence[int],
+    is_rhand: Sequence[int] | np.ndarray,
     base_translation: np.ndarray,
     objects: Sequence[ObjectTrack] = (),
     hull_meshes: Sequence[Sequence[tuple[np.ndarray, np.ndarray]]] | None = None,
@@ -92,8 +92,13 @@ def build_object_model(
             than this, with its true signed distance (multi-contact CCD off, one contact per pair).
             Objects never collide with each other here.
     """
-    spec, layout = build_robot_spec(is_rhand, base_translation, config=RobotModelConfig(arm_visuals=False),
-                                    physics=PhysicsOptions(multiccd=False), ground=False)
+    spec, layout = build_robot_spec(
+        is_rhand,
+        base_translation,
+        config=RobotModelConfig(arm_visuals=False),
+        physics=PhysicsOptions(multiccd=False),
+        ground=False,
+    )
     hulls = list(hull_meshes) if hull_meshes is not None else [convex_hulls(o.vertices, o.faces) for o in objects]
     max_vertices = HullConfig().max_hull_vertices  # as the simulator's scene
     for i, pieces in enumerate(hulls):
@@ -103,8 +108,14 @@ def build_object_model(
             mesh.uservert = np.asarray(verts, np.float32).reshape(-1)
             mesh.userface = np.asarray(faces, np.int32).reshape(-1)
             mesh.maxhullvert = max_vertices
-            body.add_geom(name=f"{object_body_name(i)}_hull{k}", type=mujoco.mjtGeom.mjGEOM_MESH,
-                          meshname=mesh.name, margin=float(detection_distance), gap=0.0, **object_contact_kwargs())
+            body.add_geom(
+                name=f"{object_body_name(i)}_hull{k}",
+                type=mujoco.mjtGeom.mjGEOM_MESH,
+                meshname=mesh.name,
+                margin=float(detection_distance),
+                gap=0.0,
+                **object_contact_kwargs(),
+            )
         for j in range(i):
             spec.add_exclude(bodyname1=object_body_name(j), bodyname2=object_body_name(i))
     model = spec.compile()

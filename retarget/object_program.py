@@ -84,10 +84,12 @@ def linearize(
     G = len(COLLISION_LINK_SUFFIXES)
     bodies = ids.collision_body.reshape(-1)
     geom_of_body = dict(zip(bodies.tolist(), ids.collision_geom.reshape(-1).tolist()))
-    link_slot = np.array([[list(bodies).index(model.body(b).id) for b in link_body_names(side)]
-                          for side in om.layout.sides])  # (H, L) collision slot of each link group
+    link_slot = np.array(
+        [[list(bodies).index(model.body(b).id) for b in link_body_names(side)] for side in om.layout.sides]
+    )  # (H, L) collision slot of each link group
     cols: dict[str, list] = {k: [] for k in ("t", "slot", "local", "witness", "normal", "dist", "obj")}
-    surface, point = [], {"t": [], "h": [], "j": [], "y": []}
+    surface: list = []
+    point: dict[str, list] = {"t": [], "h": [], "j": [], "y": []}
     offset = 0
     for t in range(T):
         data.qpos[ids.qpos_adr.reshape(-1)] = q[t].reshape(-1)
@@ -97,9 +99,15 @@ def linearize(
         body = bodies[distances.geom]
         rel = distances.witness - data.xpos[body]
         local = np.einsum("kji,kj->ki", data.xmat[body].reshape(-1, 3, 3), rel)
-        for key, value in (("t", np.full(distances.dist.size, t)), ("slot", distances.geom), ("local", local),
-                           ("witness", distances.witness), ("normal", distances.normal), ("dist", distances.dist),
-                           ("obj", distances.obj)):
+        for key, value in (
+            ("t", np.full(distances.dist.size, t)),
+            ("slot", distances.geom),
+            ("local", local),
+            ("witness", distances.witness),
+            ("normal", distances.normal),
+            ("dist", distances.dist),
+            ("obj", distances.obj),
+        ):
             cols[key].append(value)
         if contacts is not None:
             hh, oo, ll = np.nonzero(contacts.flags[t])
@@ -125,11 +133,20 @@ def linearize(
         mujoco.mju_quat2Mat(mat, qq)
         axis[i] = mat.reshape(3, 3)[:, 2]
     return ObjectLinearization(
-        t=cat["t"].astype(int), h=slot // G, j=slot % G, local=cat["local"].reshape(-1, 3),
-        witness=cat["witness"].reshape(-1, 3), normal=cat["normal"].reshape(-1, 3), dist=cat["dist"],
-        surface=np.asarray(surface, int), point_t=np.asarray(point["t"], int), point_h=np.asarray(point["h"], int),
-        point_j=np.asarray(point["j"], int), point_y=np.asarray(point["y"], float).reshape(-1, 3),
-        capsule_pos=model.geom_pos[geoms].copy(), capsule_axis=axis.reshape(H, G, 3),
+        t=cat["t"].astype(int),
+        h=slot // G,
+        j=slot % G,
+        local=cat["local"].reshape(-1, 3),
+        witness=cat["witness"].reshape(-1, 3),
+        normal=cat["normal"].reshape(-1, 3),
+        dist=cat["dist"],
+        surface=np.asarray(surface, int),
+        point_t=np.asarray(point["t"], int),
+        point_h=np.asarray(point["h"], int),
+        point_j=np.asarray(point["j"], int),
+        point_y=np.asarray(point["y"], float).reshape(-1, 3),
+        capsule_pos=model.geom_pos[geoms].copy(),
+        capsule_axis=axis.reshape(H, G, 3),
         capsule_size=model.geom_size[geoms][..., :2].copy(),
     )
 
@@ -162,8 +179,12 @@ def object_residuals(
         pos, rx, ry, rz = links[h]
         c = (lin.t[k] * G + lin.j[k]).tolist()
         loc = lin.local[k]
-        w = (pos[:, c] + rx[:, c] * ca.repmat(_dm_row(loc[:, 0]), 3, 1) + ry[:, c] * ca.repmat(_dm_row(loc[:, 1]), 3, 1)
-             + rz[:, c] * ca.repmat(_dm_row(loc[:, 2]), 3, 1))
+        w = (
+            pos[:, c]
+            + rx[:, c] * ca.repmat(_dm_row(loc[:, 0]), 3, 1)
+            + ry[:, c] * ca.repmat(_dm_row(loc[:, 1]), 3, 1)
+            + rz[:, c] * ca.repmat(_dm_row(loc[:, 2]), 3, 1)
+        )
         moved = w - ca.DM(lin.witness[k].T)
         dist_parts.append(_dm_row(lin.dist[k]) + ca.sum1(ca.DM(lin.normal[k].T) * moved))
         order.append(k)
@@ -184,17 +205,24 @@ def object_residuals(
         gp, ga = lin.capsule_pos[h, j], lin.capsule_axis[h, j]
         radius, half = lin.capsule_size[h, j, 0], lin.capsule_size[h, j, 1]
 
-        def rotate(v: np.ndarray) -> ca.MX:
-            return (rx[:, c] * ca.repmat(_dm_row(v[:, 0]), 3, 1) + ry[:, c] * ca.repmat(_dm_row(v[:, 1]), 3, 1)
-                    + rz[:, c] * ca.repmat(_dm_row(v[:, 2]), 3, 1))
-
-        centre, axis = pos[:, c] + rotate(gp), rotate(ga)
+        frames = (rx[:, c], ry[:, c], rz[:, c])
+        centre, axis = pos[:, c] + _rotate(frames, gp), _rotate(frames, ga)
         y = ca.DM(lin.point_y[k].T)
         along = ca.fmin(ca.fmax(ca.sum1(axis * (y - centre)), -_dm_row(half)), _dm_row(half))
         gap = y - centre - axis * ca.repmat(along, 3, 1)
         s = ca.sqrt(ca.sum1(gap * gap) + 1e-12) - _dm_row(radius)
         out.append(config.contact_cost * ca.fmax(s - config.contact_tolerance, 0.0))
     return out
+
+
+def _rotate(columns: tuple[ca.MX, ca.MX, ca.MX], v: np.ndarray) -> ca.MX:
+    """Rotation columns (each (3, K)) applied to the K local vectors ``v`` (K, 3): (3, K)."""
+    rx, ry, rz = columns
+    return (
+        rx * ca.repmat(_dm_row(v[:, 0]), 3, 1)
+        + ry * ca.repmat(_dm_row(v[:, 1]), 3, 1)
+        + rz * ca.repmat(_dm_row(v[:, 2]), 3, 1)
+    )
 
 
 __all__ = ["ObjectLinearization", "linearize", "object_residuals"]

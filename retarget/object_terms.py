@@ -179,8 +179,15 @@ class ContactTask(mink.Task):
         distances: the hand-hull distances (needed for ``"surface"``).
     """
 
-    def __init__(self, model: mujoco.MjModel, geoms: np.ndarray, cost: float, tolerance: float,
-                 mode: str = "point", distances: HandObjectDistances | None = None):
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        geoms: np.ndarray,
+        cost: float,
+        tolerance: float,
+        mode: str = "point",
+        distances: HandObjectDistances | None = None,
+    ):
         super().__init__(cost=np.zeros(0), gain=1.0, lm_damping=0.0)
         if mode not in CONTACT_MODES:
             raise ValueError(f"contact mode must be one of {CONTACT_MODES} (got {mode!r})")
@@ -206,7 +213,9 @@ class ContactTask(mink.Task):
         self._err = np.zeros(0)
         self._rows = np.zeros((0, model.nv))
 
-    def set_targets(self, hand: np.ndarray, link: np.ndarray, points: np.ndarray, obj: np.ndarray | None = None) -> None:
+    def set_targets(
+        self, hand: np.ndarray, link: np.ndarray, points: np.ndarray, obj: np.ndarray | None = None
+    ) -> None:
         """This frame's contacts: hand, link (and object) indices (K,) and world points (K, 3)."""
         self.active_h, self.active_l = np.asarray(hand, int), np.asarray(link, int)
         self.active_o = np.zeros(len(self.active_h), int) if obj is None else np.asarray(obj, int)

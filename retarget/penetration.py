@@ -127,7 +127,9 @@ class MeshCollider:
         per_edge = np.zeros((len(mesh.edges_unique), 3))
         np.add.at(per_edge, edge_ids.reshape(-1), np.repeat(normals, 3, axis=0))
         per_vertex = np.zeros((len(v), 3))
-        np.add.at(per_vertex, f.reshape(-1), (np.asarray(mesh.face_angles)[..., None] * normals[:, None]).reshape(-1, 3))
+        np.add.at(
+            per_vertex, f.reshape(-1), (np.asarray(mesh.face_angles)[..., None] * normals[:, None]).reshape(-1, 3)
+        )
         faces_per_edge = np.bincount(edge_ids.reshape(-1), minlength=len(mesh.edges_unique))
         boundary_vertices = np.zeros(len(v), bool)
         boundary_vertices[np.asarray(mesh.edges_unique)[faces_per_edge == 1].reshape(-1)] = True
@@ -137,9 +139,15 @@ class MeshCollider:
         hull_c = np.einsum("fi,fi->f", hull_n, np.asarray(hull.vertices)[np.asarray(hull.faces)[:, 0]])
         return cls(
             bvh=fcl.CollisionObject(model, fcl.Transform()),
-            vertices=v, faces=f, normals=normals, edge_normals=per_edge[edge_ids], vertex_normals=per_vertex,
-            boundary_vertices=boundary_vertices, hull_planes=np.c_[hull_n, hull_c],
-            center=center, radius=float(np.linalg.norm(v - center, axis=1).max()),
+            vertices=v,
+            faces=f,
+            normals=normals,
+            edge_normals=per_edge[edge_ids],
+            vertex_normals=per_vertex,
+            boundary_vertices=boundary_vertices,
+            hull_planes=np.c_[hull_n, hull_c],
+            center=center,
+            radius=float(np.linalg.norm(v - center, axis=1).max()),
         )
 
     @property
@@ -182,8 +190,12 @@ class MeshCollider:
             a, b, c = tri[..., 0, :], tri[..., 1, :], tri[..., 2, :]
             la, lb, lc = (np.sqrt(np.einsum("nfi,nfi->nf", x, x)) for x in (a, b, c))
             det = np.einsum("nfi,nfi->nf", a, np.cross(b, c))
-            den = (la * lb * lc + np.einsum("nfi,nfi->nf", a, b) * lc + np.einsum("nfi,nfi->nf", b, c) * la
-                   + np.einsum("nfi,nfi->nf", c, a) * lb)
+            den = (
+                la * lb * lc
+                + np.einsum("nfi,nfi->nf", a, b) * lc
+                + np.einsum("nfi,nfi->nf", b, c) * la
+                + np.einsum("nfi,nfi->nf", c, a) * lb
+            )
             out[i : i + block] = np.arctan2(det, den).sum(axis=1) / (2.0 * np.pi)
         return out
 
@@ -340,8 +352,9 @@ class PenetrationMeter:
         if axes.size == 0:
             return float(-self.point_signed_distance(mesh, pos[None])[0])
         counts = np.maximum(np.ceil(2 * half[axes] / COARSE_SPACING).astype(int), 1)
-        cells = np.stack(np.meshgrid(*[np.linspace(-h, h, n + 1) for h, n in zip(half[axes], counts)],
-                                     indexing="ij"), axis=-1).reshape(-1, axes.size)
+        cells = np.stack(
+            np.meshgrid(*[np.linspace(-h, h, n + 1) for h, n in zip(half[axes], counts)], indexing="ij"), axis=-1
+        ).reshape(-1, axes.size)
         steps = 2 * half[axes] / counts
         fine = np.stack(np.meshgrid(*[np.linspace(-0.5, 0.5, 5)] * axes.size, indexing="ij"), axis=-1)
         fine = fine.reshape(-1, axes.size)

@@ -33,8 +33,8 @@ from contrack.datasets.clip import Clip, ClipMeta, ObjectTrack
 from contrack.datasets.human_motion import HumanMotion
 from contrack.human.segments import vertex_segments
 from contrack.retarget.config import RetargetConfig
-from contrack.retarget.diagnostics import RetargetDiagnostics, compute_diagnostics, hull_penetration
 from contrack.retarget.contact_targets import contacts_from_human
+from contrack.retarget.diagnostics import RetargetDiagnostics, compute_diagnostics, hull_penetration
 from contrack.retarget.human_map import check_human_hand, estimate_hand_scale, palm_alignment, targets_from_human
 from contrack.retarget.ik import FrameScene, IKSolution, clip_to_limits
 from contrack.retarget.object_model import ObjectModel, ObjectPoses, build_object_model
@@ -110,8 +110,13 @@ class ObjectSetup:
     contacts: ContactTargets | None
 
 
-def object_setup(is_rhand: Any, base_translation: np.ndarray, objects: list[ObjectTrack], config: RetargetConfig,
-                 contacts: ContactTargets | None = None) -> ObjectSetup:
+def object_setup(
+    is_rhand: Any,
+    base_translation: np.ndarray,
+    objects: list[ObjectTrack],
+    config: RetargetConfig,
+    contacts: ContactTargets | None = None,
+) -> ObjectSetup:
     """The robot + hulls model (detection distance of ``config``), object poses and fcl meshes."""
     model = build_object_model(is_rhand, base_translation, objects, detection_distance=config.detection_distance)
     meshes = [MeshCollider.from_mesh(o.vertices, o.faces) for o in objects]
@@ -137,10 +142,13 @@ def solve_object_aware(
     ik = make_retargeter(is_rhand, base_translation, fps, cfg, object_model=None if setup is None else setup.model)
     scene = FrameScene(None if setup is None else setup.poses, None if setup is None else setup.contacts, reference)
     T = targets.num_frames
-    solution = ik.solve(targets, progress=lambda t, n: say(f"  frame {t}/{n}") if t == n or t % 200 == 1 else None,
-                        scene=scene)
-    say(f"per-frame IK: {solution.seconds:.2f} s ({T / max(solution.seconds, 1e-9):.0f} frames/s), "
-        f"converged on {100 * solution.converged.mean():.1f} % of frames")
+    solution = ik.solve(
+        targets, progress=lambda t, n: say(f"  frame {t}/{n}") if t == n or t % 200 == 1 else None, scene=scene
+    )
+    say(
+        f"per-frame IK: {solution.seconds:.2f} s ({T / max(solution.seconds, 1e-9):.0f} frames/s), "
+        f"converged on {100 * solution.converged.mean():.1f} % of frames"
+    )
     qpos, result = solution.qpos, None
     if smooth is not None:
         say("whole-clip smoothing (casadi / IPOPT) ...")
@@ -148,10 +156,13 @@ def solve_object_aware(
         limit = None if setup is None else hull_penetration(setup.model, qpos, setup.poses).max() + PENETRATION_SLACK
         for round_ in range(1, (1 if setup is None else OBJECT_ROUNDS) + 1):
             lin = None if setup is None else linearize(setup.model, start, setup.poses, setup.contacts, cfg)
-            result = smooth_clip(start, targets, sides, base_translation, fps, cfg, smooth, objects=lin,
-                                 reference=reference)
-            say(f"smoothing: {result.status}, {result.iterations} iterations, {result.seconds:.1f} s, objective "
-                f"{result.objective_before:.4g} -> {result.objective_after:.4g}")
+            result = smooth_clip(
+                start, targets, sides, base_translation, fps, cfg, smooth, objects=lin, reference=reference
+            )
+            say(
+                f"smoothing: {result.status}, {result.iterations} iterations, {result.seconds:.1f} s, objective "
+                f"{result.objective_before:.4g} -> {result.objective_after:.4g}"
+            )
             if not result.improved:
                 say("smoothing did not lower the objective; keeping the per-frame result")
                 break
@@ -160,14 +171,18 @@ def solve_object_aware(
                 break
             # the object terms were linear around the start: measure the result with the true distances
             deepest = hull_penetration(setup.model, result.qpos, setup.poses).max()
+            assert limit is not None  # set whenever there is a setup
             if deepest <= limit:
                 qpos = result.qpos
                 break
-            say(f"  round {round_}: the result penetrates a hull by {1000 * deepest:.2f} mm (per-frame "
-                f"{1000 * (limit - PENETRATION_SLACK):.2f} mm); linearising again there")
+            say(
+                f"  round {round_}: the result penetrates a hull by {1000 * deepest:.2f} mm (per-frame "
+                f"{1000 * (limit - PENETRATION_SLACK):.2f} mm); linearising again there"
+            )
             start = result.qpos
         else:
             say("smoothing kept penetrating after re-linearising; keeping the per-frame result")
+            assert result is not None  # the loop ran at least once
             result = dataclasses.replace(result, objective_after=np.inf)  # not improved: not kept
     qpos = clip_to_limits(sides, qpos.transpose(1, 0, 2)).transpose(1, 0, 2)
     return solution, qpos, result
@@ -231,13 +246,15 @@ def retarget_motion(
     objects = _objects(motion)
     notes: list[str] = []
     seg = vertex_segment if vertex_segment is not None else vertex_segment_of(motion)
-    verts = [hand.vertices for hand in motion.hands]
+    verts = [hand.vertices for hand in motion.hands if hand.vertices is not None]
     contacts = None
-    if objects and seg is not None and all(v is not None for v in verts):
+    if objects and seg is not None and len(verts) == len(motion.hands):
         tic = time.perf_counter()
         contacts = contacts_from_human(verts, seg, objects)
-        say(f"human contacts (5 mm segment contacts by link group): {time.perf_counter() - tic:.2f} s, "
-            f"{int(contacts.flags.any(axis=(2, 3)).sum())} hand-frames in contact")
+        say(
+            f"human contacts (5 mm segment contacts by link group): {time.perf_counter() - tic:.2f} s, "
+            f"{int(contacts.flags.any(axis=(2, 3)).sum())} hand-frames in contact"
+        )
     elif objects:
         notes.append("no MANO vertices: no contact targets (penetration terms only) and no contact diagnostics")
     object_aware = bool(cfg.object_aware and objects)
@@ -248,13 +265,28 @@ def retarget_motion(
         say(f"note: {note}")
     setup = object_setup(is_rhand, placement.base_translation, objects, cfg, contacts) if objects else None
     solution, qpos, smooth_result = solve_object_aware(
-        targets, is_rhand, placement.base_translation, motion.fps, cfg, smooth, setup if object_aware else None,
+        targets,
+        is_rhand,
+        placement.base_translation,
+        motion.fps,
+        cfg,
+        smooth,
+        setup if object_aware else None,
         say=say,
     )
     diagnostics = compute_diagnostics(
-        qpos, targets, is_rhand, placement.base_translation, objects, solution.iterations, solution.converged,
-        targets_met=solution.targets_met, contacts=contacts, meshes=None if setup is None else setup.meshes,
-        object_model=None if setup is None else setup.model, contact_threshold=cfg.contact_threshold,
+        qpos,
+        targets,
+        is_rhand,
+        placement.base_translation,
+        objects,
+        solution.iterations,
+        solution.converged,
+        targets_met=solution.targets_met,
+        contacts=contacts,
+        meshes=None if setup is None else setup.meshes,
+        object_model=None if setup is None else setup.model,
+        contact_threshold=cfg.contact_threshold,
     )
     robot: dict[str, np.ndarray] = {
         "joint_names": np.array([urdf_joint_names(side_of(f)) for f in is_rhand], dtype="S"),
@@ -294,5 +326,6 @@ def retarget_motion(
         "summary": diagnostics.summary(),
     }
     clip = clip.with_stage("retarget", params)
-    return RetargetResult(clip, targets, solution, diagnostics, placement, float(scale), smooth_result, contacts,
-                          tuple(notes))
+    return RetargetResult(
+        clip, targets, solution, diagnostics, placement, float(scale), smooth_result, contacts, tuple(notes)
+    )

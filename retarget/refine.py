@@ -98,16 +98,32 @@ def refine_clip(
     else:
         notes.append("no link_contacts / contacts: penetration terms only, no contact terms or diagnostics")
         say(f"note: {notes[-1]}")
-    common = dict(meshes=setup.meshes, object_model=setup.model, contact_threshold=cfg.contact_threshold,
-                  contacts=contacts)
+    common: dict[str, Any] = {
+        "meshes": setup.meshes,
+        "object_model": setup.model,
+        "contact_threshold": cfg.contact_threshold,
+        "contacts": contacts,
+    }
     before = compute_diagnostics(q_ref, targets, clip.is_rhand, clip.base_translation, clip.objects, **common)
-    say(f"refining {clip.num_frames} frames at {clip.frame_rate:g} fps ({', '.join(clip.sides)}), "
+    say(
+        f"refining {clip.num_frames} frames at {clip.frame_rate:g} fps ({', '.join(clip.sides)}), "
         f"{clip.num_objects} object(s): penetration median {1000 * np.median(before.penetration_depth):.2f} mm, "
-        f"max {1000 * before.penetration_depth.max():.2f} mm before")
+        f"max {1000 * before.penetration_depth.max():.2f} mm before"
+    )
     solution, qpos, smooth_result = solve_object_aware(
-        targets, clip.is_rhand, clip.base_translation, clip.frame_rate, cfg, smooth, setup, reference=q_ref, say=say)
-    after = compute_diagnostics(qpos, targets, clip.is_rhand, clip.base_translation, clip.objects,
-                                solution.iterations, solution.converged, targets_met=solution.targets_met, **common)
+        targets, clip.is_rhand, clip.base_translation, clip.frame_rate, cfg, smooth, setup, reference=q_ref, say=say
+    )
+    after = compute_diagnostics(
+        qpos,
+        targets,
+        clip.is_rhand,
+        clip.base_translation,
+        clip.objects,
+        solution.iterations,
+        solution.converged,
+        targets_met=solution.targets_met,
+        **common,
+    )
     robot = {k: v for k, v in clip.robot.items() if not k.startswith("diagnostics/")}
     robot.update(after.as_arrays())
     out = dataclasses.replace(clip, qpos=qpos.astype(np.float32), robot=robot, source_path=None)

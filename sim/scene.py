@@ -36,6 +36,7 @@ import numpy as np
 from contrack.contacts.link_groups import link_body_names, link_names
 from contrack.core.rotations import xyzw_to_wxyz
 from contrack.datasets.clip import Clip
+from contrack.datasets.hulls import convex_hulls
 from contrack.robot.mjcf import RobotModelConfig
 from contrack.robot.scene import (
     GROUND_NAME,
@@ -48,7 +49,6 @@ from contrack.robot.scene import (
 )
 from contrack.sim.config import SceneConfig, SimConfig
 from contrack.sim.hinge import HingeFit, fit_hinge
-from contrack.datasets.hulls import convex_hulls
 
 CONTACT_DATASPEC = (1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)) | (1 << int(mujoco.mjtConDataField.mjCONDATA_POS))
 """Contact-sensor fields: per slot ``[found, x, y, z]`` (found = number of matching contacts; world pos)."""

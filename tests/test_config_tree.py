@@ -298,8 +298,7 @@ def test_other_commands_share_the_mechanism(toy_clip, tmp_path, capfd):
     ik, smooth = retarget_cmd.config_from_args(args)
     assert (ik.solver, ik.tip_cost, smooth.acceleration_cost) == ("placo", 2.0, 1e-4)
     assert (
-        retarget_cmd.config_from_args(parser.parse_args(["retarget", "keypoints", "k.npz", "--out", "c.h5"]))[1]
-        is None
+        retarget_cmd.config_from_args(parser.parse_args(["retarget", "keypoints", "k.npz", "--out", "c.h5"]))[1] is None
     )
 
     capfd.readouterr()

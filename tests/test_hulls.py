@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from contrack.datasets.toy import box_mesh
 from contrack.datasets import hulls
 from contrack.datasets.hulls import HullConfig
+from contrack.datasets.toy import box_mesh
 
 
 @pytest.fixture()

@@ -61,12 +61,14 @@ def _signed_distances(qpos: np.ndarray, track: ObjectTrack) -> np.ndarray:
     """(T, 12) signed distance (m) of each hand primitive to the slab mesh."""
     kin = SceneKinematics([1], np.zeros((1, 3)))
     poses = kin.poses(qpos)
-    meter = PenetrationMeter(primitives_of(kin.model, kin.ids.collision_geom.reshape(-1)),
-                             [(track.vertices, track.faces)])
+    meter = PenetrationMeter(
+        primitives_of(kin.model, kin.ids.collision_geom.reshape(-1)), [(track.vertices, track.faces)]
+    )
     obj = ObjectPoses.from_tracks([track])
     T = len(qpos)
-    return meter.signed_distance(poses.geom_pos.reshape(T, -1, 3), poses.geom_rot.reshape(T, -1, 3, 3), obj.pos, obj.rot,
-                                 max_distance=0.05)[:, :, 0]
+    return meter.signed_distance(
+        poses.geom_pos.reshape(T, -1, 3), poses.geom_rot.reshape(T, -1, 3, 3), obj.pos, obj.rot, max_distance=0.05
+    )[:, :, 0]
 
 
 def _assert_within_limits(qpos: np.ndarray, fps: float, side: str = "right") -> None:
@@ -99,8 +101,14 @@ def test_hand_inside_a_box_is_pushed_out_and_the_fingertip_contact_is_kept():
 
 def _clip(track: ObjectTrack, qpos: np.ndarray, flags: np.ndarray, points: np.ndarray, fps: float = 30.0) -> Clip:
     links = ContactSet(link_names(), [ContactTrack(flags, points)])
-    return Clip(qpos=qpos.astype(np.float32), base_translation=np.zeros((1, 3)), is_rhand=np.array([1]),
-                fps=np.array([fps]), objects=[track], link_contacts=links)
+    return Clip(
+        qpos=qpos.astype(np.float32),
+        base_translation=np.zeros((1, 3)),
+        is_rhand=np.array([1]),
+        fps=np.array([fps]),
+        objects=[track],
+        link_contacts=links,
+    )
 
 
 def _moving_thumb(T: int) -> np.ndarray:
@@ -161,8 +169,10 @@ def test_refine_command_writes_a_valid_clip_and_never_its_input(tmp_path, capsys
     from contrack.datasets.validate import validate_clip_file
 
     T, face_y = 3, 0.020
-    src = write_clip(_clip(_slab(face_y, (-0.22, 0.02), T), np.repeat(Q0[None, None], T, 0),
-                           *_index_contact(T, face_y)), tmp_path / "in.h5")
+    src = write_clip(
+        _clip(_slab(face_y, (-0.22, 0.02), T), np.repeat(Q0[None, None], T, 0), *_index_contact(T, face_y)),
+        tmp_path / "in.h5",
+    )
     assert main(["refine", str(src), "--out", str(src)]) == 1
     assert "--out" in capsys.readouterr().err and read_clip(src).meta is None  # untouched
     out = tmp_path / "out.h5"

@@ -95,8 +95,13 @@ def _capsule_sd(mesh: trimesh.Trimesh, centre, axis, half: float, radius: float,
     x /= np.linalg.norm(x)
     rot = np.stack([x, np.cross(axis, x), axis], axis=1)  # geom z = the capsule axis
     meter = PenetrationMeter([Primitive("capsule", np.array([half, radius]))], [(mesh.vertices, mesh.faces)])
-    sd = meter.signed_distance(np.asarray(centre, float)[None, None], rot[None, None], np.zeros((1, 1, 3)),
-                               np.eye(3)[None, None], max_distance=max_distance)
+    sd = meter.signed_distance(
+        np.asarray(centre, float)[None, None],
+        rot[None, None],
+        np.zeros((1, 1, 3)),
+        np.eye(3)[None, None],
+        max_distance=max_distance,
+    )
     return float(sd[0, 0, 0])
 
 
@@ -143,9 +148,11 @@ def test_open_mesh_side_comes_from_the_winding_number():
     cup = trimesh.Trimesh(box.vertices, box.faces[box.face_normals[:, 2] < 0.5], process=False)
     assert not cup.is_watertight
     assert _capsule_sd(cup, [0.0, 0.05 + 0.003 + 0.008, 0.0], [1, 0, 0], half=0.02, radius=0.008) == pytest.approx(
-        0.003, abs=1e-7)
+        0.003, abs=1e-7
+    )
     assert _capsule_sd(cup, [0.0, 0.05 - 0.003 + 0.008, 0.0], [1, 0, 0], half=0.02, radius=0.008) == pytest.approx(
-        -0.003, abs=6e-5)
+        -0.003, abs=6e-5
+    )
 
 
 def test_meter_agrees_with_mujoco_on_a_convex_object():
