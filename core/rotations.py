@@ -2,17 +2,13 @@
 
 Convention: quaternions are **x y z w** (scalar last), as in the clip files and scipy. MuJoCo uses
 w x y z; convert at that boundary with :func:`xyzw_to_wxyz` / :func:`wxyz_to_xyzw`. Every function
-works on arrays of any leading shape ``(..., 4)`` / ``(..., 3, 3)``. :func:`quat_multiply`, :func:`cross`,
-:func:`quat_rotate`, :func:`quat_rotate_inv` and :func:`quat_to_matrix` also take torch tensors (the
-device-side scoring, :mod:`contrack.core.arrays`).
+works on arrays of any leading shape ``(..., 4)`` / ``(..., 3, 3)``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial.transform import Rotation
-
-from contrack.core.arrays import like, namespace
 
 
 def xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
@@ -29,10 +25,9 @@ def normalize(q: np.ndarray) -> np.ndarray:
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a * b`` of xyzw quaternions (rotation b first, then a)."""
-    xp = namespace(a)
-    ax, ay, az, aw = xp.moveaxis(a, -1, 0)
-    bx, by, bz, bw = xp.moveaxis(b, -1, 0)
-    return xp.stack(
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack(
         [
             aw * bx + ax * bw + ay * bz - az * by,
             aw * by - ax * bz + ay * bw + az * bx,
@@ -77,7 +72,7 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product over the last axis (broadcasting); much cheaper than ``np.cross`` on small arrays."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return namespace(a).stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -121,7 +116,7 @@ _QUAT_TO_MAT = _quat_matrix_map()
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotation matrices of unit xyzw quaternions (..., 4) (one outer product, one matmul; no scipy)."""
     outer = (q[..., :, None] * q[..., None, :]).reshape(-1, 16)
-    return (outer @ like(q, _QUAT_TO_MAT)).reshape(*q.shape[:-1], 3, 3)
+    return (outer @ _QUAT_TO_MAT).reshape(*q.shape[:-1], 3, 3)
 
 
 def matrix_to_quat(m: np.ndarray) -> np.ndarray:

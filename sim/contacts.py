@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from contrack.core.arrays import Array, like, maximum, minimum, namespace, permute
 from contrack.core.rotations import quat_to_matrix
 from contrack.sim.scene import CONTACT_SLOT_SIZE, TrackingScene
 
@@ -40,26 +39,24 @@ class ContactReader:
         for k in range(self.slots):
             self._slot_sum[CONTACT_SLOT_SIZE * k + 1 + np.arange(3), np.arange(3)] = 1.0
 
-    def read(self, sensordata: Array, obj_pos: Array, obj_quat: Array) -> tuple[Array, Array]:
-        """Flags (N, O, H, L) bool and object-frame points (N, O, H, L, 3) from sensordata (N, nsensordata)
-        (numpy, or torch tensors on a device: :mod:`contrack.core.arrays`)."""
-        xp = namespace(sensordata)
+    def read(self, sensordata: np.ndarray, obj_pos: np.ndarray, obj_quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Flags (N, O, H, L) bool and object-frame points (N, O, H, L, 3) from sensordata (N, nsensordata)."""
         n = len(sensordata)
         h, o, links, k = self.num_hands, self.num_objects, self.num_links, self.slots
         if self.contiguous:  # sensors in (H, O, L) order, back to back: a view
             raw = sensordata[:, self._span].reshape(n, h * o * links, k * CONTACT_SLOT_SIZE)
         else:
-            raw = sensordata[:, like(sensordata, self.index_hol)].reshape(n, h * o * links, k * CONTACT_SLOT_SIZE)
+            raw = sensordata[:, self.index_hol].reshape(n, h * o * links, k * CONTACT_SLOT_SIZE)
         found = raw[:, :, 0]  # matches reported in slot 0 (0 when there is none)
         hit = found > 0
         # 1 / (filled slots), 0 where no contact; empty slots are zeroed by MuJoCo, so the sum over the
         # slots is the sum over the reported contacts
-        weight = hit / maximum(minimum(found, float(k)), 1.0)
-        sums = (raw.reshape(-1, k * CONTACT_SLOT_SIZE) @ like(raw, self._slot_sum)).reshape(n, h, o, links, 3)
+        weight = hit / np.maximum(np.minimum(found, float(k)), 1.0)
+        sums = (raw.reshape(-1, k * CONTACT_SLOT_SIZE) @ self._slot_sum).reshape(n, h, o, links, 3)
         mean_w = sums * weight.reshape(n, h, o, links, 1)
         rel = mean_w - obj_pos[:, None, :, None, :] * hit.reshape(n, h, o, links, 1)  # 0 where no contact
         # row vectors: rel @ R == (R^T rel^T)^T, the object-frame coordinates
-        points = xp.matmul(rel, quat_to_matrix(obj_quat)[:, None])  # (N, H, O, L, 3)
+        points = np.matmul(rel, quat_to_matrix(obj_quat)[:, None])  # (N, H, O, L, 3)
         flags = hit.reshape(n, h, o, links)
-        flags, points = permute(flags, (0, 2, 1, 3)), permute(points, (0, 2, 1, 3, 4))  # (N, O, H, L) views
+        flags, points = flags.transpose(0, 2, 1, 3), points.transpose(0, 2, 1, 3, 4)  # (N, O, H, L) views
         return flags, points

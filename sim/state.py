@@ -19,7 +19,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from contrack.core.arrays import Array, empty, index, like, namespace
 from contrack.core.rotations import cross, quat_multiply, quat_rotate, quat_rotate_inv, quat_to_matrix
 from contrack.sim.scene import TrackingScene
 
@@ -30,11 +29,6 @@ def _as_slice(index: np.ndarray) -> slice | np.ndarray:
     if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
         return slice(int(index[0]), int(index[0] + index.size))
     return index
-
-
-def _dtype(states: Array) -> type:
-    """The numpy float dtype matching ``states`` (float64 for numpy: the C path's)."""
-    return np.float64 if isinstance(states, np.ndarray) or states.dtype.itemsize == 8 else np.float32
 
 
 @dataclass(frozen=True)
@@ -90,62 +84,56 @@ class StateLayout:
         self._jq = _as_slice(self.joint_qpos)
         self._jv = _as_slice(self.joint_qvel)
 
-    # ---- reads (numpy or torch states: contrack.core.arrays) -------------------------------------
-    def joints(self, states: Array) -> tuple[Array, Array]:
+    # ---- reads ------------------------------------------------------------------------------------
+    def joints(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Joint positions and velocities, each (N, H, 19)."""
         n = len(states)
-        q = states[:, index(states, self._jq)].reshape(n, self.num_hands, -1)
-        qd = states[:, index(states, self._jv)].reshape(n, self.num_hands, -1)
+        q = states[:, self._jq].reshape(n, self.num_hands, -1)
+        qd = states[:, self._jv].reshape(n, self.num_hands, -1)
         return q, qd
 
-    def object_poses(self, states: Array) -> tuple[Array, Array]:
+    def object_poses(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Object positions (N, O, 3) and xyzw orientations (N, O, 4) in the world frame."""
-        pos_f = states[:, like(states, self.free_pos)]
-        quat_f = states[:, like(states, self.free_quat)]  # unit: MuJoCo renormalises free-joint quaternions
+        pos_f = states[:, self.free_pos]
+        quat_f = states[:, self.free_quat]  # unit: MuJoCo renormalises free-joint quaternions every step
         if self.all_free:
             return pos_f, quat_f
         n = len(states)
-        pos = empty(states, (n, self.num_objects, 3), _dtype(states))
-        quat = empty(states, (n, self.num_objects, 4), _dtype(states))
-        free = like(states, self.free_objects)
-        pos[:, free], quat[:, free] = pos_f, quat_f
+        pos = np.empty((n, self.num_objects, 3))
+        quat = np.empty((n, self.num_objects, 4))
+        pos[:, self.free_objects], quat[:, self.free_objects] = pos_f, quat_f
         for hj in self.hinges:
             parent_pos, parent_quat = pos[:, hj.parent], quat[:, hj.parent]
             pos[:, hj.obj], quat[:, hj.obj] = self._hinge_pose(parent_pos, parent_quat, states[:, hj.angle], hj)
         return pos, quat
 
-    def object_state(self, states: Array) -> tuple[Array, Array, Array, Array]:
+    def object_state(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Object pose and world-frame velocities: pos (N,O,3), quat xyzw (N,O,4), lin (N,O,3), ang (N,O,3)."""
-        xp = namespace(states)
         pos, quat = self.object_poses(states)
-        free = like(states, self.free_objects)
-        quat_f = quat[:, free]
-        lin_f = states[:, like(states, self.free_linvel)]
+        quat_f = quat[:, self.free_objects]
+        lin_f = states[:, self.free_linvel]
         # body -> world: w_world = R w_body
-        ang_f = xp.matmul(quat_to_matrix(quat_f), states[:, like(states, self.free_angvel)][..., None])[..., 0]
+        ang_f = np.matmul(quat_to_matrix(quat_f), states[:, self.free_angvel][..., None])[..., 0]
         if self.all_free:
             return pos, quat, lin_f, ang_f
         n = len(states)
-        lin = empty(states, (n, self.num_objects, 3), _dtype(states))
-        ang = empty(states, (n, self.num_objects, 3), _dtype(states))
-        lin[:, free], ang[:, free] = lin_f, ang_f
+        lin = np.empty((n, self.num_objects, 3))
+        ang = np.empty((n, self.num_objects, 3))
+        lin[:, self.free_objects], ang[:, self.free_objects] = lin_f, ang_f
         for hj in self.hinges:
             p_i, q_i = pos[:, hj.parent], quat[:, hj.parent]
-            axis, x = like(states, hj.axis), like(states, hj.x)
-            axis_w = quat_rotate(q_i, xp.broadcast_to(axis, p_i.shape)) * states[:, hj.rate, None]
-            anchor = p_i + quat_rotate(q_i, xp.broadcast_to(x, p_i.shape))
+            axis_w = quat_rotate(q_i, np.broadcast_to(hj.axis, p_i.shape)) * states[:, hj.rate, None]
+            anchor = p_i + quat_rotate(q_i, np.broadcast_to(hj.x, p_i.shape))
             p_j = pos[:, hj.obj]
             ang[:, hj.obj] = ang[:, hj.parent] + axis_w
             lin[:, hj.obj] = lin[:, hj.parent] + cross(ang[:, hj.parent], p_j - p_i) + cross(axis_w, p_j - anchor)
         return pos, quat, lin, ang
 
     @staticmethod
-    def _hinge_pose(p_i: Array, q_i: Array, theta: Array, hj: _Hinge) -> tuple[Array, Array]:
-        xp = namespace(theta)
+    def _hinge_pose(p_i: np.ndarray, q_i: np.ndarray, theta: np.ndarray, hj: _Hinge) -> tuple[np.ndarray, np.ndarray]:
         half = 0.5 * theta[:, None]
-        axis, x, y = like(theta, hj.axis), like(theta, hj.x), like(theta, hj.y)
-        q_h = xp.concatenate([xp.sin(half) * axis[None], xp.cos(half)], axis=1)  # (N, 4) xyzw
-        local = x[None] - quat_rotate(q_h, xp.broadcast_to(y, (len(theta), 3)))
+        q_h = np.concatenate([np.sin(half) * hj.axis[None], np.cos(half)], axis=1)  # (N, 4) xyzw
+        local = hj.x[None] - quat_rotate(q_h, np.broadcast_to(hj.y, (len(theta), 3)))
         return p_i + quat_rotate(q_i, local), quat_multiply(q_i, q_h)
 
     # ---- writes -----------------------------------------------------------------------------------

@@ -55,6 +55,9 @@ DIVERGENCE_BITS = (
 """The ``mjw.OverflowType`` bits that make a world diverged (not ``ITERATIONS`` / ``LS_ITERATIONS``, which C
 MuJoCo does not warn about either, nor ``CONTACT_MATCH``: a contact sensor ignoring matches beyond its 64)."""
 
+SENSOR_WORLDS = 16
+"""Worlds of the second Data that evaluates :meth:`WarpBackend.sensors_at` (resets: a few states at a time)."""
+
 
 def import_warp() -> tuple[Any, Any]:
     """``(warp, mujoco_warp)``, configured (:func:`configure_warp`); a :class:`UserError` when not installed."""
@@ -109,24 +112,23 @@ def resolve_device(wp: Any, name: str) -> str:
 
 
 class WarpBackend:
-    """MuJoCo Warp with ``nworld = num_envs`` (see the module docstring). ``states`` is read from the device
-    on access (a copy); the step's outputs stay on the device as torch tensors."""
+    """MuJoCo Warp with ``nworld = num_envs`` (see the module docstring)."""
 
     supports_xfrc = True
     nthread = 1  # one launch per step; the device parallelises over worlds
 
     def __init__(self, model: mujoco.MjModel, num_envs: int, substeps: int = 2, config: WarpConfig | None = None):
+        wp, mjw = import_warp()
         import torch
 
-        wp, mjw = import_warp()
         self._wp, self._mjw, self._torch = wp, mjw, torch
         cfg = config or WarpConfig()
         self.config = cfg
         self.model = model
         self.num_envs = n = int(num_envs)
         self.substeps = int(substeps)
-        if self.substeps < 1:
-            raise ValueError("substeps must be >= 1")
+        if self.substeps < 1 or n < 1:
+            raise ValueError("substeps and num_envs must be >= 1")
         self.nstate = mujoco.mj_stateSize(model, FULLPHYSICS)
         self.nsensordata = int(model.nsensordata)
         self.nu = int(model.nu)
@@ -144,7 +146,7 @@ class WarpBackend:
             self._prev = wp.zeros((n, self.nstate), dtype=float)  # the state before the last sub-step
             self._stage = wp.zeros((n, self.nstate), dtype=float)  # states to set
             self._mask = wp.zeros(n, dtype=bool)
-        self._scratch: Any = None  # a second Data for sensors_at, made on first use
+        self._scratch: Any = None  # a smaller Data for sensors_at, made on first use
         t = wp.to_torch
         self.t_cur, self.t_prev, self.t_stage, self.t_mask = t(self._cur), t(self._prev), t(self._stage), t(self._mask)
         self.t_ctrl = t(self._d.ctrl)
@@ -159,9 +161,12 @@ class WarpBackend:
             self._torch_stream = torch.cuda.Stream(device=self.torch_device)
             self._stream = wp.stream_from_torch(self._torch_stream)
         self._graph: Any = None
-        with self._on_device():
-            mjw.get_state(self._m, self._d, self._cur, FULLPHYSICS)
-        self._all = torch.arange(n, device=self.torch_device)
+        data = mujoco.MjData(model)
+        state0 = np.empty(self.nstate)
+        mujoco.mj_getState(model, data, state0, FULLPHYSICS)
+        self.states = np.empty((n, self.nstate))
+        """(N, nstate) float64 host copy of the device states (the float32 values, exactly)."""
+        self.set_states(np.arange(n), np.tile(state0, (n, 1)))
 
     def _make_data(self, nworld: int) -> Any:
         cfg = self.config
@@ -187,12 +192,9 @@ class WarpBackend:
         current.wait_stream(self._torch_stream)
 
     def _tensor(self, x: Any, dtype: Any = None) -> Any:
-        """``x`` (numpy or torch) as a tensor on the backend's device (float32 unless ``dtype``)."""
+        """``x`` (numpy) as a tensor on the backend's device (float32 unless ``dtype``)."""
         torch = self._torch
-        return torch.as_tensor(x, dtype=dtype or torch.float32, device=self.torch_device)
-
-    def _ids(self, env_ids: Any) -> Any:
-        return self._tensor(np.asarray(env_ids, dtype=np.int64), self._torch.int64)
+        return torch.as_tensor(np.asarray(x), dtype=dtype or torch.float32, device=self.torch_device)
 
     def _physics(self) -> None:
         """One env step of every world: zero warm start and overflow, the sub-steps, the state reads."""
@@ -209,47 +211,52 @@ class WarpBackend:
         mjw.get_state(m, d, self._cur, FULLPHYSICS)
 
     def _launch(self) -> None:
-        wp = self._wp
         if not self.config.graph:
             self._physics()
             return
-        if self._graph is None:
-            self._physics()  # compiles and loads every kernel first (no module load inside a capture)
-            with wp.ScopedCapture(device=self.device, stream=self._stream) as capture:
-                self._physics()
-            self._graph = capture.graph
+        if self._graph is not None:
+            self._wp.capture_launch(self._graph, stream=self._stream)
             return
-        wp.capture_launch(self._graph, stream=self._stream)
+        # first step: run directly (compiles and loads every kernel: no module load inside a capture), then
+        # capture; whether or not the capture also executed the step, the worlds are put back to this
+        # step's result, so the first step counts once
+        self._physics()
+        saved = [x.clone() for x in (self.t_cur, self.t_prev, self.t_sens)]
+        with self._wp.ScopedCapture(device=self.device, stream=self._stream) as capture:
+            self._physics()
+        self._graph = capture.graph
+        for dst, src in zip((self.t_cur, self.t_prev, self.t_sens), saved):
+            dst.copy_(src)
+        self.t_mask.fill_(True)
+        self._mjw.set_state(self._m, self._d, self._cur, FULLPHYSICS, self._mask)
 
     # ---- the PhysicsBackend interface --------------------------------------------------------------
-    @property
-    def states(self) -> np.ndarray:
-        """(N, nstate) float64 copy of the current states (a device -> host transfer)."""
-        return self.t_cur.detach().cpu().numpy().astype(np.float64)
-
     def set_states(self, env_ids: np.ndarray, states: np.ndarray) -> None:
-        ids = self._ids(env_ids)
-        if ids.numel() == 0:
+        ids_np = np.asarray(env_ids, dtype=np.int64).reshape(-1)
+        if ids_np.size == 0:
             return
-        self.t_stage[ids] = self._tensor(states)
+        torch = self._torch
+        ids = self._tensor(ids_np, torch.int64)
+        self.t_stage[ids] = self._tensor(np.asarray(states, dtype=np.float64).reshape(ids_np.size, self.nstate))
         self.t_mask.zero_()
         self.t_mask[ids] = True
         with self._on_device():
             self._mjw.set_state(self._m, self._d, self._stage, FULLPHYSICS, self._mask)
         self.t_cur[ids] = self.t_stage[ids]
+        self.states[ids_np] = self.t_stage[ids].cpu().numpy()
 
-    def step(self, ctrl: Any, env_ids: np.ndarray | None = None, xfrc: Any = None) -> StepOutput:
+    def step(self, ctrl: np.ndarray, env_ids: np.ndarray | None = None, xfrc: np.ndarray | None = None) -> StepOutput:
         torch = self._torch
-        ids = None if env_ids is None else self._ids(env_ids)
-        n = self.num_envs if ids is None else int(ids.numel())
+        ids_np = None if env_ids is None else np.asarray(env_ids, dtype=np.int64).reshape(-1)
+        n = self.num_envs if ids_np is None else ids_np.size
         if n == 0:
-            empty = torch.empty((0, self.nstate), device=self.torch_device)
-            none = torch.zeros(0, dtype=torch.bool, device=self.torch_device)
-            return StepOutput(empty, empty, torch.empty((0, self.nsensordata), device=self.torch_device), none)
+            empty = np.empty((0, self.nstate))
+            return StepOutput(empty, empty, np.empty((0, self.nsensordata)), np.zeros(0, bool))
+        ids = None if ids_np is None else self._tensor(ids_np, torch.int64)
         rows = slice(None) if ids is None else ids
-        self.t_ctrl[rows] = self._tensor(ctrl)
+        self.t_ctrl[rows] = self._tensor(np.asarray(ctrl, dtype=np.float64).reshape(n, self.nu))
         if xfrc is not None:
-            self.t_xfrc[rows] = self._tensor(xfrc).reshape(n, -1)
+            self.t_xfrc[rows] = self._tensor(np.asarray(xfrc, dtype=np.float64).reshape(n, -1))
             self._xfrc_set = True
         elif self._xfrc_set:
             self.t_xfrc.zero_()
@@ -267,35 +274,45 @@ class WarpBackend:
                 self.t_xfrc[frozen] = 0.0  # their wrench rows were never set; keep the zero invariant
             with self._on_device():
                 self._mjw.set_state(self._m, self._d, self._cur, FULLPHYSICS, self._mask)
-        states, prev, sens = self.t_cur, self.t_prev, self.t_sens
-        bad = (self.t_overflow & self._divergence_mask) != 0
+        bad = ((self.t_overflow & self._divergence_mask) != 0).to(torch.float32)
+        packed = torch.cat((self.t_cur, self.t_prev, self.t_sens, bad[:, None]), dim=1)
         if ids is not None:
-            states, prev, sens, bad = states[ids], prev[ids], sens[ids], bad[ids]
-        diverged = bad | ~torch.isfinite(states).all(dim=1)
+            packed = packed[ids]
+        host = packed.cpu().numpy().astype(np.float64)  # the one device -> host transfer of the step
+        s = self.nstate
+        states, prev, sens = host[:, :s], host[:, s : 2 * s], host[:, 2 * s : -1]
+        if ids_np is None:
+            self.states[:] = states
+        else:
+            self.states[ids_np] = states
+        diverged = host[:, -1] != 0.0
+        if not np.isfinite(states).all():  # rare: find the rows
+            diverged |= ~np.isfinite(states).all(axis=1)
         return StepOutput(states, prev, sens, diverged)
 
     def sensors_at(self, states: np.ndarray) -> np.ndarray:
-        """Sensor values at ``states`` (``mjw.forward`` on a second Data of ``num_envs`` worlds, in chunks;
-        zeros for non-finite states, as the C backend)."""
+        """Sensor values at ``states`` (``mjw.forward`` with zero controls on a second Data of at most
+        :data:`SENSOR_WORLDS` worlds, in chunks; zeros for non-finite states, as the C backend)."""
         states = np.asarray(states, dtype=np.float64).reshape(-1, self.nstate)
         out = np.zeros((len(states), self.nsensordata))
         ok = np.flatnonzero(np.isfinite(states).all(axis=1))
         if ok.size == 0:
             return out
         wp, mjw = self._wp, self._mjw
-        n = self.num_envs
         if self._scratch is None:
+            k = min(self.num_envs, SENSOR_WORLDS)
             with wp.ScopedDevice(self.device):
-                self._scratch = (self._make_data(n), wp.zeros((n, self.nstate), dtype=float), wp.ones(n, dtype=bool))
+                self._scratch = (self._make_data(k), wp.zeros((k, self.nstate), dtype=float), wp.ones(k, dtype=bool))
         data, stage, active = self._scratch
+        k = stage.shape[0]
         t_stage, t_sens = wp.to_torch(stage), wp.to_torch(data.sensordata)
-        for start in range(0, ok.size, n):
-            chunk = ok[start : start + n]
+        for start in range(0, ok.size, k):
+            chunk = ok[start : start + k]
             t_stage[: chunk.size] = self._tensor(states[chunk])
             t_stage[chunk.size :] = t_stage[0]  # valid states in the unused worlds
             with self._on_device():
                 mjw.set_state(self._m, data, stage, FULLPHYSICS, active)
-                wp.to_torch(data.ctrl).zero_()
+                data.ctrl.zero_()
                 mjw.forward(self._m, data)
             out[chunk] = t_sens[: chunk.size].cpu().numpy()
         return out
