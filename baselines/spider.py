@@ -359,6 +359,7 @@ def run_spider(
         params = {
             "config": dataclasses.asdict(cfg),
             "method": cfg.method,
+            "physics": planner.env.config.sim.physics,
             **physics_versions(),
             "guidance_gains": cfg.guidance.gains(cfg.sampling.max_iterations).tolist(),
             "windows": [dataclasses.asdict(w) for w in windows],

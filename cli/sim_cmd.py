@@ -20,7 +20,10 @@ from contrack.core import config_tree
 from contrack.core.errors import UserError
 from contrack.core.versions import physics_versions
 from contrack.evaluation.metrics import METRIC_KEYS, format_metric
-from contrack.sim.config import EnvSettings, EnvTree
+from contrack.sim.config import PHYSICS_FLAG, PHYSICS_PATH, EnvConfig, EnvSettings, EnvTree
+
+ENV_FLAGS: dict[config_tree.Path, config_tree.Flag] = {PHYSICS_PATH: PHYSICS_FLAG}
+"""Named flags of env settings (``--physics``; the rest: ``--set env.<path>=VALUE``)."""
 
 
 def _check_clip(path: str) -> Path:
@@ -32,12 +35,30 @@ def _check_clip(path: str) -> Path:
 
 def _env_settings(args: argparse.Namespace) -> tuple[EnvSettings, dict[str, object]]:
     """The ``--set env.*`` settings and the changed values by dotted path (threads come from ``--threads``)."""
-    overrides = config_tree.given(args, EnvTree)
+    overrides = config_tree.given(args, EnvTree, ENV_FLAGS)
     if ("env", "sim", "nthread") in overrides:
         raise UserError("--set env.sim.nthread: give the threads with --threads")
     settings = config_tree.replace(EnvTree(), overrides).env
     settings.check()
     return settings, {config_tree.dotted(p): v for p, v in overrides.items()}
+
+
+def add_physics_argument(p: argparse.ArgumentParser, default: str | None = "mujoco", note: str = "") -> None:
+    """``--physics mujoco|warp`` of a command whose env settings are not on the config tree (spider, eval)."""
+    p.add_argument(
+        "--physics",
+        choices=PHYSICS_FLAG.choices,
+        default=default,
+        help=f"{PHYSICS_FLAG.help}{note} (default: {default or 'the run' + chr(39) + 's'})",
+    )
+
+
+def physics_env_config(physics: str | None) -> EnvConfig | None:
+    """The default env config with the ``--physics`` backend (None: the caller's default)."""
+    if physics is None:
+        return None
+    base = EnvConfig()
+    return dataclasses.replace(base, sim=dataclasses.replace(base.sim, physics=physics))
 
 
 def format_value(value: object) -> str:
@@ -95,7 +116,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("clip", help="clip file (.h5)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--threads", type=int, default=1, help="rollout threads (default 1: one env)")
-    config_tree.add_arguments(p, EnvTree, {}, set_help="e.g. --set env.scene.object_friction=2")
+    config_tree.add_arguments(p, EnvTree, ENV_FLAGS, set_help="e.g. --set env.scene.object_friction=2")
     p.set_defaults(func=_replay)
 
 
@@ -112,5 +133,5 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     p.add_argument("--reps", type=int, default=10, help="interleaved repetitions (default 10)")
     p.add_argument("--threads", type=int, default=0, help="rollout threads (default: all cores)")
     p.add_argument("--json", action="store_true", help="print one JSON line")
-    config_tree.add_arguments(p, EnvTree, {}, set_help="e.g. --set env.sim.solver_iterations=50")
+    config_tree.add_arguments(p, EnvTree, ENV_FLAGS, set_help="e.g. --set env.sim.solver_iterations=50")
     p.set_defaults(func=_bench_sim)

@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 
 from contrack.baselines.config import SpiderConfig
-from contrack.cli.sim_cmd import format_value
+from contrack.cli.sim_cmd import add_physics_argument, format_value, physics_env_config
 from contrack.core import config_tree
 from contrack.core.argtypes import NON_NEGATIVE_FLOAT
 from contrack.core.config_tree import Flag
@@ -68,7 +68,7 @@ def _spider(args: argparse.Namespace) -> int:
         f"guidance gain {cfg.guidance.gain:g}, seed {cfg.seed}",
         file=sys.stderr,
     )
-    result = run_spider(clip, cfg, out=out, progress=not args.no_progress)
+    result = run_spider(clip, cfg, out=out, progress=not args.no_progress, env_config=physics_env_config(args.physics))
     if args.json:
         payload = dict(result.metrics)
         payload.update(
@@ -108,6 +108,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="no virtual object guidance (plain annealed sampling; = --set guidance.gain=0)",
     )
     config_tree.add_arguments(p, SpiderConfig, SPIDER_FLAGS, set_help="e.g. --set sampling.temperature=0.2")
+    add_physics_argument(p)
     p.add_argument("--json", action="store_true", help="print one JSON object (the trajectory's metrics + replay)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_spider)

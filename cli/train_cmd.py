@@ -13,6 +13,7 @@ import shlex
 import sys
 from pathlib import Path
 
+from contrack.cli.sim_cmd import add_physics_argument, physics_env_config
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
 from contrack.train.config import (
@@ -103,12 +104,12 @@ def _eval(args: argparse.Namespace) -> int:
             )
         from contrack.evaluation.trajectory_eval import evaluate_trajectory, format_trajectory_metrics
 
-        metrics = evaluate_trajectory(args.run)
+        metrics = evaluate_trajectory(args.run, env_config=physics_env_config(args.physics))
         print(json.dumps(metrics) if args.json else format_trajectory_metrics(metrics))
         return 0
     from contrack.train.evaluate_run import evaluate_run, format_metrics
 
-    metrics = evaluate_run(args.run, args.episodes, checkpoint=args.checkpoint, clip=args.clip)
+    metrics = evaluate_run(args.run, args.episodes, checkpoint=args.checkpoint, clip=args.clip, physics=args.physics)
     print(json.dumps(metrics) if args.json else format_metrics(metrics))
     return 0
 
@@ -181,6 +182,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a run's last checkpoint, or the best periodic evaluation's (training with --eval-every)",
     )
     p.add_argument("--clip", default=None, metavar="CLIP", help=CLIP_HELP + "; eval.json is then not written")
+    add_physics_argument(p, default=None, note="; a run's eval.json is then not written unless it is the run's own")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_eval)
 

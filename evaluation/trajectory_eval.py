@@ -35,6 +35,7 @@ from contrack.datasets.clip import Clip
 from contrack.datasets.trajectory import Trajectory, read_trajectory, resolve_clip_path
 from contrack.evaluation.episodes import run_episodes
 from contrack.evaluation.metrics import METRIC_KEYS, EpisodeRecord, aggregate, episode_metrics, format_metric
+from contrack.sim.config import EnvConfig
 from contrack.sim.env import TrackingEnv
 from contrack.sim.factory import make_replay_env
 
@@ -130,6 +131,7 @@ def evaluate_trajectory(
     nthread: int = 1,
     env: TrackingEnv | None = None,
     method: str | None = None,
+    env_config: EnvConfig | None = None,
 ) -> dict:
     """Evaluation metrics of a trajectory replayed open loop (see the module docstring).
 
@@ -139,6 +141,8 @@ def evaluate_trajectory(
         nthread: rollout threads (one env: 1 is enough).
         env: a replay env of that clip (:func:`contrack.sim.factory.make_replay_env`) to reuse.
         method: overrides the file's method name.
+        env_config: scene / physics settings of the replay env (e.g. ``sim.physics``); default
+            :class:`~contrack.sim.config.EnvConfig`.
 
     Returns:
         The JSON object of :func:`contrack.evaluation.metrics.aggregate` (``clip`` = the clip's stem).
@@ -146,7 +150,7 @@ def evaluate_trajectory(
     traj, clip_src = load_trajectory(path_or_traj, clip)
     own = env is None
     if env is None:
-        env = make_replay_env(clip_src, nthread=nthread)
+        env = make_replay_env(clip_src, nthread=nthread, config=env_config)
     try:
         check_trajectory(traj, env, str(path_or_traj) if not isinstance(path_or_traj, Trajectory) else "<trajectory>")
         resim = resimulate(env, traj.q_target)

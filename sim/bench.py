@@ -10,7 +10,12 @@ Protocol (:func:`bench_sim`), on one clip with N environments:
    rewards + observations, and other (action handling, bookkeeping, Python).
 3. **raw**: one ``mujoco.rollout`` call (same persistent thread pool, same model, same start states, the
    same controls the env applied, each held for ``decimation`` physics steps: ``steps * decimation``
-   physics steps) from the same states.
+   physics steps) from the same states. With ``env.sim.physics = warp`` the raw side is the Warp backend
+   itself stepping the same controls (:meth:`~contrack.sim.warp_physics.WarpBackend.raw_steps`: the same
+   graph launches, no scoring, no per-step host transfer), and a third side, **c_raw**, times the C
+   ``mujoco.rollout`` of the same work (``nthread`` threads) in the same repetitions:
+   ``warp_env_vs_c_raw`` / ``warp_raw_vs_c_raw`` compare the backends (on Warp's CPU device that is CPU
+   Warp, slow by nature; docs/warp_physics.md#speed).
 4. Both are repeated ``reps`` times, interleaved, so machine load affects both alike; the best
    repetition of each is reported (also the medians), and ``ratio`` = best env steps/s over best raw
    env-step equivalents/s (``raw_steps_per_s`` = raw physics steps/s / decimation). On a shared machine
@@ -30,6 +35,7 @@ from contrack.datasets.clip import Clip
 from contrack.sim.config import EnvConfig, TerminationConfig
 from contrack.sim.env import TrackingEnv
 from contrack.sim.physics import MujocoRolloutBackend
+from contrack.sim.warp_physics import WarpBackend
 
 
 def bench_sim(
@@ -44,7 +50,13 @@ def bench_sim(
     )
     env = TrackingEnv(clip, cfg)
     backend = env.backend
-    assert isinstance(backend, MujocoRolloutBackend)  # the raw side steps the same rollout pool
+    if not isinstance(backend, MujocoRolloutBackend | WarpBackend):
+        raise TypeError(f"bench sim: no raw baseline for {type(backend).__name__}")
+    c_raw = (
+        MujocoRolloutBackend(env.model, num_envs, cfg.sim.decimation, cfg.sim.nthread, cfg.sim.chunk_size)
+        if isinstance(backend, WarpBackend)
+        else None
+    )
     t_last = env.num_frames - 1
     steps = int(max(1, min(steps, t_last)))
     starts = np.linspace(0, max(t_last - steps, 0), num_envs).astype(np.int64)
@@ -55,7 +67,7 @@ def bench_sim(
     ctrl = env.controls(np.stack([env.q_ref[np.minimum(starts + k, t_last)] for k in range(steps)], 1))
     raw_ctrl = np.ascontiguousarray(np.repeat(ctrl, decim, axis=1))
 
-    env_t, raw_t, splits, max_diff = [], [], [], 0.0
+    env_t, raw_t, c_raw_t, splits, max_diff = [], [], [], [], 0.0
     for _ in range(max(1, reps)):
         env.reset_envs(ids, starts, init)
         env.timing.update(physics=0.0, rewards_obs=0.0, steps=0)
@@ -69,10 +81,29 @@ def bench_sim(
         env_final = env.capture_states()
 
         t0 = time.perf_counter()
-        raw_final = backend.raw_rollout(init, raw_ctrl)
+        if isinstance(backend, WarpBackend):
+            raw_final = backend.raw_steps(init, ctrl)
+        else:
+            raw_final = backend.raw_rollout(init, raw_ctrl)
         raw_t.append(time.perf_counter() - t0)
         max_diff = max(max_diff, float(np.abs(raw_final[:, 1:] - env_final[:, 1:]).max()))
+        if c_raw is not None:
+            t0 = time.perf_counter()
+            c_raw.raw_rollout(init, raw_ctrl)
+            c_raw_t.append(time.perf_counter() - t0)
     env.close()
+    extra: dict = {}
+    if c_raw is not None:
+        c_raw.close()
+        best_c = num_envs * steps / min(c_raw_t)
+        extra = {
+            "warp_device": backend.device,
+            "warp_graph": backend.config.graph,
+            "c_raw_steps_per_s": round(best_c, 1),
+            "c_nthread": c_raw.nthread,
+            "warp_env_vs_c_raw": round(num_envs * steps / min(env_t) / best_c, 4),
+            "warp_raw_vs_c_raw": round(num_envs * steps / min(raw_t) / best_c, 4),
+        }
 
     n_steps = num_envs * steps
     best_env, best_raw = n_steps / min(env_t), n_steps / min(raw_t)
@@ -92,7 +123,9 @@ def bench_sim(
         "ratio_paired_median": round(float(np.median(paired)), 4),
         "raw_physics_steps_per_s": round(best_raw * decim, 1),
         "split": {k: round(v, 4) for k, v in split.items()},
+        "physics": cfg.sim.physics,
         "nthread": backend.nthread,
         "max_state_diff_env_vs_raw": max_diff,
+        **extra,
         **physics_versions(),
     }

@@ -26,6 +26,7 @@ import re
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from contrack.core.config_tree import Flag
 from contrack.core.errors import UserError
 from contrack.datasets.hulls import HullConfig
 from contrack.sim.rewards import RewardConfig
@@ -72,6 +73,15 @@ class SceneConfig:
 
 PHYSICS_BACKENDS = ("mujoco", "warp")
 """The physics backends (:mod:`contrack.sim.backends`): C MuJoCo (``mujoco.rollout``) and MuJoCo Warp."""
+
+PHYSICS_FLAG = Flag(
+    "physics",
+    "physics backend: mujoco (C MuJoCo on CPU threads) or warp (MuJoCo Warp on a GPU, else Warp's CPU device; "
+    "the gpu extra; device: --set env.sim.warp.device=cpu|cuda)",
+    choices=PHYSICS_BACKENDS,
+)
+"""``--physics mujoco|warp`` (= ``--set env.sim.physics=...``) of every command that simulates."""
+PHYSICS_PATH: tuple[str, ...] = ("env", "sim", "physics")
 
 
 @dataclass(frozen=True)

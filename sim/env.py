@@ -4,7 +4,8 @@ One step, for every env (release order, docs/simulation.md#episode-flow):
 
 1. ``f = min(frame, T - 1)``; ``q_tar = q_ref[f] + clip(a, -1, 1) * scale`` (arm 0.01 rad, fingers
    0.25 rad) is the position-servo target, held for ``decimation`` = 2 physics steps of 1/120 s, stepped
-   in C for all envs at once (:class:`contrack.sim.physics.MujocoRolloutBackend`);
+   for all envs at once by the physics backend ``env.sim.physics`` names (C MuJoCo,
+   :class:`contrack.sim.physics.MujocoRolloutBackend`, or MuJoCo Warp, :mod:`contrack.sim.warp_physics`);
 2. the post-step state is scored against the reference at the same ``f`` (:meth:`TrackingEnv._score`:
    object errors, joint errors, contacts, rewards, terminations; :mod:`contrack.sim.rewards`), with the
    sim contacts of the last physics sub-step (:mod:`contrack.sim.contacts`);
@@ -53,12 +54,13 @@ import numpy as np
 from contrack.datasets.clip import Clip, read_clip
 from contrack.robot.spec import N_ARM, N_ARM_HAND
 from contrack.sim.api import STEP_INFO, StepResult
+from contrack.sim.backends import make_backend
 from contrack.sim.config import EnvConfig
 from contrack.sim.contacts import ContactReader
 from contrack.sim.curriculum import ThresholdCurriculum
 from contrack.sim.hinge import hinge_angles
 from contrack.sim.observations import ActorCorruption, ObservationBuilder
-from contrack.sim.physics import FULLPHYSICS, MujocoRolloutBackend, PhysicsBackend, StepOutput
+from contrack.sim.physics import FULLPHYSICS, PhysicsBackend, StepOutput
 from contrack.sim.reference import Reference, finite_difference, reference_from_clip
 from contrack.sim.rewards import GROUPS, TERM_NAMES, reward_terms
 from contrack.sim.scene import TrackingScene, build_scene
@@ -84,7 +86,8 @@ class TrackingEnv:
         clip: a :class:`~contrack.datasets.clip.Clip` or the path of a clip file.
         config: environment configuration (``num_envs`` and everything else).
         scene: a prebuilt scene of this clip (built from ``config.scene`` otherwise).
-        backend: a physics backend over ``scene.model`` (the MuJoCo rollout backend otherwise).
+        backend: a physics backend over ``scene.model`` (otherwise the one ``config.sim.physics`` names,
+            :func:`contrack.sim.backends.make_backend`).
     """
 
     def __init__(
@@ -111,9 +114,7 @@ class TrackingEnv:
         self.critic_obs_dim = self.obs_builder.dim
         self.action_dim = N_ARM_HAND * self.num_hands
         self.state_dim = self.layout.nstate
-        self.backend: PhysicsBackend = backend or MujocoRolloutBackend(
-            self.model, self.num_envs, cfg.sim.decimation, cfg.sim.nthread, cfg.sim.chunk_size
-        )
+        self.backend: PhysicsBackend = backend or make_backend(self.model, self.num_envs, cfg.sim)
         self.rng = np.random.default_rng(cfg.seed)
         slices = self.obs_builder.slices
         self.actor_obs = ActorCorruption(self.num_envs, (slices["all_qpos"], slices["all_qvel"]), cfg.obs, self.rng)

@@ -317,6 +317,22 @@ class WarpBackend:
             out[chunk] = t_sens[: chunk.size].cpu().numpy()
         return out
 
+    def raw_steps(self, states: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
+        """Benchmark baseline: from ``states`` (N, nstate), ``ctrl.shape[1]`` env steps of every world, each
+        holding ``ctrl[:, k]`` (N, nu) for ``substeps`` physics steps, with no host transfer but the final
+        states (N, nstate) returned. The backend's own states become the final ones."""
+        self.set_states(np.arange(self.num_envs), states)
+        if self._xfrc_set:
+            self.t_xfrc.zero_()
+            self._xfrc_set = False
+        controls = self._tensor(np.asarray(ctrl, dtype=np.float64))
+        for k in range(controls.shape[1]):
+            self.t_ctrl.copy_(controls[:, k])
+            with self._on_device():
+                self._launch()
+        self.states[:] = self.t_cur.cpu().numpy()
+        return self.states.copy()
+
     def close(self) -> None:
         self._graph = None
         self._scratch = None

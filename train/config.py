@@ -37,7 +37,7 @@ from typing import Any
 from contrack.core import config_tree
 from contrack.core.config_tree import Flag
 from contrack.core.errors import UserError
-from contrack.sim.config import EnvSettings
+from contrack.sim.config import PHYSICS_FLAG, PHYSICS_PATH, EnvSettings
 
 SCALING_NOTE = (
     "CPU defaults: 64 envs x 16 steps = 1024 transitions per update, 4 minibatches of 256. "
@@ -255,6 +255,10 @@ class TrainConfig:
             (self.ppo.init_std > 0.0, "--init-std must be > 0"),
             (self.env.toy_frames >= 3, "--toy-frames must be >= 3"),
             (
+                self.env.kind != "toy" or self.env.sim.physics == "mujoco",
+                "--physics warp: the toy env has no MuJoCo physics (expected --env mujoco)",
+            ),
+            (
                 self.guidance.gain_init >= 0.0 and 0.0 < self.guidance.decay <= 1.0,
                 "--gain-init must be >= 0, --decay in (0, 1]",
             ),
@@ -268,6 +272,7 @@ class TrainConfig:
 
 
 ENV_FLAGS: dict[config_tree.Path, Flag] = {
+    PHYSICS_PATH: PHYSICS_FLAG,
     ("env", "sim", "nthread"): Flag("env-threads", "physics threads (0 = all cores)"),
     ("env", "termination", "curriculum"): Flag(
         "curriculum", "threshold curriculum (0.10 m / 1.0 rad -> 0.05 / 0.5 as training success rises)"

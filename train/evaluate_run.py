@@ -13,6 +13,7 @@ unless another clip is named explicitly (``--clip``), and that clip must fit the
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Callable
@@ -124,16 +125,27 @@ def train_run(
 
 
 def evaluate_run(
-    run_dir: str | Path, episodes: int = 1, write: bool = True, checkpoint: str = "last", clip: str | Path | None = None
+    run_dir: str | Path,
+    episodes: int = 1,
+    write: bool = True,
+    checkpoint: str = "last",
+    clip: str | Path | None = None,
+    physics: str | None = None,
 ) -> dict[str, Any]:
     """Evaluation metrics of a run's policy from frame 0; written to ``RUN/eval.json`` (``eval_best.json``)
     when ``write``.
 
     ``clip`` (``--clip``) evaluates on another clip than the run's; the result is then not written.
+    ``physics`` (``--physics``) replaces the run's physics backend (``env.sim.physics``); the result is then
+    written only when it is the run's own.
     """
     if episodes < 1:
         raise UserError("--episodes must be >= 1")
     policy, cfg, info = load_policy(run_dir, checkpoint, clip)
+    own_physics = physics is None or physics == cfg.env.sim.physics
+    if physics is not None and not own_physics:
+        sim = dataclasses.replace(cfg.env.sim, physics=physics)
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, sim=sim))
     env = make_env(info["clip"], cfg.env, episodes, cfg.run.seed + EVAL_SEED_OFFSET, evaluation=True)
     check_fits(run_dir, info, env)
     metrics = evaluate_policy(env, policy.policy_fn(), clip=Path(info["clip"]).stem, method=method_name(cfg))
@@ -148,7 +160,8 @@ def evaluate_run(
         {"run": str(run_dir), "checkpoint": checkpoint, "updates": info["update"], "env_steps": info["env_steps"]}
     )
     out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
-    if write and clip is None:
+    out["physics"] = cfg.env.sim.physics
+    if write and clip is None and own_physics:
         name = "eval.json" if checkpoint == "last" else f"eval_{checkpoint}.json"
         write_text_atomic(Path(run_dir) / name, json.dumps(out, indent=2) + "\n")
     return out
