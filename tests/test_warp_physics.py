@@ -9,6 +9,7 @@ reward term, observations and contact flags agree within the tolerances of docs/
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import sys
 
@@ -201,3 +202,24 @@ def test_bad_warp_device_is_refused():
         resolve_device(wp, f"cuda:{wp.get_cuda_device_count()}")
     with pytest.raises(UserError, match="env.sim.warp.device"):
         EnvSettings(sim=SimConfig(warp=WarpConfig(device="gpu"))).check()
+
+
+def test_train_and_eval_on_warp(tmp_path, capsys):
+    """``contrack train --physics warp --updates 2`` end to end, then ``eval`` on either backend."""
+    pytest.importorskip("mujoco_warp")
+    from contrack.cli.main import main
+
+    clip = release_clip(CLIPS["grab"])
+    out = tmp_path / "run"
+    small = ["--envs", "4", "--actor-hidden", "16", "16", "--critic-hidden", "16", "16", "--no-plots"]
+    device = ["--set", f"env.sim.warp.device={DEVICE}"]
+    assert main(["train", str(clip), "--out", str(out), "--physics", "warp", "--updates", "2", *small, *device]) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["config"]["env"]["sim"]["physics"] == "warp"
+    assert config["mujoco_warp_version"]
+    capsys.readouterr()
+    assert main(["eval", str(out), "--json", "--physics", "mujoco"]) == 0
+    c_eval = json.loads(capsys.readouterr().out)
+    assert c_eval["physics"] == "mujoco" and not (out / "eval.json").exists()  # not the run's own backend
+    assert main(["train", "toy", "--out", str(tmp_path / "toy"), "--env", "toy", "--physics", "warp", *small]) == 1
+    assert "toy env has no MuJoCo physics" in capsys.readouterr().err
