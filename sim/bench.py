@@ -19,7 +19,9 @@ Protocol (:func:`bench_sim`), on one clip with N environments:
 4. Both are repeated ``reps`` times, interleaved, so machine load affects both alike; the best
    repetition of each is reported (also the medians), and ``ratio`` = best env steps/s over best raw
    env-step equivalents/s (``raw_steps_per_s`` = raw physics steps/s / decimation). On a shared machine
-   ``ratio_paired_median`` (the median over back-to-back env/raw pairs) is the steadier figure.
+   ``ratio_paired_median`` (the median over back-to-back env/raw pairs) is the steadier figure, and
+   ``ratio_cpu`` (the same ratio from process CPU time, best of each; with ``--threads 1`` it does not
+   depend on what else the machine runs) the steadiest.
 """
 
 from __future__ import annotations
@@ -68,24 +70,27 @@ def bench_sim(
     raw_ctrl = np.ascontiguousarray(np.repeat(ctrl, decim, axis=1))
 
     env_t, raw_t, c_raw_t, splits, max_diff = [], [], [], [], 0.0
+    env_cpu, raw_cpu = [], []
     for _ in range(max(1, reps)):
         env.reset_envs(ids, starts, init)
         env.timing.update(physics=0.0, rewards_obs=0.0, steps=0)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _k in range(steps):
             env.step(actions)
         wall = time.perf_counter() - t0
+        env_cpu.append(time.process_time() - c0)
         env_t.append(wall)
         phys, rew = env.timing["physics"], env.timing["rewards_obs"]
         splits.append({"physics": phys / wall, "rewards_obs": rew / wall, "other": max(0.0, 1 - (phys + rew) / wall)})
         env_final = env.capture_states()
 
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         if isinstance(backend, WarpBackend):
             raw_final = backend.raw_steps(init, ctrl)
         else:
             raw_final = backend.raw_rollout(init, raw_ctrl)
         raw_t.append(time.perf_counter() - t0)
+        raw_cpu.append(time.process_time() - c0)
         max_diff = max(max_diff, float(np.abs(raw_final[:, 1:] - env_final[:, 1:]).max()))
         if c_raw is not None:
             t0 = time.perf_counter()
@@ -121,6 +126,7 @@ def bench_sim(
         "env_steps_per_s_median": round(n_steps / float(np.median(env_t)), 1),
         "raw_steps_per_s_median": round(n_steps / float(np.median(raw_t)), 1),
         "ratio_paired_median": round(float(np.median(paired)), 4),
+        "ratio_cpu": round(min(raw_cpu) / max(min(env_cpu), 1e-12), 4),
         "raw_physics_steps_per_s": round(best_raw * decim, 1),
         "split": {k: round(v, 4) for k, v in split.items()},
         "physics": cfg.sim.physics,

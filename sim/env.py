@@ -280,7 +280,11 @@ class TrackingEnv:
         a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, self.action_dim)
         if ids is not None:
             a = a[ids]
-        a = np.clip(np.nan_to_num(a, nan=0.0, posinf=1.0, neginf=-1.0), -1.0, 1.0)
+        # = clip(nan_to_num(a, nan=0, posinf=1, neginf=-1), -1, 1): clip maps +-inf to +-1, then NaN -> 0
+        a = np.clip(a, -1.0, 1.0)
+        nan = np.isnan(a)
+        if nan.any():
+            a[nan] = 0.0
         q_tar = self.q_ref[f] + a * self.action_scale
         return self._advance(q_tar, f, ids)
 
