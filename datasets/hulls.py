@@ -4,7 +4,7 @@
 and a triangle array, in the object frame), the collision model of the object: the simulator's scene
 (:mod:`contrack.sim.scene`) and the object-aware retargeting (:mod:`contrack.retarget.object_model`) both
 collide the hand with them, so they live here, with the clip's object meshes, below both. A convex
-mesh (watertight, hull volume within ``convex_tolerance`` of the mesh volume) becomes its own hull
+mesh (watertight, genus 0, hull volume within ``convex_tolerance`` of the mesh volume) becomes its own hull
 without running coacd. coacd runs in a child process (it aborts the process on some degenerate meshes;
 that becomes one error line). Results are cached under :func:`cache_dir` keyed by a SHA-256 of the vertices,
 the faces and the decomposition parameters, so building a clip's scene a second time takes seconds.
@@ -38,7 +38,7 @@ if TYPE_CHECKING:
 Hull = tuple[np.ndarray, np.ndarray]
 """(vertices (V, 3) float64, faces (F, 3) int32) of one convex piece."""
 
-_CACHE_VERSION = 1
+_CACHE_VERSION = 2  # 2: genus and winding checked before a mesh is taken as convex
 
 
 @dataclass(frozen=True)
@@ -77,10 +77,22 @@ def mesh_key(vertices: np.ndarray, faces: np.ndarray, config: HullConfig) -> str
 
 
 def is_convex(mesh: trimesh.Trimesh, tolerance: float) -> bool:
-    """Watertight and its convex hull adds at most ``tolerance`` (relative) volume."""
-    if not mesh.is_watertight or mesh.volume <= 0:
+    """Watertight, of genus 0, and its convex hull adds at most ``tolerance`` (relative) volume.
+
+    The volume is taken after making the face winding consistent (on a copy): a mesh with some faces
+    wound the other way reports a wrong volume, larger than its hull's (the DexterHand ring does), and a
+    ring (Euler number 0) is never convex whatever its volumes say.
+    """
+    import trimesh
+
+    if not mesh.is_watertight or mesh.euler_number != 2:
         return False
-    return float(mesh.convex_hull.volume) <= (1.0 + tolerance) * float(mesh.volume)
+    oriented = mesh.copy()
+    trimesh.repair.fix_normals(oriented)
+    volume = abs(float(oriented.volume))
+    if volume <= 0:
+        return False
+    return float(oriented.convex_hull.volume) <= (1.0 + tolerance) * volume
 
 
 def _hull_of(points: np.ndarray) -> Hull:

@@ -53,3 +53,19 @@ def test_non_convex_mesh_goes_through_coacd(cache):
     assert 2 <= len(out) <= 8
     total = sum(trimesh.Trimesh(*h).volume for h in out)
     assert total == pytest.approx(2 * 0.04**3, rel=0.25)
+
+
+def test_convexity_test_checks_genus_and_winding():
+    """A ring is never convex, even when faces wound the wrong way make its volume exceed its hull's
+    (the DexterHand Ring_00 mesh); a box with flipped faces is still convex."""
+    ring = trimesh.creation.torus(major_radius=0.05, minor_radius=0.01, major_sections=32, minor_sections=16)
+    assert ring.euler_number == 0
+    flipped = ring.copy()
+    flipped.faces[: len(flipped.faces) // 2] = flipped.faces[: len(flipped.faces) // 2, ::-1]
+    assert not hulls.is_convex(ring, 0.02)
+    assert not hulls.is_convex(flipped, 0.02)
+    v, f = box_mesh(0.04)
+    box = trimesh.Trimesh(v, f, process=False)
+    box.faces[:3] = box.faces[:3, ::-1]
+    assert abs(box.volume - 0.08**3) > 1e-6  # the raw volume is wrong ...
+    assert hulls.is_convex(box, 0.02)  # ... but the test orients the faces first
