@@ -3,7 +3,7 @@
 * ``mujoco``: C MuJoCo, :class:`contrack.sim.physics.MujocoRolloutBackend` (``mujoco.rollout`` thread pool,
   float64, host numpy arrays);
 * ``warp``: MuJoCo Warp, :class:`contrack.sim.warp_physics.WarpBackend` (one Warp ``Data`` of ``nworld =
-  envs`` on a GPU or Warp's CPU device, float32, outputs as torch tensors on that device; the ``gpu`` extra).
+  envs`` on a GPU or Warp's CPU device, float32 on the device, host numpy outputs; the ``gpu`` extra).
 
 The env (:class:`contrack.sim.env.TrackingEnv`) and the benchmarks build theirs with :func:`make_backend`.
 """

@@ -98,7 +98,7 @@ def bench_sim(
             c_raw_t.append(time.perf_counter() - t0)
     env.close()
     extra: dict = {}
-    if c_raw is not None:
+    if c_raw is not None and isinstance(backend, WarpBackend):
         c_raw.close()
         best_c = num_envs * steps / min(c_raw_t)
         extra = {

@@ -76,8 +76,8 @@ PHYSICS_BACKENDS = ("mujoco", "warp")
 
 PHYSICS_FLAG = Flag(
     "physics",
-    "physics backend: mujoco (C MuJoCo on CPU threads) or warp (MuJoCo Warp on a GPU, else Warp's CPU device; "
-    "the gpu extra; device: --set env.sim.warp.device=cpu|cuda)",
+    "physics backend: mujoco (C MuJoCo on CPU threads) or warp (MuJoCo Warp on the first CUDA GPU, else Warp's "
+    "CPU device; the gpu extra; commands with --set env.*: env.sim.warp.device=cpu|cuda picks it)",
     choices=PHYSICS_BACKENDS,
 )
 """``--physics mujoco|warp`` (= ``--set env.sim.physics=...``) of every command that simulates."""

@@ -1,9 +1,10 @@
-"""The physics seam: a batched backend holding N full physics states and stepping them in C.
+"""The physics seam: a batched backend holding N full physics states and stepping them (here in C MuJoCo).
 
 Everything above this module (rewards, observations, PPO) sees only numpy arrays: the states
 ``(N, nstate)`` in MuJoCo's ``mjSTATE_FULLPHYSICS`` layout (``[time, qpos, qvel, act, ...]``, see
-:class:`contrack.sim.state.StateLayout`) and the sensor values ``(N, nsensordata)``. A GPU backend
-(MuJoCo Warp) can implement :class:`PhysicsBackend` with the same arrays without touching them.
+:class:`contrack.sim.state.StateLayout`) and the sensor values ``(N, nsensordata)``. MuJoCo Warp implements
+:class:`PhysicsBackend` with the same arrays (:mod:`contrack.sim.warp_physics`); :mod:`contrack.sim.backends`
+builds the one ``env.sim.physics`` names.
 
 :class:`MujocoRolloutBackend` is the CPU implementation: one persistent ``mujoco.rollout.Rollout``
 thread pool and one ``MjData`` per thread. Each :meth:`~MujocoRolloutBackend.step` is one rollout call

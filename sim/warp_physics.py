@@ -221,14 +221,24 @@ class WarpBackend:
         # capture; whether or not the capture also executed the step, the worlds are put back to this
         # step's result, so the first step counts once
         self._physics()
+        self._sync()  # torch below reads what Warp wrote on its own stream (a GPU; nothing on the CPU)
         saved = [x.clone() for x in (self.t_cur, self.t_prev, self.t_sens)]
+        self._sync()
         with self._wp.ScopedCapture(device=self.device, stream=self._stream) as capture:
             self._physics()
         self._graph = capture.graph
+        self._sync()
         for dst, src in zip((self.t_cur, self.t_prev, self.t_sens), saved):
             dst.copy_(src)
         self.t_mask.fill_(True)
+        self._sync()
         self._mjw.set_state(self._m, self._d, self._cur, FULLPHYSICS, self._mask)
+
+    def _sync(self) -> None:
+        """On a GPU: wait for Warp's stream and torch's (used once, around the graph capture)."""
+        if self._stream is not None:
+            self._wp.synchronize_stream(self._stream)
+            self._torch.cuda.synchronize(self.torch_device)
 
     # ---- the PhysicsBackend interface --------------------------------------------------------------
     def set_states(self, env_ids: np.ndarray, states: np.ndarray) -> None:
