@@ -13,8 +13,10 @@ import shlex
 import sys
 from pathlib import Path
 
+from contrack.core import config_tree
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
+from contrack.evaluation.perturbation_config import EvalTree
 from contrack.train.config import (
     SCALING_NOTE,
     TrainConfig,
@@ -93,9 +95,26 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _perturbation(args: argparse.Namespace):
+    """The :class:`~contrack.evaluation.perturbation.PerturbationConfig` of ``--perturb`` (None without it)."""
+    overrides = config_tree.given(args, EvalTree)
+    if not args.perturb:
+        if overrides or args.seed is not None:
+            raise UserError("--set perturb.* / --seed: given without --perturb (they set the perturbed evaluation)")
+        return None
+    for flag, path in (("episodes", ("perturb", "episodes")), ("seed", ("perturb", "seed"))):
+        value = getattr(args, flag)
+        if value is not None:
+            if path in overrides:
+                raise UserError(f"--{flag}: also given as --set {config_tree.dotted(path)} (give it once)")
+            overrides[path] = value
+    return config_tree.replace(EvalTree(), overrides).perturb
+
+
 def _eval(args: argparse.Namespace) -> int:
     from contrack.datasets.trajectory import is_trajectory_file
 
+    perturb = _perturbation(args)
     if is_trajectory_file(args.run):  # a sampling-baseline (or exported) trajectory: replayed open loop
         if args.clip is not None:
             raise UserError(
@@ -103,12 +122,23 @@ def _eval(args: argparse.Namespace) -> int:
             )
         from contrack.evaluation.trajectory_eval import evaluate_trajectory, format_trajectory_metrics
 
-        metrics = evaluate_trajectory(args.run)
+        if perturb is not None:
+            from contrack.evaluation.perturbation import evaluate_trajectory_perturbed
+
+            metrics = evaluate_trajectory_perturbed(args.run, perturb)
+        else:
+            if args.episodes not in (None, 1):
+                raise UserError(
+                    f"--episodes {args.episodes}: a trajectory replays deterministically "
+                    "(one episode; several with --perturb)"
+                )
+            metrics = evaluate_trajectory(args.run)
         print(json.dumps(metrics) if args.json else format_trajectory_metrics(metrics))
         return 0
     from contrack.train.evaluate_run import evaluate_run, format_metrics
 
-    metrics = evaluate_run(args.run, args.episodes, checkpoint=args.checkpoint, clip=args.clip)
+    episodes = 1 if args.episodes is None else args.episodes
+    metrics = evaluate_run(args.run, episodes, checkpoint=args.checkpoint, clip=args.clip, perturb=perturb)
     print(json.dumps(metrics) if args.json else format_metrics(metrics))
     return 0
 
@@ -173,7 +203,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("eval", help="evaluate a trained run or a trajectory file from frame 0 (the paper's metrics)")
     p.add_argument("run", help="run folder written by contrack train, or a trajectory file (contrack spider --out)")
-    p.add_argument("--episodes", type=int, default=1, metavar="M", help="evaluation episodes (default: 1)")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        metavar="M",
+        help="evaluation episodes (default: 1; with --perturb 8, each its own draw)",
+    )
     p.add_argument(
         "--checkpoint",
         choices=("last", "best"),
@@ -181,7 +217,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a run's last checkpoint, or the best periodic evaluation's (training with --eval-every)",
     )
     p.add_argument("--clip", default=None, metavar="CLIP", help=CLIP_HELP + "; eval.json is then not written")
+    p.add_argument(
+        "--perturb",
+        action="store_true",
+        help="perturbed evaluation: seeded episodes with object mass / friction x U(0.7, 1.3), actuator kp / kd "
+        "x U(0.8, 1.2), observation noise, one step of action delay, initial object pose noise 5 mm / 5 deg "
+        "(docs/evaluation.md#perturbed-evaluation); a run's result goes to eval_perturbed.json",
+    )
+    p.add_argument("--seed", type=int, default=None, help="with --perturb: seed of the draws (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    config_tree.add_arguments(p, EvalTree, {}, set_help="with --perturb, e.g. --set perturb.mass_scale=0.5")
     p.set_defaults(func=_eval)
 
     p = sub.add_parser(

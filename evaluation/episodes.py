@@ -114,6 +114,7 @@ def run_episodes(
     start_state: np.ndarray | None = None,
     max_steps: int | None = None,
     trace: bool = False,
+    action_delay: int = 0,
 ) -> EpisodeRun:
     """Run one episode in each env of ``env_ids`` (default all) with a policy or open-loop targets.
 
@@ -124,10 +125,14 @@ def run_episodes(
         q_target: (S, H, 19) or (S, 19 H) absolute joint targets, row k applied at step k to every env.
         env_ids: the envs reset (to ``start_frame``) and recorded; the others are stepped as they are.
         start_frame: the reference frame every recorded env starts at.
-        start_state: one physics state every recorded env starts from (default: the reference state at
-            ``start_frame``, finite-difference velocities).
+        start_state: one physics state (state_dim,) every recorded env starts from, or one per recorded env
+            (len(env_ids), state_dim) (default: the reference state at ``start_frame``, finite-difference
+            velocities).
         max_steps: at most this many steps (default ``T - start_frame``, and the rows of ``q_target``).
         trace: also keep the first recorded env's states and joint targets (:class:`Trace`).
+        action_delay: each command reaches the robot this many steps late (the perturbed evaluation's action
+            delay): step ``k`` applies the policy's action of step ``k - d`` (its targets row ``k - d``), and
+            the first ``d`` steps hold the reference (zero residual, ``q_ref`` of their frames).
 
     The rows come from each step's ``info`` (the keys :data:`contrack.sim.api.EPISODE_INFO`).
     """
@@ -146,10 +151,11 @@ def run_episodes(
     env.set_eval_mode(True)
     if isinstance(env, GuidedEnvAPI):
         env.set_virtual_gain(0.0)
+        env.set_contact_gain(0.0)
     unstable0 = env.unstable_count
     i0 = ids[:1]  # the traced env
     try:
-        states = None if start_state is None else np.tile(np.asarray(start_state, np.float64), (len(ids), 1))
+        states = None if start_state is None else _start_states(start_state, len(ids))
         obs = np.zeros((n, env.obs_dim), dtype=np.float32)
         obs[ids] = env.reset_envs(ids, np.full(len(ids), start_frame, dtype=np.int64), states)
         alive = np.zeros(n, dtype=bool)
@@ -157,15 +163,23 @@ def run_episodes(
         rows: dict[str, list] = {k: [] for k in _ROWS}
         tr_states = [env.capture_states(i0)[0]] if trace else []
         tr_frames, tr_targets = [start_frame], []
+        delay = int(action_delay)
+        if delay < 0:
+            raise ValueError(f"run_episodes: action_delay {action_delay} (expected >= 0)")
+        pending = [np.zeros((n, env.action_dim), dtype=np.float32)] * delay  # commands on their way
         for k in range(max(limit, 0)):
             if not alive.any():
                 break
             if q is None:
                 assert policy_fn is not None  # exactly one of the two, checked above
                 actions = np.clip(np.asarray(policy_fn(obs), dtype=np.float32), -1.0, 1.0)
+                if delay:
+                    pending.append(actions)
+                    actions = pending.pop(0)
                 res = env.step(actions)
             else:
-                res = env.step_targets(np.tile(q[k], (n, 1)))
+                row = q[k - delay] if k >= delay else env.q_ref[min(start_frame + k, env.num_frames - 1)]
+                res = env.step_targets(np.tile(row, (n, 1)))
             info = res.info
             rows["frame"].append(res.frame.copy())
             rows["pos"].append(np.asarray(info["obj_pos_err_o"]).copy())
@@ -182,7 +196,7 @@ def run_episodes(
                 if q is None:  # the residual on top of the reference, as the env applied it
                     tr_targets.append(env.q_ref[f] + actions[i0[0]] * env.action_scale)
                 else:
-                    tr_targets.append(q[k])
+                    tr_targets.append(row)
                 tr_states.append(env.capture_states(i0)[0])
                 tr_frames.append(min(f + 1, env.num_frames - 1))
             alive &= ~(np.asarray(res.terminated) | np.asarray(res.truncated))
@@ -194,6 +208,16 @@ def run_episodes(
         Trace(np.stack(tr_states), np.asarray(tr_frames), np.stack(tr_targets)) if trace and tr_targets else None
     )
     return EpisodeRun(records, run_trace, int(env.unstable_count - unstable0))
+
+
+def _start_states(start_state: np.ndarray, n: int) -> np.ndarray:
+    """(n, state_dim) start states: one state tiled, or one per recorded env."""
+    s = np.asarray(start_state, np.float64)
+    if s.ndim == 1:
+        return np.tile(s, (n, 1))
+    if s.ndim != 2 or len(s) != n:
+        raise ValueError(f"run_episodes: start_state has shape {s.shape}, expected (state_dim,) or ({n}, state_dim)")
+    return s.copy()
 
 
 def _records(num_frames: int, rows: dict[str, list], ids: np.ndarray) -> list[EpisodeRecord]:

@@ -157,10 +157,18 @@ def evaluate_trajectory(
 
 
 def format_trajectory_metrics(m: dict) -> str:
-    """A short aligned text table of one trajectory evaluation (the ``contrack eval`` text form)."""
-    lines = [f"clip      {m['clip']}", f"method    {m['method']}  (open-loop trajectory)", f"episodes  {m['episodes']}"]
+    """A short aligned text table of one trajectory evaluation (the ``contrack eval`` text form); several
+    (perturbed) episodes show mean ± std."""
+    perturbed = " perturbed" if "perturbation" in m else ""
+    lines = [
+        f"clip      {m['clip']}",
+        f"method    {m['method']}  (open-loop trajectory)",
+        f"episodes  {m['episodes']}{perturbed}",
+    ]
     for key in METRIC_KEYS:
-        lines.append(f"{key:<18}{format_metric(m.get(key))}")
+        many = m["episodes"] > 1
+        text = format_metric(m.get(key), m.get(f"{key}_std") if many else None, m.get(f"{key}_n"), m["episodes"])
+        lines.append(f"{key:<18}{text}")
     return "\n".join(lines)
 
 

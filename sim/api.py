@@ -8,9 +8,14 @@ sampling baseline's evaluation call only what is declared here, so another env (
   steps, state capture, observations, the evaluation mode and threshold curriculum, env-level state for
   checkpoints). :class:`contrack.sim.env.TrackingEnv` (MuJoCo) and
   :class:`contrack.sim.point_mass_env.PointMassTrackingEnv` implement it.
-* :class:`GuidedEnvAPI`: :class:`TrackingEnvAPI` plus virtual object guidance (a PD wrench pulling each
-  object toward its reference pose, :mod:`contrack.sim.virtual_object`); the MuJoCo env has it. Drivers
-  that guide test ``isinstance(env, GuidedEnvAPI)`` (both protocols are ``runtime_checkable``).
+* :class:`GuidedEnvAPI`: :class:`TrackingEnvAPI` plus virtual guidance (a PD wrench pulling each object
+  toward its reference pose, :mod:`contrack.sim.virtual_object`, and the virtual contact guidance pulling
+  its reference contact points toward the robot links, :mod:`contrack.sim.contact_guidance`); the MuJoCo
+  env has it. Drivers that guide test ``isinstance(env, GuidedEnvAPI)`` (the protocols are
+  ``runtime_checkable``).
+* :class:`PerturbableEnvAPI`: :class:`TrackingEnvAPI` plus per-env physics parameters (object mass,
+  friction, actuator gain scales, :class:`contrack.sim.physics.ModelParams`) and displaced object starts:
+  the perturbed evaluation and the sampler's robustification groups need it; the MuJoCo env has it.
 * :data:`STEP_INFO`: the one declared layout of a step's ``info`` (key -> shape, dtype, the value of an
   env that was not stepped); :data:`EPISODE_INFO` the keys every env provides.
 
@@ -33,6 +38,8 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+
+from contrack.sim.physics import ModelParams
 
 
 @dataclass(frozen=True)
@@ -238,4 +245,36 @@ class GuidedEnvAPI(TrackingEnvAPI, Protocol):
 
     def virtual_assistance(self) -> np.ndarray:
         """(N, O) the last step's virtual wrench in units of each object's weight (1 = carries it)."""
+        ...
+
+    def set_contact_gain(self, gains: np.ndarray | float, free: np.ndarray | float | None = None) -> None:
+        """Per-env stiffness of the virtual contact guidance (1/s^2 per unit mass) of the sites whose reference
+        link is in contact, and of the other sites (``free``, default the same); 0 = off. Its wrench adds to
+        the object-pose one (:attr:`virtual_wrench`). See :mod:`contrack.sim.contact_guidance`."""
+        ...
+
+    @property
+    def contact_gain(self) -> np.ndarray:
+        """(N,) the current contact-guidance stiffness of attached sites (1/s^2)."""
+        ...
+
+
+@runtime_checkable
+class PerturbableEnvAPI(TrackingEnvAPI, Protocol):
+    """:class:`TrackingEnvAPI` with per-env physics parameters and displaced starts (the MuJoCo env): the
+    perturbed evaluation (:mod:`contrack.evaluation.perturbation`) and the sampler's robustification groups."""
+
+    def set_physics_params(self, env_ids: np.ndarray, params: ModelParams) -> None:
+        """Object mass, friction and actuator gain scales of ``env_ids`` (one row of ``params`` per env; all 1 =
+        the nominal model, the default); they hold through resets and state restores."""
+        ...
+
+    @property
+    def physics_params(self) -> ModelParams:
+        """The physics parameter scales of every env."""
+        ...
+
+    def displace_objects(self, states: np.ndarray, translation: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        """Copies of ``states`` (n, state_dim) with the objects moved rigidly: turned by ``yaw`` (n,) rad about
+        the vertical through their centre of mass, then shifted by ``translation`` (n, 3) m."""
         ...

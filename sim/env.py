@@ -27,11 +27,16 @@ and rewards exactly.
 Observations: :mod:`contrack.sim.observations` (release layout; actor = critic unless
 :class:`~contrack.sim.config.ObsConfig` asks for the compact actor, delay or noise).
 
-Virtual object controller (guidance): :meth:`TrackingEnv.set_virtual_gain` sets per-env gains of a PD
-wrench pulling each object toward its reference pose (:mod:`contrack.sim.virtual_object`, whose
-:class:`~contrack.sim.virtual_object.VirtualObjectGuidance` keeps the env's gains and wrenches), applied
-as ``xfrc_applied`` computed from the pre-step state and held over the physics sub-steps; gain 0 (the
-default) steps exactly as without it. :meth:`TrackingEnv.step_targets` steps with absolute joint targets
+Guidance (:mod:`contrack.sim.guidance`): :meth:`TrackingEnv.set_virtual_gain` sets per-env gains of a PD
+wrench pulling each object toward its reference pose (:mod:`contrack.sim.virtual_object`),
+:meth:`TrackingEnv.set_contact_gain` those of the virtual contact guidance pulling the reference contact
+points toward the robot links (:mod:`contrack.sim.contact_guidance`); both are applied as ``xfrc_applied``
+computed from the pre-step state and held over the physics sub-steps; gains 0 (the default) step exactly
+as without them.
+
+Per-env physics: :meth:`TrackingEnv.set_physics_params` scales object mass, friction and actuator gains
+per env (:class:`~contrack.sim.physics.ModelParams`, the backend's model copies); all 1 (the default) is
+the nominal model itself. :meth:`TrackingEnv.step_targets` steps with absolute joint targets
 instead of residual actions (open-loop trajectories replay through it exactly).
 
 Instability: an env whose physics warned (MuJoCo stops its clock), went non-finite or exceeded the
@@ -50,20 +55,21 @@ from typing import Any, NamedTuple
 import mujoco
 import numpy as np
 
+from contrack.core.rotations import quat_multiply, quat_rotate
 from contrack.datasets.clip import Clip, read_clip
 from contrack.robot.spec import N_ARM, N_ARM_HAND
 from contrack.sim.api import STEP_INFO, StepResult
 from contrack.sim.config import EnvConfig
 from contrack.sim.contacts import ContactReader
 from contrack.sim.curriculum import ThresholdCurriculum
+from contrack.sim.guidance import EnvGuidance
 from contrack.sim.hinge import hinge_angles
 from contrack.sim.observations import ActorCorruption, ObservationBuilder
-from contrack.sim.physics import FULLPHYSICS, MujocoRolloutBackend, PhysicsBackend, StepOutput
+from contrack.sim.physics import FULLPHYSICS, ModelParams, MujocoRolloutBackend, PhysicsBackend, StepOutput
 from contrack.sim.reference import Reference, finite_difference, reference_from_clip
 from contrack.sim.rewards import GROUPS, TERM_NAMES, reward_terms
 from contrack.sim.scene import TrackingScene, build_scene
 from contrack.sim.state import StateLayout
-from contrack.sim.virtual_object import VirtualObjectGuidance
 
 
 class _ObjectErrors(NamedTuple):
@@ -112,7 +118,12 @@ class TrackingEnv:
         self.action_dim = N_ARM_HAND * self.num_hands
         self.state_dim = self.layout.nstate
         self.backend: PhysicsBackend = backend or MujocoRolloutBackend(
-            self.model, self.num_envs, cfg.sim.decimation, cfg.sim.nthread, cfg.sim.chunk_size
+            self.model,
+            self.num_envs,
+            cfg.sim.decimation,
+            cfg.sim.nthread,
+            cfg.sim.chunk_size,
+            object_bodies=np.array([o.body_id for o in self.scene.objects], dtype=np.int64),
         )
         self.rng = np.random.default_rng(cfg.seed)
         slices = self.obs_builder.slices
@@ -154,9 +165,11 @@ class TrackingEnv:
         self.unstable_count = 0
         self.timing = {"physics": 0.0, "rewards_obs": 0.0, "steps": 0}  # seconds spent, accumulated
         self.curriculum = ThresholdCurriculum(cfg.termination)
-        self.guidance = VirtualObjectGuidance(
+        self.guidance = EnvGuidance(
             self.scene, self.layout, self.reference, cfg.virtual_object, n, self.backend.supports_xfrc
         )
+        self._link_index = self.scene.link_pos_adr[..., None] + np.arange(3)  # (H, L, 3) into sensordata
+        self._link_pos = np.zeros((n, h, len(self.reference.link_names), 3))  # last sensed link positions
         self.reset_envs(np.arange(n), np.zeros(n, dtype=np.int64))
 
     # ---- reference -------------------------------------------------------------------------------
@@ -246,6 +259,7 @@ class TrackingEnv:
         pos, quat, lin, ang = self.layout.object_state(new)
         self._qd_prev[ids], self._lin_prev[ids], self._ang_prev[ids] = qd, lin, ang
         sens = self.backend.sensors_at(new)
+        self._link_pos[ids] = sens[:, self._link_index]
         c, _ = self.contacts.read(sens, pos, quat)
         critic = self.obs_builder.build(frames, q, qd, pos, quat, lin, ang, c)
         self._obs[ids] = critic
@@ -324,6 +338,57 @@ class TrackingEnv:
         """
         self.guidance.set_gain(gains, damping)
 
+    def set_contact_gain(self, gains: np.ndarray | float, free: np.ndarray | float | None = None) -> None:
+        """Per-env stiffnesses of the virtual contact guidance (:mod:`contrack.sim.contact_guidance`).
+
+        Args:
+            gains: (N,) or a scalar ``k`` (1/s^2 per unit mass) of the sites whose reference link is in contact
+                (pulled toward the link); 0 = off (default).
+            free: (N,) or a scalar, the sites not in contact (pulled toward their reference position);
+                None = the same as ``gains``.
+
+        Summed with the object-pose wrench of :meth:`set_virtual_gain`; all zero steps exactly as without it.
+        """
+        self.guidance.set_contact_gain(gains, free)
+
+    @property
+    def contact_gain(self) -> np.ndarray:
+        """(N,) the current contact-guidance stiffness of attached sites (1/s^2)."""
+        return self.guidance.contact_attach.copy()
+
+    # ---- per-env physics parameters ---------------------------------------------------------------
+    def set_physics_params(self, env_ids: np.ndarray, params: ModelParams) -> None:
+        """Object mass, friction and actuator gain scales of ``env_ids`` (:class:`~contrack.sim.physics.
+        ModelParams`, one row per env; all 1 = the nominal model, the default). They hold until changed,
+        through resets and state restores."""
+        self.backend.set_model_params(np.asarray(env_ids, dtype=np.int64).reshape(-1), params)
+
+    @property
+    def physics_params(self) -> ModelParams:
+        """The physics parameter scales of every env."""
+        return self.backend.model_params
+
+    def displace_objects(self, states: np.ndarray, translation: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        """Copies of ``states`` (n, state_dim) with every free object moved rigidly: turned by ``yaw`` (n,) rad
+        about the vertical axis through its centre of mass, then shifted by ``translation`` (n, 3) m (world).
+
+        Linear velocities turn with the object (angular velocities are body-frame and keep their values);
+        hinged parts (ARCTIC) ride on their parent. The perturbed evaluation's initial object pose noise.
+        """
+        out = np.array(states, dtype=np.float64).reshape(-1, self.state_dim)
+        lay = self.layout
+        half = 0.5 * np.asarray(yaw, dtype=np.float64).reshape(-1, 1)
+        q_yaw = np.concatenate([np.zeros((len(out), 2)), np.sin(half), np.cos(half)], axis=1)[:, None]  # xyzw
+        pos, quat = out[:, lay.free_pos], out[:, lay.free_quat]  # (n, F, 3), (n, F, 4) xyzw
+        ipos = self.model.body_ipos[[self.scene.objects[i].body_id for i in lay.free_objects]]
+        com = pos + quat_rotate(quat, np.broadcast_to(ipos, pos.shape))
+        q_yaw = np.broadcast_to(q_yaw, quat.shape)
+        new_pos = com + quat_rotate(q_yaw, pos - com) + np.asarray(translation, dtype=np.float64).reshape(-1, 1, 3)
+        out[:, lay.free_pos] = new_pos
+        out[:, lay.free_quat] = quat_multiply(q_yaw, quat)
+        out[:, lay.free_linvel] = quat_rotate(q_yaw, out[:, lay.free_linvel])
+        return out
+
     @property
     def virtual_gain(self) -> np.ndarray:
         """(N,) the current virtual object gains ``k_p`` (1/s^2)."""
@@ -345,7 +410,7 @@ class TrackingEnv:
         """Step the active envs (``ids``, None = all) with joint targets ``q_tar`` (n, 19 H) at frames ``f``."""
         ctrl = self.controls(q_tar)
         t0 = time.perf_counter()
-        xfrc = self.guidance.xfrc(self.backend.states, f, ids)
+        xfrc = self.guidance.xfrc(self.backend.states, f, ids, self._link_pos)
         out = self.backend.step(ctrl, ids) if xfrc is None else self.backend.step(ctrl, ids, xfrc=xfrc)
         t1 = time.perf_counter()
         res = self._score(out, f, ids)
@@ -362,6 +427,7 @@ class TrackingEnv:
         where they broke or timed out, and observe them at the next frame."""
         sel = slice(None) if ids is None else ids
         states, prev_states, sensordata, unstable = self._replace_unstable(out, f, ids)
+        self._link_pos[sel] = sensordata[:, self._link_index]
         q, qd = self.layout.joints(states)
         pos, quat, lin, ang = self.layout.object_state(states)
         c_sim, y_sim = self.contacts.read(sensordata, *self.layout.object_poses(prev_states))

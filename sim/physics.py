@@ -16,6 +16,13 @@ spec ``CTRL | XFRC_APPLIED``); without ``xfrc`` the control spec is ``CTRL`` alo
 ``xfrc_applied``, so a step without wrenches is bit-identical to one made before any wrench was applied.
 Used by the virtual object controller (:mod:`contrack.sim.virtual_object`).
 
+Per-env physics parameters: :meth:`PhysicsBackend.set_model_params` gives each env its own object mass,
+friction and actuator gain scales (:class:`ModelParams`; the robust evaluation and the sampler's
+robustification groups, docs/evaluation.md#perturbed-evaluation). ``mujoco.rollout`` takes one ``MjModel``
+per rollout: the CPU backend keeps the shared nominal model for every env at scale 1 (so nominal envs step
+exactly as before) and one modified copy per distinct parameter set (:func:`scaled_model`), shared by the
+envs that use it.
+
 Divergence: MuJoCo stops an env's rollout at the first warning (bad qpos / qvel / qacc, full
 buffers) and repeats the last state, so its clock stops; :attr:`StepOutput.diverged` flags an env whose
 time did not advance by ``substeps * dt`` or whose state is not finite.
@@ -24,6 +31,7 @@ time did not advance by ``substeps * dt`` or whose state is not finite.
 from __future__ import annotations
 
 import contextlib
+import copy
 import os
 from dataclasses import dataclass
 from typing import Protocol
@@ -36,6 +44,88 @@ FULLPHYSICS = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
 CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
 XFRC_CTRL_SPEC = CTRL_SPEC | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
 """Control spec of a step that also holds ``xfrc_applied`` (per step: ``[ctrl (nu), xfrc (nbody * 6)]``)."""
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Per-env physics parameter scales, each (n,) and 1.0 = the nominal model.
+
+    Attributes:
+        object_mass: object bodies' mass and inertia (uniform density change).
+        friction: sliding friction of every geom (so of every contact: MuJoCo combines the two geoms'
+            values by max or priority, both of which scale with a common factor).
+        kp: position-actuator stiffness (``gainprm[0]`` and ``-biasprm[1]``).
+        kd: position-actuator damping (``-biasprm[2]``).
+    """
+
+    object_mass: np.ndarray
+    friction: np.ndarray
+    kp: np.ndarray
+    kd: np.ndarray
+
+    FIELDS = ("object_mass", "friction", "kp", "kd")
+
+    def __post_init__(self) -> None:
+        arrays = [np.atleast_1d(np.asarray(getattr(self, f), dtype=np.float64)) for f in self.FIELDS]
+        if len({a.shape for a in arrays}) != 1 or arrays[0].ndim != 1:
+            raise ValueError("ModelParams: every field must be a (n,) array of the same n")
+        if not all(np.isfinite(a).all() and (a > 0).all() for a in arrays):
+            raise ValueError("ModelParams: scales must be finite and > 0")
+        for name, a in zip(self.FIELDS, arrays):
+            object.__setattr__(self, name, a)
+
+    @classmethod
+    def nominal(cls, n: int) -> ModelParams:
+        """``n`` envs at the nominal model (every scale 1)."""
+        return cls(*(np.ones(n) for _ in cls.FIELDS))
+
+    @classmethod
+    def uniform(
+        cls,
+        n: int,
+        rng: np.random.Generator,
+        mass: float = 0.0,
+        friction: float = 0.0,
+        kp: float = 0.0,
+        kd: float = 0.0,
+    ) -> ModelParams:
+        """``n`` draws, each scale uniform in ``[1 - r, 1 + r]`` for its half-range ``r`` (0: nominal, no draw)."""
+        out = []
+        for r in (mass, friction, kp, kd):
+            if not 0.0 <= r < 1.0:
+                raise ValueError(f"ModelParams.uniform: half-ranges must be in [0, 1) (got {r})")
+            out.append(rng.uniform(1.0 - r, 1.0 + r, size=n) if r > 0 else np.ones(n))
+        return cls(*out)
+
+    def __len__(self) -> int:
+        return len(self.object_mass)
+
+    def table(self) -> np.ndarray:
+        """(n, 4) the scales, columns in :attr:`FIELDS` order."""
+        return np.stack([getattr(self, f) for f in self.FIELDS], axis=1)
+
+    def rows(self, index: np.ndarray | slice) -> ModelParams:
+        """The parameters of some envs."""
+        return ModelParams(*(getattr(self, f)[index] for f in self.FIELDS))
+
+
+def scaled_model(model: mujoco.MjModel, object_bodies: np.ndarray, scales: np.ndarray) -> mujoco.MjModel:
+    """A copy of ``model`` with one env's scales ``(object_mass, friction, kp, kd)`` (:class:`ModelParams`) applied.
+
+    Mass-dependent constants (``body_invweight0`` and the like) are recomputed (``mj_setConst``).
+    """
+    mass, friction, kp, kd = (float(x) for x in scales)
+    m = copy.copy(model)
+    bodies = np.asarray(object_bodies, dtype=np.int64)
+    m.body_mass[bodies] *= mass
+    m.body_inertia[bodies] *= mass
+    m.geom_friction[:, 0] *= friction
+    m.actuator_gainprm[:, 0] *= kp
+    m.actuator_biasprm[:, 1] *= kp
+    m.actuator_biasprm[:, 2] *= kd
+    if mass != 1.0:
+        mujoco.mj_setConst(m, mujoco.MjData(m))
+    return m
 
 
 @dataclass
@@ -74,6 +164,19 @@ class PhysicsBackend(Protocol):
 
     def set_states(self, env_ids: np.ndarray, states: np.ndarray) -> None: ...
 
+    def set_model_params(self, env_ids: np.ndarray, params: ModelParams) -> None:
+        """Give ``env_ids`` the physics parameter scales ``params`` (one row per env; all 1 = the nominal model).
+
+        They hold until changed (state restores keep them); geometry is never changed, so
+        :meth:`sensors_at` (contacts, positions) does not depend on them.
+        """
+        ...
+
+    @property
+    def model_params(self) -> ModelParams:
+        """The current scales of every env."""
+        ...
+
     def step(self, ctrl: np.ndarray, env_ids: np.ndarray | None = None, xfrc: np.ndarray | None = None) -> StepOutput:
         """Hold ``ctrl`` (n, nu) for ``substeps`` physics steps on ``env_ids`` (default all).
 
@@ -96,8 +199,17 @@ class MujocoRolloutBackend:
 
     supports_xfrc = True
 
-    def __init__(self, model: mujoco.MjModel, num_envs: int, substeps: int = 2, nthread: int = 0, chunk_size: int = 0):
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        num_envs: int,
+        substeps: int = 2,
+        nthread: int = 0,
+        chunk_size: int = 0,
+        object_bodies: np.ndarray | None = None,
+    ):
         self.model = model
+        self.object_bodies = np.zeros(0, dtype=np.int64) if object_bodies is None else np.asarray(object_bodies)
         self.num_envs = int(num_envs)
         self.substeps = int(substeps)
         self.nthread = int(nthread) if nthread > 0 else max(1, os.cpu_count() or 1)
@@ -111,6 +223,8 @@ class MujocoRolloutBackend:
         self._datas = [mujoco.MjData(model) for _ in range(max(1, self.nthread))]
         self._scratch = self._datas[0]
         self._models = [model] * self.num_envs
+        self._params = np.ones((self.num_envs, len(ModelParams.FIELDS)))
+        self._copies: dict[tuple[float, ...], mujoco.MjModel] = {}  # modified copies by their scales
         data = mujoco.MjData(model)
         state0 = np.empty(self.nstate)
         mujoco.mj_getState(model, data, state0, FULLPHYSICS)
@@ -142,6 +256,34 @@ class MujocoRolloutBackend:
     def set_states(self, env_ids: np.ndarray, states: np.ndarray) -> None:
         self.states[env_ids] = states
 
+    def set_model_params(self, env_ids: np.ndarray, params: ModelParams) -> None:
+        ids = np.asarray(env_ids, dtype=np.int64).reshape(-1)
+        table = params.table()
+        if len(table) != len(ids):
+            raise ValueError(f"set_model_params: {len(table)} parameter rows for {len(ids)} envs")
+        if self.object_bodies.size == 0 and (table[:, 0] != 1.0).any():
+            raise ValueError("set_model_params: this backend was built without object bodies (mass scale)")
+        self._params[ids] = table
+        for i, row in zip(ids, table):
+            key = tuple(float(x) for x in row)
+            if all(x == 1.0 for x in key):
+                self._models[i] = self.model
+                continue
+            if key not in self._copies:
+                self._copies[key] = scaled_model(self.model, self.object_bodies, row)
+            self._models[i] = self._copies[key]
+        used = {id(m) for m in self._models}
+        self._copies = {k: m for k, m in self._copies.items() if id(m) in used}  # drop unused copies
+
+    @property
+    def model_params(self) -> ModelParams:
+        return ModelParams(*self._params.T.copy())
+
+    @property
+    def num_model_copies(self) -> int:
+        """Modified model copies held (one per distinct non-nominal parameter set in use)."""
+        return len(self._copies)
+
     def step(self, ctrl: np.ndarray, env_ids: np.ndarray | None = None, xfrc: np.ndarray | None = None) -> StepOutput:
         n = self.num_envs if env_ids is None else len(env_ids)
         if n == 0:
@@ -164,7 +306,7 @@ class MujocoRolloutBackend:
         else:
             init = self._init
             init[:] = self.states[env_ids]
-            models = self._models[:n]
+            models = [self._models[i] for i in env_ids] if self._copies else self._models[:n]
         start_time = init[:, 0].copy()
         self._pool.rollout(
             models,

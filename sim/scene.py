@@ -24,6 +24,10 @@ xArm7 + XHAND1 per hand at ``base_translation`` and a ground plane at z = 0), th
   close are reported without any force until they touch. Multi-contact CCD is off
   (``SceneConfig.multiccd``): one contact per geom pair, at the true signed distance
   (``docs/contact_physics.md``).
+* **link position sensors**: one ``framepos`` sensor per (hand, link group) at the centre of the link's
+  collision primitive (world frame), added after the contact sensors: where the contact guidance of the
+  sampling baseline pulls an object's reference contact points (:mod:`contrack.sim.virtual_object`). They
+  read positions only and change no physics.
 """
 
 from __future__ import annotations
@@ -63,6 +67,18 @@ def contact_sensor_name(h: int, o: int, link: str) -> str:
     return f"contact_h{h}_o{o}_{link}"
 
 
+def link_position_sensor_name(h: int, link: str) -> str:
+    return f"linkpos_h{h}_{link}"
+
+
+def _collision_geom(spec: mujoco.MjSpec, body_name: str) -> str:
+    """The name of the one collision primitive (``contype != 0``) of a robot link body."""
+    names = [g.name for g in spec.body(body_name).geoms if g.contype != 0]
+    if len(names) != 1:
+        raise ValueError(f"link body {body_name} has {len(names)} collision geoms (expected 1)")
+    return names[0]
+
+
 @dataclass(frozen=True)
 class SceneObject:
     """One object (part) of the scene. ``hinge`` is set for a child part (its parent is ``hinge.parent``)."""
@@ -87,6 +103,7 @@ class TrackingScene:
         link_names: the 10 link groups, tensor order.
         sensor_adr: (H, O, L) start of each contact sensor in ``sensordata``; each has
             ``contact_slots`` slots of ``[found, x, y, z]``.
+        link_pos_adr: (H, L) start of each link position sensor (3 values, world frame) in ``sensordata``.
         ground_geom: geom id of the ground plane.
     """
 
@@ -98,6 +115,7 @@ class TrackingScene:
     sensor_adr: np.ndarray
     contact_slots: int
     ground_geom: int
+    link_pos_adr: np.ndarray
     hinges: list[HingeFit] = field(default_factory=list)
 
     @property
@@ -213,6 +231,14 @@ def build_scene(
                     refname=object_body_name(o),
                 )
                 sensor.intprm = np.array([CONTACT_DATASPEC, 0, cfg.contact_slots], dtype=np.int32)
+    for h in range(layout.n_hands):
+        for link, body_name in zip(links, link_body_names(layout.sides[h])):
+            spec.add_sensor(
+                name=link_position_sensor_name(h, link),
+                type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
+                objtype=mujoco.mjtObj.mjOBJ_GEOM,
+                objname=_collision_geom(spec, body_name),
+            )
 
     model = spec.compile()
     ids = layout.bind(model)
@@ -251,5 +277,12 @@ def build_scene(
         sensor_adr=sensor_adr,
         contact_slots=cfg.contact_slots,
         ground_geom=model.geom(GROUND_NAME).id,
+        link_pos_adr=np.array(
+            [
+                [model.sensor_adr[model.sensor(link_position_sensor_name(h, link)).id] for link in links]
+                for h in range(layout.n_hands)
+            ],
+            dtype=np.int64,
+        ).reshape(layout.n_hands, len(links)),
         hinges=hinges,
     )

@@ -3,7 +3,8 @@
 Used as *guidance* by drivers that want the object to follow its track while the hand learns or searches
 to hold it: the SPIDER-like sampler (:mod:`contrack.baselines.spider`, gain annealed to zero over the
 optimiser iterations) and the DexMachina-like trainer preset (gains decaying as tracking improves). The
-environment applies it through MuJoCo's ``xfrc_applied`` (see :meth:`contrack.sim.env.TrackingEnv.set_virtual_gain`).
+environment applies it through MuJoCo's ``xfrc_applied`` (see :meth:`contrack.sim.env.TrackingEnv.set_virtual_gain`;
+the env's per-env gains and wrenches: :mod:`contrack.sim.guidance`).
 
 Law, per env ``n`` and object body ``o`` at the step scored against reference frame ``f`` (computed once
 per action step from the **pre-step** state and held, as ``xfrc_applied``, over the ``decimation`` = 2
@@ -64,6 +65,51 @@ def _clip_norm(x: np.ndarray, limit: float) -> np.ndarray:
     return x * np.minimum(1.0, limit / np.maximum(norm, 1e-300))
 
 
+class ObjectInertia:
+    """The object bodies' masses and inertias (nominal model), and the wrench arithmetic both guidance
+    controllers share (this one and :class:`contrack.sim.contact_guidance.ContactGuidanceController`)."""
+
+    def __init__(self, scene: TrackingScene):
+        m = scene.model
+        self.nbody = int(m.nbody)
+        self.body_ids = np.array([o.body_id for o in scene.objects], dtype=np.int64)  # (O,)
+        self.mass = np.asarray(m.body_mass[self.body_ids], dtype=np.float64)  # (O,)
+        self.inertia = np.asarray(m.body_inertia[self.body_ids], dtype=np.float64)  # (O, 3) principal
+        iq = np.asarray(m.body_iquat[self.body_ids], dtype=np.float64)  # w x y z
+        self.iquat = np.concatenate([iq[:, 1:], iq[:, :1]], axis=1)  # xyzw, body -> inertia frame
+        self.ipos = np.asarray(m.body_ipos[self.body_ids], dtype=np.float64)  # (O, 3) body frame
+
+    def world_inertia_times(self, quat: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+        """(n, O, 3) ``I_w alpha`` for body orientations ``quat`` (n, O, 4): ``R_i diag(I) R_i^T alpha``,
+        ``R_i = R_body R_iquat``."""
+        q_i = quat_multiply(quat, np.broadcast_to(self.iquat, quat.shape))
+        return quat_rotate(q_i, self.inertia * quat_rotate_inv(q_i, alpha))
+
+    def world_inverse_inertia_times(self, quat: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """(n, O, 3) ``I_w^-1 tau`` (the angular acceleration a torque commands)."""
+        q_i = quat_multiply(quat, np.broadcast_to(self.iquat, quat.shape))
+        return quat_rotate(q_i, quat_rotate_inv(q_i, tau) / np.maximum(self.inertia, 1e-300))
+
+    def assistance(self, wrench: np.ndarray) -> np.ndarray:
+        """(n, O) how much a guidance wrench (n, O, 6) helped, in units of the object's weight (dimensionless).
+
+        ``|F| / (m g) + |tau| / (m g r)``, ``r`` the radius of gyration ``sqrt(mean(I) / m)``: 1.0 = the
+        controller carries the full weight (or an equivalent torque). A driver can penalise it so that,
+        under guidance, plans whose hand does the work score better.
+        """
+        g = 9.81
+        r = np.sqrt(self.inertia.mean(axis=1) / np.maximum(self.mass, 1e-12))
+        f = np.linalg.norm(wrench[..., :3], axis=-1) / (self.mass * g)
+        t = np.linalg.norm(wrench[..., 3:], axis=-1) / (self.mass * g * np.maximum(r, 1e-6))
+        return f + t
+
+    def xfrc(self, wrench: np.ndarray) -> np.ndarray:
+        """(n, nbody * 6) ``xfrc_applied`` rows (zeros except the object bodies) of object wrenches (n, O, 6)."""
+        out = np.zeros((len(wrench), self.nbody, 6))
+        out[:, self.body_ids] = wrench
+        return out.reshape(len(wrench), -1)
+
+
 class VirtualObjectController:
     """Computes the object wrenches of the module docstring for a batch of states.
 
@@ -79,14 +125,9 @@ class VirtualObjectController:
     ):
         self.config = config or VirtualObjectConfig()
         self.layout = layout
-        m = scene.model
-        self.nbody = int(m.nbody)
-        self.body_ids = np.array([o.body_id for o in scene.objects], dtype=np.int64)  # (O,)
-        self.mass = np.asarray(m.body_mass[self.body_ids], dtype=np.float64)  # (O,)
-        self.inertia = np.asarray(m.body_inertia[self.body_ids], dtype=np.float64)  # (O, 3) principal
-        iq = np.asarray(m.body_iquat[self.body_ids], dtype=np.float64)  # w x y z
-        self.iquat = np.concatenate([iq[:, 1:], iq[:, :1]], axis=1)  # xyzw, body -> inertia frame
-        self.ipos = np.asarray(m.body_ipos[self.body_ids], dtype=np.float64)  # (O, 3) body frame
+        self.body = body = ObjectInertia(scene)
+        self.nbody, self.body_ids = body.nbody, body.body_ids
+        self.mass, self.inertia, self.iquat, self.ipos = body.mass, body.inertia, body.iquat, body.ipos
         self.ref = reference
         ipos = np.broadcast_to(self.ipos, reference.obj_pos.shape)
         r_ipos = quat_rotate(reference.obj_quat, ipos)
@@ -121,117 +162,25 @@ class VirtualObjectController:
         q_ref = self.ref.obj_quat[f]
         err = quat_to_rotvec(quat_multiply(q_ref, np.concatenate([-quat[..., :3], quat[..., 3:]], axis=-1)))
         alpha = _clip_norm(gains * err + kd * (self.ref.obj_angvel[f] - ang), cfg.max_angular_accel)
-        # tau = R_i diag(I) R_i^T alpha, R_i = R_body R_iquat
-        q_i = quat_multiply(quat, np.broadcast_to(self.iquat, quat.shape))
-        tau = quat_rotate(q_i, self.inertia * quat_rotate_inv(q_i, alpha))
+        tau = self.body.world_inertia_times(quat, alpha)
         out = np.empty((*pos.shape[:2], 6))
         out[..., :3] = self.mass[None, :, None] * acc
         out[..., 3:] = tau
         return out
 
     def assistance(self, wrench: np.ndarray) -> np.ndarray:
-        """(n, O) how much the controller helped, in units of the object's weight (dimensionless).
-
-        ``|F| / (m g) + |tau| / (m g r)``, ``r`` the radius of gyration ``sqrt(mean(I) / m)``: 1.0 = the
-        controller carries the full weight (or an equivalent torque). A driver can penalise it so that,
-        under guidance, plans whose hand does the work score better.
-        """
-        g = 9.81
-        r = np.sqrt(self.inertia.mean(axis=1) / np.maximum(self.mass, 1e-12))
-        f = np.linalg.norm(wrench[..., :3], axis=-1) / (self.mass * g)
-        t = np.linalg.norm(wrench[..., 3:], axis=-1) / (self.mass * g * np.maximum(r, 1e-6))
-        return f + t
+        """(n, O) how much the controller helped, in object weights (:meth:`ObjectInertia.assistance`)."""
+        return self.body.assistance(wrench)
 
     def xfrc(self, wrench: np.ndarray) -> np.ndarray:
-        """(n, nbody * 6) ``xfrc_applied`` rows (zeros except the object bodies) from :meth:`wrench`'s output."""
-        out = np.zeros((len(wrench), self.nbody, 6))
-        out[:, self.body_ids] = wrench
-        return out.reshape(len(wrench), -1)
-
-
-class VirtualObjectGuidance:
-    """The env's guidance bookkeeping: per-env gains, the wrench of the last step, the controller built on
-    the first non-zero gain (so an env never guided pays nothing).
-
-    Args:
-        scene, layout, reference, config: what :class:`VirtualObjectController` is built from.
-        num_envs: N.
-        supported: whether the physics backend applies body wrenches (``xfrc_applied``).
-    """
-
-    def __init__(
-        self,
-        scene: TrackingScene,
-        layout: StateLayout,
-        reference: Reference,
-        config: VirtualObjectConfig,
-        num_envs: int,
-        supported: bool,
-    ):
-        self._build = (scene, layout, reference, config)
-        self.supported = supported
-        self.controller: VirtualObjectController | None = None
-        self.gains = np.zeros(num_envs)
-        self.damping: np.ndarray | None = None
-        self.on = False  # some env has a non-zero gain or damping
-        self._wrench = np.zeros((num_envs, scene.num_objects, 6))
-        self._wrench_set = False
-
-    def set_gain(self, gains: np.ndarray | float, damping: np.ndarray | float | None = None) -> None:
-        """See :meth:`contrack.sim.env.TrackingEnv.set_virtual_gain`."""
-        n = len(self.gains)
-        g = np.broadcast_to(np.asarray(gains, dtype=np.float64), (n,)).copy()
-        if not np.isfinite(g).all() or (g < 0).any():
-            raise ValueError("virtual object gains must be finite and >= 0")
-        if damping is None:
-            d = None
-        else:
-            d = np.broadcast_to(np.asarray(damping, dtype=np.float64), (n,)).copy()
-            if not np.isfinite(d).all() or (d < 0).any():
-                raise ValueError("virtual object damping must be finite and >= 0")
-        on = bool((g > 0).any() or (d is not None and (d > 0).any()))
-        if on and self.controller is None:
-            if not self.supported:
-                raise ValueError("this physics backend does not support body wrenches (virtual object controller)")
-            self.controller = VirtualObjectController(*self._build)
-        self.gains, self.damping, self.on = g, d, on
-
-    @property
-    def wrench(self) -> np.ndarray:
-        """(N, O, 6) the wrench each env received in the last step (zeros for envs not stepped or without gain)."""
-        return self._wrench.copy()
-
-    def assistance(self) -> np.ndarray:
-        """(N, O) :meth:`VirtualObjectController.assistance` of the last step's wrench (zeros, never guided)."""
-        if self.controller is None:
-            return np.zeros(self._wrench.shape[:2])
-        return self.controller.assistance(self._wrench)
-
-    def xfrc(self, states: np.ndarray, frames: np.ndarray, ids: np.ndarray | None) -> np.ndarray | None:
-        """``xfrc_applied`` rows for the envs about to step (``ids``, None = all; ``states`` of all N envs,
-        before the step; ``frames`` theirs), or None when none of them has a gain. Records the wrench."""
-        if self._wrench_set:
-            self._wrench.fill(0.0)
-            self._wrench_set = False
-        if not self.on or self.controller is None:
-            return None
-        sel = slice(None) if ids is None else ids
-        g = self.gains[sel]
-        d = None if self.damping is None else self.damping[sel]
-        active = (g > 0) if d is None else ((g > 0) | (d > 0))
-        if not active.any():
-            return None
-        wrench = self.controller.wrench(states[sel], frames, g, d)
-        wrench[~active] = 0.0
-        self._wrench[sel] = wrench
-        self._wrench_set = True
-        return self.controller.xfrc(wrench)
+        """(n, nbody * 6) ``xfrc_applied`` rows from :meth:`wrench`'s output (:meth:`ObjectInertia.xfrc`)."""
+        return self.body.xfrc(wrench)
 
 
 __all__ = [
     "DEFAULT_GAIN",
     "VirtualObjectConfig",
     "VirtualObjectController",
-    "VirtualObjectGuidance",
+    "ObjectInertia",
     "quat_to_rotvec",
 ]  # config re-exported

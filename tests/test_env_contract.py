@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from contrack.datasets.toy import make_toy_clip
-from contrack.sim.api import EPISODE_INFO, STEP_INFO, GuidedEnvAPI, StepResult, TrackingEnvAPI
+from contrack.sim.api import EPISODE_INFO, STEP_INFO, GuidedEnvAPI, PerturbableEnvAPI, StepResult, TrackingEnvAPI
 from contrack.sim.config import EnvConfig, SimConfig
 from contrack.sim.factory import ENV_KINDS, make_env
 
@@ -67,7 +67,8 @@ def _params(fn: object) -> list[tuple[str, object]]:
 def test_every_kind_satisfies_the_contract(env, kind):
     assert isinstance(env, TrackingEnvAPI)
     assert isinstance(env, GuidedEnvAPI) == (kind == "mujoco")
-    protos = (TrackingEnvAPI, GuidedEnvAPI) if kind == "mujoco" else (TrackingEnvAPI,)
+    assert isinstance(env, PerturbableEnvAPI) == (kind == "mujoco")
+    protos = (TrackingEnvAPI, GuidedEnvAPI, PerturbableEnvAPI) if kind == "mujoco" else (TrackingEnvAPI,)
     for proto in protos:
         for name, member in _members(proto).items():
             if isinstance(member, property):

@@ -23,11 +23,15 @@ from contrack.core.atomic import write_text_atomic
 from contrack.core.errors import UserError
 from contrack.evaluation.episodes import evaluate_policy
 from contrack.evaluation.metrics import METRIC_KEYS, format_metric
+from contrack.evaluation.perturbation import evaluate_perturbed
+from contrack.evaluation.perturbation_config import PerturbationConfig
 from contrack.evaluation.replay import METHOD as REPLAY_METHOD
 from contrack.evaluation.replay import reference_replay
+from contrack.sim.api import PerturbableEnvAPI
+from contrack.sim.factory import make_env as make_sim_env
 from contrack.train.checkpointing import checkpoint_path, load_checkpoint
 from contrack.train.config import TrainConfig, config_from_dict
-from contrack.train.envs import make_env
+from contrack.train.envs import make_env, sim_env_config
 from contrack.train.evaluator import EVAL_SEED_OFFSET
 from contrack.train.networks import ActorCritic, build_policy
 from contrack.train.run_folder import (
@@ -124,32 +128,54 @@ def train_run(
 
 
 def evaluate_run(
-    run_dir: str | Path, episodes: int = 1, write: bool = True, checkpoint: str = "last", clip: str | Path | None = None
+    run_dir: str | Path,
+    episodes: int = 1,
+    write: bool = True,
+    checkpoint: str = "last",
+    clip: str | Path | None = None,
+    perturb: PerturbationConfig | None = None,
 ) -> dict[str, Any]:
     """Evaluation metrics of a run's policy from frame 0; written to ``RUN/eval.json`` (``eval_best.json``)
     when ``write``.
 
     ``clip`` (``--clip``) evaluates on another clip than the run's; the result is then not written.
+    ``perturb`` runs the perturbed evaluation instead (:mod:`contrack.evaluation.perturbation`, its
+    ``episodes``; ``episodes`` is then ignored), written to ``RUN/eval_perturbed.json``
+    (``eval_perturbed_best.json``) with the perturbation settings and draws.
     """
     if episodes < 1:
         raise UserError("--episodes must be >= 1")
     policy, cfg, info = load_policy(run_dir, checkpoint, clip)
-    env = make_env(info["clip"], cfg.env, episodes, cfg.run.seed + EVAL_SEED_OFFSET, evaluation=True)
-    check_fits(run_dir, info, env)
-    metrics = evaluate_policy(env, policy.policy_fn(), clip=Path(info["clip"]).stem, method=method_name(cfg))
-    out: dict[str, Any] = {"clip": Path(info["clip"]).stem, "method": method_name(cfg), "episodes": episodes}
-    for key in METRIC_KEYS:
-        out[key] = metrics.get(key)
-    for key in METRIC_KEYS:
-        out[f"{key}_std"] = metrics.get(f"{key}_std")
-    for key in METRIC_KEYS:
-        out[f"{key}_n"] = metrics.get(f"{key}_n")
+    name = Path(info["clip"]).stem
+    extra: dict[str, Any] = {}
+    if perturb is None:
+        env = make_env(info["clip"], cfg.env, episodes, cfg.run.seed + EVAL_SEED_OFFSET, evaluation=True)
+        check_fits(run_dir, info, env)
+        metrics = evaluate_policy(env, policy.policy_fn(), clip=name, method=method_name(cfg))
+    else:
+        if cfg.env.kind != "mujoco":
+            raise UserError(
+                f"{run_dir}: --perturb needs a MuJoCo run (the {cfg.env.kind} env has no physics to perturb)"
+            )
+        episodes = perturb.episodes
+        ecfg = perturb.env_config(sim_env_config(cfg.env, episodes, perturb.seed, evaluation=True))
+        env = make_sim_env(info["clip"], ecfg, evaluation=True)
+        check_fits(run_dir, info, env)
+        assert isinstance(env, PerturbableEnvAPI)  # the MuJoCo env
+        metrics = evaluate_perturbed(env, perturb, policy_fn=policy.policy_fn(), clip=name, method=method_name(cfg))
+        extra = {k: metrics[k] for k in ("unstable", "perturbation", "perturbations")}
+    out: dict[str, Any] = {"clip": name, "method": method_name(cfg), "episodes": episodes}
+    for suffix in ("", "_std", "_n"):
+        for key in METRIC_KEYS:
+            out[f"{key}{suffix}"] = metrics.get(f"{key}{suffix}")
     out.update(
         {"run": str(run_dir), "checkpoint": checkpoint, "updates": info["update"], "env_steps": info["env_steps"]}
     )
     out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
+    out.update(extra)
     if write and clip is None:
-        name = "eval.json" if checkpoint == "last" else f"eval_{checkpoint}.json"
+        stem = "eval" if perturb is None else "eval_perturbed"
+        name = f"{stem}.json" if checkpoint == "last" else f"{stem}_{checkpoint}.json"
         write_text_atomic(Path(run_dir) / name, json.dumps(out, indent=2) + "\n")
     return out
 
@@ -159,7 +185,7 @@ def format_metrics(m: dict[str, Any]) -> str:
     lines = [
         f"clip      {m['clip']}",
         f"method    {m['method']}  ({m['updates']} updates, {m['env_steps']} env steps)",
-        f"episodes  {m['episodes']}",
+        f"episodes  {m['episodes']}{' perturbed' if 'perturbation' in m else ''}",
     ]
     for key in METRIC_KEYS:
         text = format_metric(m.get(key), m.get(f"{key}_std"), m.get(f"{key}_n"), m["episodes"])
