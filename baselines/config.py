@@ -6,7 +6,7 @@ defaults without loading the simulator. The meaning of every setting is in :mod:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -15,13 +15,26 @@ from contrack.baselines.sampling import SamplingConfig
 RATE_HZ = 60.0
 
 
+GUIDANCE_MODES = ("object", "contact")
+COMMIT_RULES = ("best", "mean")
+AGGREGATES = ("max", "mean")
+
+
 @dataclass(frozen=True)
 class WindowGuidanceSchedule:
-    """Virtual object gain per optimiser iteration within a replanning window (:mod:`contrack.baselines.spider`)."""
+    """Guidance gain per optimiser iteration within a replanning window (:mod:`contrack.baselines.spider`).
+
+    ``mode``: ``object`` pulls each object toward its reference pose (the virtual object controller,
+    :mod:`contrack.sim.virtual_object`); ``contact`` pulls the reference contact points on the object toward
+    the matching robot links (SPIDER's virtual contact guidance, :mod:`contrack.sim.contact_guidance`), the
+    sites whose link is not in contact toward their reference position with ``free_ratio`` x the gain.
+    """
 
     gain: float = 100.0  # g0, k_p of iteration 0 (1/s^2 per unit mass / inertia); 0 = no guidance
     final_ratio: float = 0.1  # gain of the last guided iteration / g0
     guided_fraction: float = 0.5  # share of the iterations that are guided
+    mode: str = field(default="object", metadata={"choices": GUIDANCE_MODES})
+    free_ratio: float = 1.0  # contact mode: stiffness of the sites not in contact / gain (SPIDER: the same)
 
     def num_guided(self, iterations: int) -> int:
         if self.gain <= 0 or iterations < 2:
@@ -55,6 +68,24 @@ class CostWeights:
 
 
 @dataclass(frozen=True)
+class RobustConfig:
+    """Robustification over randomised physics groups (SPIDER's domain-randomised worst case).
+
+    With ``groups`` = K > 1 every sample is simulated in K worlds (K x the samples in envs): group 0 the
+    nominal model, groups 1..K-1 drawn once per run (seeded) with object mass, friction and actuator gain
+    scales uniform in ``[1 - r, 1 + r]`` (:class:`contrack.sim.physics.ModelParams`); a sample's cost is the
+    ``aggregate`` (``max``: the worst group, as SPIDER; or ``mean``) of its group costs.
+    """
+
+    groups: int = 1  # 1 = off
+    mass_scale: float = 0.3
+    friction_scale: float = 0.3
+    kp_scale: float = 0.2
+    kd_scale: float = 0.2
+    aggregate: str = field(default="max", metadata={"choices": AGGREGATES})
+
+
+@dataclass(frozen=True)
 class SpiderConfig:
     """Everything :func:`contrack.baselines.spider.run_spider` needs besides the clip. Defaults finish a 3 s clip
     in a few minutes on 2 cores."""
@@ -72,6 +103,10 @@ class SpiderConfig:
     finger_max_offset: float = 0.6
     cost: CostWeights = field(default_factory=CostWeights)
     guidance: WindowGuidanceSchedule = field(default_factory=WindowGuidanceSchedule)
+    # which plan a window commits: "best" = the best evaluated unguided sample, "mean" = the optimiser's mean
+    # after its last iteration (SPIDER's rule); none = the mode's default (object: best, contact: mean)
+    commit: str | None = field(default=None, metadata={"choices": COMMIT_RULES})
+    robust: RobustConfig = field(default_factory=RobustConfig)
     threads: int = 0  # rollout threads; 0 = all cores
     seed: int = 0
 
@@ -92,8 +127,27 @@ class SpiderConfig:
         return _steps(self.replan_s)
 
     @property
+    def commit_rule(self) -> str:
+        """``commit``, or the guidance mode's default: ``mean`` (SPIDER's) with contact guidance, else ``best``."""
+        if self.commit is not None:
+            return self.commit
+        return "mean" if self.guidance.mode == "contact" and self.guidance.gain > 0 else "best"
+
+    @property
     def method(self) -> str:
-        return "spider" if self.guidance.gain > 0 else "spider-noguide"
+        """``spider`` (object guidance), ``spider-contact`` or ``spider-noguide``; ``-best`` / ``-mean`` when the
+        commit rule is not the mode's default, ``-robust<K>`` with K physics groups."""
+        if self.guidance.gain <= 0:
+            name, default = "spider-noguide", "best"
+        elif self.guidance.mode == "contact":
+            name, default = "spider-contact", "mean"
+        else:
+            name, default = "spider", "best"
+        if self.commit_rule != default:
+            name += f"-{self.commit_rule}"
+        if self.robust.groups > 1:
+            name += f"-robust{self.robust.groups}"
+        return name
 
     def validate(self) -> None:
         shift = self.replan_steps / self.knot_steps
@@ -101,6 +155,29 @@ class SpiderConfig:
             raise ValueError("replan_s must be a positive multiple of knot_dt_s (both >= 1/60 s)")
         if round(shift) > self.num_knots:
             raise ValueError("replan_s must not exceed horizon_s")
+        g, r = self.guidance, self.robust
+        if g.mode not in GUIDANCE_MODES or (self.commit is not None and self.commit not in COMMIT_RULES):
+            raise ValueError(f"guidance.mode must be one of {GUIDANCE_MODES}, commit one of {COMMIT_RULES}")
+        if g.gain < 0 or g.free_ratio < 0:
+            raise ValueError("guidance.gain and guidance.free_ratio must be >= 0")
+        if r.groups < 1 or r.aggregate not in AGGREGATES:
+            raise ValueError(f"robust.groups must be >= 1, robust.aggregate one of {AGGREGATES}")
+        if not all(0.0 <= x < 1.0 for x in (r.mass_scale, r.friction_scale, r.kp_scale, r.kd_scale)):
+            raise ValueError("robust scales must be half-ranges in [0, 1)")
+        if self.arm_max_offset <= 0 or self.finger_max_offset <= 0:
+            raise ValueError("arm_max_offset and finger_max_offset must be > 0")
+
+
+ARM_NOISE_PER_OFFSET = 0.2
+"""``--arm-scale X``: arm noise = 0.2 X (the defaults' 0.03 rad noise for 0.15 rad offsets)."""
+
+
+def with_arm_scale(config: SpiderConfig, scale: float) -> SpiderConfig:
+    """``config`` with arm offsets bounded by ``scale`` rad around the reference and arm noise
+    ``ARM_NOISE_PER_OFFSET * scale`` (``--arm-scale``; 0.01 = ConTrack's residual range)."""
+    if not scale > 0:
+        raise ValueError(f"arm scale must be > 0 (got {scale})")
+    return replace(config, arm_max_offset=float(scale), arm_noise=ARM_NOISE_PER_OFFSET * float(scale))
 
 
 def _steps(seconds: float) -> int:
