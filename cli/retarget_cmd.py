@@ -2,8 +2,10 @@
 
 ``retarget``: human hand-object motion (GRAB ``.npz``, ARCTIC ``.mano.npy``, or a keypoint ``.npz``) ->
 a clip file for the xArm7 + XHAND1 arms (:mod:`contrack.retarget.pipeline`): per-frame IK (mink, or
-``--solver placo``), optionally refined over the whole clip (``--smooth``, casadi + IPOPT), with per-frame
-diagnostics stored under ``robot/diagnostics/`` and summarised on the terminal. Every field of
+``--solver placo``), object-aware by default (hand kept out of the objects' hulls, link groups pulled to
+the human's 5 mm contacts; ``--no-object`` turns that off), optionally refined over the whole clip
+(``--smooth``, casadi + IPOPT), with per-frame diagnostics stored under ``robot/diagnostics/`` and
+summarised on the terminal. Every field of
 :class:`contrack.retarget.config.RetargetSettings` can be overridden with ``--set PATH=VALUE``
 (:mod:`contrack.core.config_tree`): the IK's by name (``--set tip_cost=2``), the whole-clip program's under
 ``smooth.`` (``--set smooth.acceleration_cost=1e-4``, which implies ``--smooth``).
@@ -61,14 +63,23 @@ RETARGET_FLAGS: dict[config_tree.Path, Flag] = {
         metavar="K",
     ),
     ("base_y",): Flag("base-y", "bimanual arm bases at y = -M (right) / +M (left)", metavar="M"),
+    ("object_aware",): Flag(
+        "no-object",
+        "ignore the objects: no clearance from their hulls, no contact targets (the IK of before issue 16); "
+        "diagnostics still measure penetration and contacts (same as --set object_aware=false)",
+        const=False,
+    ),
 }
 """Named flags of :class:`~contrack.retarget.config.RetargetSettings` fields (the rest: ``--set``)."""
 
 
-def _config_from_args(args: argparse.Namespace) -> tuple[Any, Any]:
-    """The IK config and the smoothing config (None without ``--smooth`` or a ``smooth.*`` setting)."""
-    overrides = config_tree.given(args, RetargetSettings, RETARGET_FLAGS)
-    config, smooth = config_tree.replace(RetargetSettings(), overrides).split()
+def config_from_args(
+    args: argparse.Namespace, base: RetargetSettings | None = None, flags: dict[config_tree.Path, Flag] = RETARGET_FLAGS
+) -> tuple[Any, Any]:
+    """The IK config and the smoothing config (None without ``--smooth`` or a ``smooth.*`` setting): ``base``
+    (default: :class:`RetargetSettings`'s defaults) with the flags and ``--set`` items of ``args`` applied."""
+    overrides = config_tree.given(args, RetargetSettings, flags)
+    config, smooth = config_tree.replace(base or RetargetSettings(), overrides).split()
     use_smooth = args.smooth or any(path[0] == "smooth" for path in overrides)
     return config, smooth if use_smooth else None
 
@@ -101,7 +112,7 @@ def _read_motion(args: argparse.Namespace):
     return read_keypoints(args.sequence, frames=frames, force=args.force)
 
 
-def _write_valid(clip: Any, out: Path) -> Path:
+def write_valid(clip: Any, out: Path) -> Path:
     """Write ``clip`` to ``out`` only if it passes the clip validation (``inspect``); else one error line.
 
     Input accepted with ``--force`` can still give a clip nothing downstream could use (arm bases hundreds of
@@ -144,7 +155,7 @@ def _retarget(args: argparse.Namespace) -> int:
     from contrack.retarget.pipeline import retarget_motion
 
     check_output(args.out, [args.sequence, *_input_paths(args)])
-    config, smooth = _config_from_args(args)
+    config, smooth = config_from_args(args)
     t0 = time.perf_counter()
     motion = _read_motion(args)
     quiet = args.json
@@ -161,7 +172,7 @@ def _retarget(args: argparse.Namespace) -> int:
         "force": bool(args.force),
     }
     result = retarget_motion(motion, config, smooth, log=log, stage_params=params)
-    out = _write_valid(result.clip, Path(args.out))
+    out = write_valid(result.clip, Path(args.out))
     summary = result.diagnostics.summary()
     if args.json:
         print(
