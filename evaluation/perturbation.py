@@ -20,7 +20,8 @@ trajectory was optimised in, so an open-loop plan that only works there scores l
 Closed-loop policies and open-loop trajectories get the same physics and initial-state draws and the same
 delay (a trajectory's targets shift by one step); observation noise does not touch a trajectory, which
 observes nothing. Episode ``i``'s physics and pose draws come from ``default_rng([seed, i])``, so they do not
-depend on the number of episodes; the observation noise comes from the env's RNG, seeded with ``seed``. The
+depend on the number of episodes; the observation noise comes from the env's RNG, reseeded with ``seed`` at
+the start of every evaluation, so the same seed gives the same numbers whatever the env ran before. The
 metrics are the usual ones, mean and std over the episodes (:func:`contrack.evaluation.metrics.aggregate`),
 plus the configuration (``perturbation``) and every episode's draw (``perturbations``). A configuration
 whose half-ranges, noises, delay and offsets are all zero reproduces the nominal evaluation exactly.
@@ -106,6 +107,7 @@ def evaluate_perturbed(
     draws = draw_perturbations(config)
     ids = np.arange(env.num_envs)
     before = env.physics_params
+    env.reseed(config.seed)  # the observation noise: the same numbers whatever the env ran before
     env.set_physics_params(ids, draws.params)
     try:
         start = np.tile(env.reference_states()[0], (env.num_envs, 1))

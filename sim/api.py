@@ -274,6 +274,10 @@ class PerturbableEnvAPI(TrackingEnvAPI, Protocol):
         """The physics parameter scales of every env."""
         ...
 
+    def reseed(self, seed: int) -> None:
+        """Restart the env's random stream (observation noise and delay draws) from ``seed``, as if built with it."""
+        ...
+
     def displace_objects(self, states: np.ndarray, translation: np.ndarray, yaw: np.ndarray) -> np.ndarray:
         """Copies of ``states`` (n, state_dim) with the objects moved rigidly: turned by ``yaw`` (n,) rad about
         the vertical through their centre of mass, then shifted by ``translation`` (n, 3) m."""

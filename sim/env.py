@@ -233,6 +233,11 @@ class TrackingEnv:
             "rng": self.rng.bit_generator.state,
         }
 
+    def reseed(self, seed: int) -> None:
+        """Restart the env's random stream (observation delay and noise draws, random reset frames) from
+        ``seed``, as if built with it."""
+        self.rng.bit_generator.state = np.random.default_rng(seed).bit_generator.state
+
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.curriculum.load_state_dict(state)
         self.unstable_count = int(state.get("unstable_count", 0))
