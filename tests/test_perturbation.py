@@ -122,7 +122,7 @@ def test_displaced_start_moves_the_object_rigidly(env):
     s = env.displace_objects(s0, np.array([[0.003, -0.004, 0.0]]), np.array([np.deg2rad(5.0)]))
     lay = env.layout
     shift = s[0, lay.free_pos] - s0[0, lay.free_pos]
-    assert 0.0 < np.linalg.norm(shift) and abs(shift[0, 2]) < 1e-12
+    assert np.linalg.norm(shift) > 0.0 and abs(shift[0, 2]) < 1e-12
     q0, q1 = s0[0, lay.free_quat][0], s[0, lay.free_quat][0]
     angle = 2 * np.arccos(min(1.0, abs(float(np.dot(q0, q1)))))
     assert angle == pytest.approx(np.deg2rad(5.0), rel=1e-9)
