@@ -79,7 +79,7 @@ from typing import Any
 
 import numpy as np
 
-from contrack.baselines.config import RATE_HZ, CostWeights, SpiderConfig, WindowGuidanceSchedule
+from contrack.baselines.config import RATE_HZ, CostWeights, RobustConfig, SpiderConfig, WindowGuidanceSchedule
 from contrack.baselines.sampling import optimize
 from contrack.core.versions import physics_versions
 from contrack.datasets.clip import read_clip
@@ -92,6 +92,7 @@ from contrack.robot.spec import N_ARM, N_ARM_HAND
 from contrack.sim.config import EnvConfig
 from contrack.sim.env import TrackingEnv
 from contrack.sim.factory import make_replay_env
+from contrack.sim.physics import ModelParams
 
 
 @dataclass
@@ -106,7 +107,7 @@ class WindowLog:
     gains: list[float]
     nominal_costs: list[float]  # cost of the mean (sample 0) per iteration
     best_costs: list[float]
-    committed_cost: float  # the committed plan's horizon cost (gain 0)
+    committed_cost: float | None  # the committed plan's horizon cost (gain 0); None: the mean, not evaluated
     warm_start_cost: float  # the warm start's horizon cost (gain 0)
     wall_s: float
 
@@ -158,6 +159,21 @@ def interpolation_matrix(num_steps: int, num_knots: int, knot_steps: int) -> np.
     return m
 
 
+def robust_group_params(config: SpiderConfig) -> ModelParams:
+    """(K,) the physics scales of the ``robust.groups`` K worlds: group 0 nominal, groups 1..K-1 drawn once
+    from ``default_rng([seed, 1])`` uniform in ``[1 - r, 1 + r]`` per scale (:class:`RobustConfig`)."""
+    r = config.robust
+    draws = ModelParams.uniform(
+        r.groups - 1,
+        np.random.default_rng([config.seed, 1]),
+        mass=r.mass_scale,
+        friction=r.friction_scale,
+        kp=r.kp_scale,
+        kd=r.kd_scale,
+    )
+    return ModelParams(*(np.concatenate([[1.0], getattr(draws, f)]) for f in ModelParams.FIELDS))
+
+
 class SpiderPlanner:
     """The receding-horizon sampler on one clip (see the module docstring). :func:`run_spider` drives it.
 
@@ -174,9 +190,12 @@ class SpiderPlanner:
         self.clip_path = Path(clip_path)
         base = env_config or EnvConfig()
         sim = dataclasses.replace(base.sim, nthread=cfg.threads)
-        self.env = TrackingEnv(
-            self.clip_path, dataclasses.replace(base, num_envs=cfg.sampling.num_samples, seed=cfg.seed, sim=sim)
-        )
+        self.groups = groups = cfg.robust.groups
+        n = cfg.sampling.num_samples
+        self.env = TrackingEnv(self.clip_path, dataclasses.replace(base, num_envs=n * groups, seed=cfg.seed, sim=sim))
+        self.group_params = robust_group_params(cfg)
+        if groups > 1:  # group g simulates every sample in world g (envs g N .. (g + 1) N - 1)
+            self.env.set_physics_params(np.arange(n * groups), self.group_params.rows(np.repeat(np.arange(groups), n)))
         self.env.set_eval_mode(True)  # samples break (freeze) at the evaluation thresholds 0.10 m / 1.00 rad
         # committing and the final re-simulation: one env, same scene, no termination, gain 0
         self.exec_env = make_replay_env(self.env.clip, nthread=1, scene=self.env.scene, config=base)
@@ -210,11 +229,23 @@ class SpiderPlanner:
         np.clip(q, self.ctrl_lo, self.ctrl_hi, out=q)
         return q.astype(np.float32).astype(np.float64)
 
+    def set_guidance(self, gain: float) -> None:
+        """Guidance of the sample env at ``gain``: the object-pose or the contact channel (``guidance.mode``)."""
+        g = self.config.guidance
+        if g.mode == "contact":
+            self.env.set_contact_gain(gain, g.free_ratio * gain)
+        else:
+            self.env.set_virtual_gain(gain)
+
     def rollout_costs(self, state: np.ndarray, frame: int, q: np.ndarray, gain: float) -> np.ndarray:
-        """(N,) mean per-step cost of the target sequences ``q`` (N, S, D) from ``state`` at ``frame``."""
+        """(N,) mean per-step cost of the target sequences ``q`` (N, S, D) from ``state`` at ``frame``; with
+        ``robust.groups`` K > 1 each sequence runs in the K physics groups and scores their ``aggregate``."""
         env, w = self.env, self.config.cost
+        n_samples = len(q)
+        if self.groups > 1:
+            q = np.tile(q, (self.groups, 1, 1))
         n, num_steps = q.shape[:2]
-        env.set_virtual_gain(gain)
+        self.set_guidance(gain)
         env.reset_envs(self.all_ids, np.full(n, frame, dtype=np.int64), np.broadcast_to(state, (n, len(state))))
         alive = np.ones(n, dtype=bool)
         total = np.zeros(n)
@@ -235,8 +266,12 @@ class SpiderPlanner:
             if not alive.any():
                 total += w.fail * (num_steps - 1 - s)
                 break
-        env.set_virtual_gain(0.0)
-        return total / num_steps
+        self.set_guidance(0.0)
+        costs = total / num_steps
+        if self.groups == 1:
+            return costs
+        per_group = costs.reshape(self.groups, n_samples)
+        return per_group.max(axis=0) if self.config.robust.aggregate == "max" else per_group.mean(axis=0)
 
     # ---- one window -------------------------------------------------------------------------------
     def plan_window(
@@ -277,8 +312,12 @@ class SpiderPlanner:
             track_best=lambda i: i >= k_g,
             inject={k_g: warm},
         )
-        if seen["q"] is None or seen["cost"] != res.best_cost:  # pragma: no cover - defensive
-            raise RuntimeError("spider: the best plan's targets were not recorded")
+        if cfg.commit_rule == "mean":  # SPIDER: the optimiser's mean after its last (unguided) update
+            plan, q_plan, committed_cost = res.mean, self.targets(frame, anchor, res.mean[None], num_steps)[0], None
+        else:  # the best evaluated unguided sample (its exact simulated targets)
+            if seen["q"] is None or seen["cost"] != res.best_cost:  # pragma: no cover - defensive
+                raise RuntimeError("spider: the best plan's targets were not recorded")
+            plan, q_plan, committed_cost = res.best, seen["q"], res.best_cost
         log = WindowLog(
             frame=frame,
             horizon=num_steps,
@@ -288,16 +327,17 @@ class SpiderPlanner:
             gains=[float(gains[lg.iteration]) for lg in res.logs],
             nominal_costs=[lg.nominal_cost for lg in res.logs],
             best_costs=[lg.best_cost for lg in res.logs],
-            committed_cost=res.best_cost,
+            committed_cost=committed_cost,
             warm_start_cost=float(seen["warm"]),
             wall_s=time.perf_counter() - t0,
         )
-        return res.best, seen["q"][: log.committed], log
+        return plan, q_plan[: log.committed], log
 
     def commit(self, state: np.ndarray, frame: int, q: np.ndarray) -> np.ndarray:
         """Simulate ``q`` (S, D) from ``state`` at ``frame`` with gain 0 in the exec env; the final state."""
         env = self.exec_env
         env.set_virtual_gain(0.0)
+        env.set_contact_gain(0.0)
         env.reset_envs(np.array([0]), np.array([frame]), state[None])
         for s in range(len(q)):
             res = env.step_targets(q[s][None])
@@ -361,6 +401,9 @@ def run_spider(
             "method": cfg.method,
             **physics_versions(),
             "guidance_gains": cfg.guidance.gains(cfg.sampling.max_iterations).tolist(),
+            "guidance_mode": cfg.guidance.mode,
+            "commit_rule": cfg.commit_rule,
+            "robust_groups": planner.group_params.table().tolist(),
             "windows": [dataclasses.asdict(w) for w in windows],
             "wall_s": wall,
             "evaluated_env_steps": planner.evaluated_steps,
@@ -410,6 +453,7 @@ def _progress(total: int, enabled: bool, desc: str):
 
 __all__ = [
     "CostWeights",
+    "RobustConfig",
     "SpiderConfig",
     "SpiderPlanner",
     "SpiderResult",
@@ -417,5 +461,6 @@ __all__ = [
     "WindowLog",
     "episode_cost",
     "interpolation_matrix",
+    "robust_group_params",
     "run_spider",
 ]

@@ -18,10 +18,10 @@ import json
 import sys
 from pathlib import Path
 
-from contrack.baselines.config import SpiderConfig
+from contrack.baselines.config import AGGREGATES, COMMIT_RULES, GUIDANCE_MODES, SpiderConfig, with_arm_scale
 from contrack.cli.sim_cmd import format_value
 from contrack.core import config_tree
-from contrack.core.argtypes import NON_NEGATIVE_FLOAT
+from contrack.core.argtypes import NON_NEGATIVE_FLOAT, POSITIVE_FLOAT
 from contrack.core.config_tree import Flag
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
@@ -34,6 +34,22 @@ SPIDER_FLAGS: dict[config_tree.Path, Flag] = {
     ("guidance", "gain"): Flag(
         "guidance-gain", "guidance gain g0 of iteration 0, 1/s^2 per unit mass", type=NON_NEGATIVE_FLOAT
     ),
+    ("guidance", "mode"): Flag(
+        "guidance",
+        "object: pull each object toward its reference pose (today's variant); contact: pull the reference "
+        "contact points on the object toward the matching robot links (SPIDER's virtual contact guidance)",
+        choices=GUIDANCE_MODES,
+    ),
+    ("commit",): Flag(
+        "commit",
+        "the plan a window commits: best = the best evaluated unguided sample, mean = the optimiser's mean "
+        "after its last iteration (SPIDER's rule); default: mean with --guidance contact, else best",
+        choices=COMMIT_RULES,
+    ),
+    ("robust", "groups"): Flag(
+        "robust-groups", "K randomised physics groups scoring every sample (1 = off; SPIDER's worst case)"
+    ),
+    ("robust", "aggregate"): Flag("robust-aggregate", "a sample's cost over the groups", choices=AGGREGATES),
     ("seed",): Flag("seed", "random seed"),
 }
 """Named flags of :class:`~contrack.baselines.config.SpiderConfig` fields (the rest: ``--set``)."""
@@ -45,6 +61,11 @@ def config_from_args(args: argparse.Namespace):
     if args.no_guidance:
         overrides[("guidance", "gain")] = 0.0
     cfg = config_tree.replace(SpiderConfig(), overrides)
+    if args.arm_scale is not None:
+        for path in (("arm_max_offset",), ("arm_noise",)):
+            if path in overrides:
+                raise UserError(f"--arm-scale: also given as --set {config_tree.dotted(path)} (give one)")
+        cfg = with_arm_scale(cfg, args.arm_scale)
     if cfg.threads < 0:
         raise UserError(f"--threads must be >= 0 (got {cfg.threads})")
     try:
@@ -65,7 +86,8 @@ def _spider(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     print(
         f"spider {clip.stem}: {cfg.sampling.num_samples} samples x <= {cfg.sampling.max_iterations} iterations, "
-        f"guidance gain {cfg.guidance.gain:g}, seed {cfg.seed}",
+        f"{cfg.guidance.mode} guidance gain {cfg.guidance.gain:g}, commit {cfg.commit_rule}, "
+        f"{cfg.robust.groups} physics group(s), arm offsets <= {cfg.arm_max_offset:g} rad, seed {cfg.seed}",
         file=sys.stderr,
     )
     result = run_spider(clip, cfg, out=out, progress=not args.no_progress)
@@ -106,6 +128,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--no-guidance",
         action="store_true",
         help="no virtual object guidance (plain annealed sampling; = --set guidance.gain=0)",
+    )
+    p.add_argument(
+        "--arm-scale",
+        type=POSITIVE_FLOAT,
+        default=None,
+        metavar="RAD",
+        help="arm exploration authority: arm offsets bounded by RAD around the reference, arm noise 0.2 RAD "
+        "(default 0.15 / 0.03; 0.01 = ConTrack's arm residual range, docs/baselines.md#arm-authority)",
     )
     config_tree.add_arguments(p, SpiderConfig, SPIDER_FLAGS, set_help="e.g. --set sampling.temperature=0.2")
     p.add_argument("--json", action="store_true", help="print one JSON object (the trajectory's metrics + replay)")
