@@ -7,11 +7,13 @@ import json
 import sys
 from pathlib import Path
 
+from contrack.core import config_tree
 from contrack.core.argtypes import POSITIVE_FLOAT
 from contrack.core.atomic import write_text_atomic
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
 from contrack.core.versions import physics_versions
+from contrack.evaluation.perturbation_config import EvalTree
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -44,6 +46,7 @@ def _report(args: argparse.Namespace) -> int:
             args.run_missing,
             log=lambda s: print(s, file=sys.stderr),
             overwrite=args.overwrite,
+            perturb=_perturbation(args),
         )
     except TrainingInterrupted as exc:
         again = "run the same contrack bench report command again (the interrupted run continues)"
@@ -57,6 +60,18 @@ def _report(args: argparse.Namespace) -> int:
         print(report.markdown())
         print(f"wrote {results / 'report.md'} and report.json", file=sys.stderr)
     return 0
+
+
+def _perturbation(args: argparse.Namespace):
+    """``--perturb``'s :class:`~contrack.evaluation.perturbation_config.PerturbationConfig` (None without it)."""
+    overrides = config_tree.given(args, EvalTree)
+    if not args.perturb:
+        if overrides or args.perturb_episodes is not None:
+            raise UserError("--set perturb.* / --perturb-episodes: given without --perturb")
+        return None
+    if args.perturb_episodes is not None:
+        overrides[("perturb", "episodes")] = args.perturb_episodes
+    return config_tree.replace(EvalTree(), overrides).perturb
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -102,5 +117,15 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
         "instead of continuing them (needed when their settings differ from the budget)",
     )
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--perturb",
+        action="store_true",
+        help="also a perturbed table: every result found evaluated in seeded perturbed episodes "
+        "(docs/evaluation.md#perturbed-evaluation; the seed is --set perturb.seed=S)",
+    )
+    p.add_argument(
+        "--perturb-episodes", type=int, default=None, metavar="N", help="with --perturb: episodes per result (8)"
+    )
+    config_tree.add_arguments(p, EvalTree, {}, set_help="with --perturb, e.g. --set perturb.seed=1")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(func=_report)

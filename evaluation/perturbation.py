@@ -40,6 +40,7 @@ from contrack.datasets.clip import Clip
 from contrack.datasets.trajectory import Trajectory
 from contrack.evaluation.episodes import PolicyFn, run_episodes
 from contrack.evaluation.perturbation_config import EvalTree, PerturbationConfig
+from contrack.evaluation.replay import METHOD as REPLAY
 from contrack.evaluation.trajectory_eval import check_trajectory, load_trajectory
 from contrack.sim.api import PerturbableEnvAPI
 from contrack.sim.config import EnvConfig
@@ -124,6 +125,17 @@ def evaluate_perturbed(
     }
 
 
+def perturbed_env(clip: Clip | str | Path, config: PerturbationConfig, nthread: int = 0) -> TrackingEnv:
+    """A MuJoCo env of ``config.episodes`` envs of ``clip`` with the default env settings (as the sampler
+    optimises in and the reference replay runs in), seeded and with the observation noise of ``config``."""
+    base = EnvConfig()
+    env = make_env(
+        clip, config.env_config(dataclasses.replace(base, sim=dataclasses.replace(base.sim, nthread=nthread)))
+    )
+    assert isinstance(env, TrackingEnv)  # the mujoco kind
+    return env
+
+
 def evaluate_trajectory_perturbed(
     path_or_traj: str | Path | Trajectory,
     config: PerturbationConfig,
@@ -132,19 +144,26 @@ def evaluate_trajectory_perturbed(
     method: str | None = None,
 ) -> dict[str, Any]:
     """:func:`evaluate_perturbed` of a trajectory file (open loop), in ``config.episodes`` envs of the clip it
-    names (default env settings, as the sampler optimised it in); the keys of
+    names (:func:`perturbed_env`); the keys of
     :func:`contrack.evaluation.trajectory_eval.evaluate_trajectory` plus the perturbation's."""
     traj, clip_src = load_trajectory(path_or_traj, clip)
-    base = EnvConfig()
-    env = make_env(
-        clip_src, config.env_config(dataclasses.replace(base, sim=dataclasses.replace(base.sim, nthread=nthread)))
-    )
+    env = perturbed_env(clip_src, config, nthread)
     try:
-        assert isinstance(env, TrackingEnv)  # the mujoco kind
         check_trajectory(traj, env, str(path_or_traj) if not isinstance(path_or_traj, Trajectory) else "<trajectory>")
         return evaluate_perturbed(
             env, config, q_target=traj.q_target, clip=traj.clip_name, method=method or traj.method
         )
+    finally:
+        env.close()
+
+
+def evaluate_replay_perturbed(clip: str | Path, config: PerturbationConfig, nthread: int = 0) -> dict[str, Any]:
+    """:func:`evaluate_perturbed` of the reference replay (zero residual, :mod:`contrack.evaluation.replay`)
+    of ``clip``, method ``replay``."""
+    env = perturbed_env(clip, config, nthread)
+    try:
+        zero = np.zeros((env.num_envs, env.action_dim), dtype=np.float32)
+        return evaluate_perturbed(env, config, policy_fn=lambda obs: zero, clip=Path(clip).stem, method=REPLAY)
     finally:
         env.close()
 
@@ -155,5 +174,7 @@ __all__ = [
     "PerturbationDraws",
     "draw_perturbations",
     "evaluate_perturbed",
+    "evaluate_replay_perturbed",
     "evaluate_trajectory_perturbed",
+    "perturbed_env",
 ]

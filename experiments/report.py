@@ -13,6 +13,12 @@ calls. Layout of the results folder::
     RESULTS/spider/<clip>.traj.h5               a sampling-baseline trajectory (+ <clip>.json metrics)
 
 A result that is neither on disk nor computed is reported as missing, plainly, and left out of the means.
+
+With a :class:`~contrack.evaluation.perturbation_config.PerturbationConfig` (``--perturb``) every result
+found also gets its perturbed evaluation (docs/evaluation.md#perturbed-evaluation: the same seeded
+episodes for policies, trajectories and the replay), a second table of the same columns; they are stored
+next to the nominal ones (``RESULTS/replay/<clip>.perturbed.json``, ``RESULTS/spider/<clip>.perturbed.json``,
+``RUN/eval_perturbed.json``) and reused while their recorded perturbation settings are the same.
 """
 
 from __future__ import annotations
@@ -28,6 +34,8 @@ from contrack.baselines.config import SpiderConfig
 from contrack.baselines.spider import run_spider
 from contrack.core.atomic import write_text_atomic
 from contrack.core.errors import UserError
+from contrack.evaluation.perturbation import evaluate_replay_perturbed, evaluate_trajectory_perturbed
+from contrack.evaluation.perturbation_config import PerturbationConfig
 from contrack.evaluation.replay import replay_clip
 from contrack.evaluation.tables import aggregate, markdown_table
 from contrack.evaluation.trajectory_eval import evaluate_trajectory
@@ -64,19 +72,43 @@ class Report:
     rows: list[dict[str, Any]]  # {"method", "clip", "metrics", "source"}
     missing: list[tuple[str, str]]  # (method, clip)
     table: dict[str, dict[str, float]]
+    perturbation: PerturbationConfig | None = None
+    perturbed_rows: list[dict[str, Any]] = field(default_factory=list)  # as ``rows``, perturbed metrics
+    perturbed_table: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def as_json(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "methods": self.table,
             "per_clip": [
                 {"method": r["method"], "clip": r["clip"], "source": r["source"], **r["metrics"]} for r in self.rows
             ],
             "missing": [{"method": m, "clip": c} for m, c in self.missing],
         }
+        if self.perturbation is not None:
+            out["perturbed"] = {
+                "perturbation": dataclasses.asdict(self.perturbation),
+                "methods": self.perturbed_table,
+                "per_clip": [
+                    {"method": r["method"], "clip": r["clip"], "source": r["source"], **r["metrics"]}
+                    for r in self.perturbed_rows
+                ],
+            }
+        return out
 
     def markdown(self) -> str:
         methods = list(self.table)
         lines = markdown_table("Main comparison", methods, self.table, LABELS, what="clips")
+        if self.perturbation is not None and self.perturbed_table:
+            p = self.perturbation
+            lines += markdown_table(
+                f"Perturbed ({p.episodes} episodes per clip, seed {p.seed}: mass / friction ±{p.mass_scale:g} / "
+                f"±{p.friction_scale:g}, kp / kd ±{p.kp_scale:g} / ±{p.kd_scale:g}, {p.action_delay_steps} step "
+                f"action delay, object pose noise {1000 * p.object_pos_noise_m:g} mm / {p.object_yaw_noise_deg:g} deg)",
+                list(self.perturbed_table),
+                self.perturbed_table,
+                LABELS,
+                what="clips; each run the mean over its episodes",
+            )
         if self.missing:
             lines += [
                 "Missing (not on disk, not computed; left out of the means): "
@@ -173,10 +205,12 @@ def build_report(
     run_missing: bool = False,
     log: Callable[[str], None] = lambda s: None,
     overwrite: bool = False,
+    perturb: PerturbationConfig | None = None,
 ) -> Report:
     """Collect (or compute) every (method, clip) result and aggregate mean +- std over clips per method.
 
-    ``overwrite``: unfinished runs are trained again from scratch instead of continued.
+    ``overwrite``: unfinished runs are trained again from scratch instead of continued. ``perturb``: also the
+    perturbed evaluation of every result found (module docstring).
     """
     budget = budget or Budget()
     for clip in clips:
@@ -184,6 +218,7 @@ def build_report(
             raise UserError(f"{clip}: clip file not found (expected an .h5 clip)")
     rows: list[dict[str, Any]] = []
     missing: list[tuple[str, str]] = []
+    perturbed: list[dict[str, Any]] = []
     metrics: dict[str, Any] | None
     for method in methods:
         for clip in clips:
@@ -200,5 +235,35 @@ def build_report(
                 missing.append((method, name))
                 continue
             rows.append({"method": method, "clip": name, "metrics": metrics, "source": source})
+            if perturb is not None:
+                p_metrics, p_source = _perturbed(method, clip, results_dir, perturb, log)
+                perturbed.append({"method": method, "clip": name, "metrics": p_metrics, "source": p_source})
     table = aggregate(rows, key="method") if rows else {}
-    return Report(rows, missing, table)
+    p_table = aggregate(perturbed, key="method") if perturbed else {}
+    return Report(rows, missing, table, perturb, perturbed, p_table)
+
+
+def _perturbed(
+    method: str, clip: Path, results_dir: Path, config: PerturbationConfig, log: Callable[[str], None]
+) -> tuple[dict[str, Any], str]:
+    """The perturbed metrics of a result that exists (module docstring): from disk when recorded with the
+    same settings, else evaluated now and stored."""
+    name = clip.stem
+    if method == "replay":
+        path = results_dir / "replay" / f"{name}.perturbed.json"
+    elif method.startswith("spider"):
+        path = results_dir / "spider" / f"{name}.perturbed.json"
+    else:
+        path = results_dir / method / name / "eval_perturbed.json"
+    cached = _read_json(path)
+    if cached is not None and cached.get("perturbation") == dataclasses.asdict(config):
+        return cached, "disk"
+    log(f"report: perturbed evaluation of {method} on {name} ({config.episodes} episodes, seed {config.seed})")
+    if method == "replay":
+        metrics = evaluate_replay_perturbed(clip, config)
+    elif method.startswith("spider"):
+        metrics = evaluate_trajectory_perturbed(results_dir / "spider" / f"{name}.traj.h5", config)
+    else:
+        return evaluate_run(results_dir / method / name, perturb=config), "computed now"  # writes its file
+    write_text_atomic(path, json.dumps(metrics, indent=2) + "\n")
+    return metrics, "computed now"

@@ -209,3 +209,32 @@ def test_cli_eval_trajectory_perturb(clip_path, tmp_path, capsys):
     with pytest.raises(UserError, match="without --perturb"):
         args = parser.parse_args(["eval", str(path), "--seed", "3"])
         args.func(args)
+
+
+def test_cli_eval_run_perturb(clip_path, tmp_path, capsys):
+    """A closed-loop MuJoCo policy (one PPO update): seeded, its own result file, the nominal one untouched."""
+    import argparse
+    import json
+
+    from contrack.cli import train_cmd
+
+    parser = argparse.ArgumentParser()
+    train_cmd.register(parser.add_subparsers())
+    out = tmp_path / "run"
+    small = ["--envs", "2", "--steps-per-env", "4", "--actor-hidden", "8", "--critic-hidden", "8", "--no-plots"]
+    args = parser.parse_args(["train", str(clip_path), "--out", str(out), "--updates", "1", *small])
+    assert args.func(args) == 0
+    args = parser.parse_args(["eval", str(out), "--json"])
+    assert args.func(args) == 0
+    capsys.readouterr()
+    nominal = json.loads((out / "eval.json").read_text())
+    perturbed = []
+    for _ in range(2):
+        args = parser.parse_args(["eval", str(out), "--json", "--perturb", "--episodes", "2", "--seed", "3"])
+        assert args.func(args) == 0
+        perturbed.append(json.loads(capsys.readouterr().out.strip().splitlines()[-1]))
+    assert perturbed[0] == perturbed[1] and perturbed[0]["episodes"] == 2
+    assert perturbed[0]["perturbation"]["seed"] == 3 and len(perturbed[0]["perturbations"]) == 2
+    assert json.loads((out / "eval_perturbed.json").read_text()) == perturbed[0]
+    assert json.loads((out / "eval.json").read_text()) == nominal
+    assert perturbed[0]["obj_pos_err_m"] != nominal["obj_pos_err_m"]

@@ -40,3 +40,27 @@ def test_report_builds_computes_and_reuses(tmp_path, capsys):
 def test_report_rejects_missing_clip(tmp_path, capsys):
     assert main(["bench", "report", str(tmp_path / "nope.h5"), "--results", str(tmp_path / "r")]) == 1
     assert "clip file not found" in capsys.readouterr().err
+
+
+def test_report_perturbed_columns(tmp_path, capsys):
+    clip = str(write_clip(make_toy_clip(seconds=0.5, box_half=0.05), tmp_path / "toy.h5"))
+    results = tmp_path / "results"
+    base = ["bench", "report", clip, "--methods", "replay,spider", "--results", str(results), "--json"]
+    small = ["--run-missing", "--spider-samples", "4", "--spider-iterations", "1"]
+    assert main([*base, *small, "--perturb", "--perturb-episodes", "2"]) == 0
+    first = json.loads(capsys.readouterr().out)
+    p = first["perturbed"]
+    assert p["perturbation"]["episodes"] == 2 and set(p["methods"]) == {"replay", "spider"}
+    assert all(r["source"] == "computed now" and r["episodes"] == 2 for r in p["per_clip"])
+    for r in p["per_clip"]:  # the nominal value of the same result differs from the perturbed one
+        nominal = next(n for n in first["per_clip"] if n["method"] == r["method"])
+        assert r["obj_pos_err_m"] != nominal["obj_pos_err_m"]
+    assert (results / "spider" / "toy.perturbed.json").is_file()
+    assert "## Perturbed (2 episodes per clip, seed 0" in (results / "report.md").read_text()
+    assert main([*base, "--perturb", "--perturb-episodes", "2"]) == 0  # reused from disk
+    again = json.loads(capsys.readouterr().out)["perturbed"]
+    assert all(r["source"] == "disk" for r in again["per_clip"]) and again["methods"] == p["methods"]
+    assert main([*base, "--perturb", "--perturb-episodes", "2", "--set", "perturb.seed=1"]) == 0  # new settings
+    other = json.loads(capsys.readouterr().out)["perturbed"]
+    assert all(r["source"] == "computed now" for r in other["per_clip"])
+    assert main(base) == 0 and "perturbed" not in json.loads(capsys.readouterr().out)

@@ -113,6 +113,8 @@ def test_train_resume_eval(tmp_path, capsys):
     assert result["method"] == "contrack" and result["episodes"] == 2 and result["updates"] == 3
     assert 0.0 <= result["progress"] <= 1.0 and math.isfinite(result["obj_pos_err_m"])
     assert json.loads((out / "eval.json").read_text())["progress"] == result["progress"]
+    with pytest.raises(UserError, match="--perturb needs a MuJoCo run"):
+        run(["eval", str(out), "--perturb"])
 
 
 def test_user_errors(tmp_path):
