@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from contrack.cli.train_cmd import perturbation_from_args
 from contrack.core import config_tree
 from contrack.core.argtypes import POSITIVE_FLOAT
 from contrack.core.atomic import write_text_atomic
@@ -46,7 +47,7 @@ def _report(args: argparse.Namespace) -> int:
             args.run_missing,
             log=lambda s: print(s, file=sys.stderr),
             overwrite=args.overwrite,
-            perturb=_perturbation(args),
+            perturb=perturbation_from_args(args, {"perturb_episodes": ("perturb", "episodes")}),
         )
     except TrainingInterrupted as exc:
         again = "run the same contrack bench report command again (the interrupted run continues)"
@@ -60,18 +61,6 @@ def _report(args: argparse.Namespace) -> int:
         print(report.markdown())
         print(f"wrote {results / 'report.md'} and report.json", file=sys.stderr)
     return 0
-
-
-def _perturbation(args: argparse.Namespace):
-    """``--perturb``'s :class:`~contrack.evaluation.perturbation_config.PerturbationConfig` (None without it)."""
-    overrides = config_tree.given(args, EvalTree)
-    if not args.perturb:
-        if overrides or args.perturb_episodes is not None:
-            raise UserError("--set perturb.* / --perturb-episodes: given without --perturb")
-        return None
-    if args.perturb_episodes is not None:
-        overrides[("perturb", "episodes")] = args.perturb_episodes
-    return config_tree.replace(EvalTree(), overrides).perturb
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -16,7 +16,7 @@ from pathlib import Path
 from contrack.core import config_tree
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
-from contrack.evaluation.perturbation_config import EvalTree
+from contrack.evaluation.perturbation_config import EvalTree, PerturbationConfig
 from contrack.train.config import (
     SCALING_NOTE,
     TrainConfig,
@@ -95,26 +95,35 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _perturbation(args: argparse.Namespace):
-    """The :class:`~contrack.evaluation.perturbation.PerturbationConfig` of ``--perturb`` (None without it)."""
+def perturbation_from_args(
+    args: argparse.Namespace, flags: dict[str, tuple[str, ...]], shared: tuple[str, ...] = ()
+) -> PerturbationConfig | None:
+    """The :class:`~contrack.evaluation.perturbation_config.PerturbationConfig` of ``--perturb`` and
+    ``--set perturb.*`` (None without ``--perturb``); ``flags``: argument attribute -> the field it sets,
+    refused without ``--perturb`` unless in ``shared`` (an option that means something without it too)."""
     overrides = config_tree.given(args, EvalTree)
+    given = {attr: getattr(args, attr) for attr in flags if getattr(args, attr) is not None}
+    names = ["--set perturb.*", *(f"--{a.replace('_', '-')}" for a in flags if a not in shared)]
     if not args.perturb:
-        if overrides or args.seed is not None:
-            raise UserError("--set perturb.* / --seed: given without --perturb (they set the perturbed evaluation)")
+        if overrides or set(given) - set(shared):
+            raise UserError(f"{' / '.join(names)}: given without --perturb (they set the perturbed evaluation)")
         return None
-    for flag, path in (("episodes", ("perturb", "episodes")), ("seed", ("perturb", "seed"))):
-        value = getattr(args, flag)
-        if value is not None:
-            if path in overrides:
-                raise UserError(f"--{flag}: also given as --set {config_tree.dotted(path)} (give it once)")
-            overrides[path] = value
+    for attr, value in given.items():
+        path = flags[attr]
+        if path in overrides:
+            raise UserError(
+                f"--{attr.replace('_', '-')}: also given as --set {config_tree.dotted(path)} (give it once)"
+            )
+        overrides[path] = value
     return config_tree.replace(EvalTree(), overrides).perturb
 
 
 def _eval(args: argparse.Namespace) -> int:
     from contrack.datasets.trajectory import is_trajectory_file
 
-    perturb = _perturbation(args)
+    perturb = perturbation_from_args(
+        args, {"episodes": ("perturb", "episodes"), "seed": ("perturb", "seed")}, shared=("episodes",)
+    )
     if is_trajectory_file(args.run):  # a sampling-baseline (or exported) trajectory: replayed open loop
         if args.clip is not None:
             raise UserError(

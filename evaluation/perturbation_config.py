@@ -38,6 +38,12 @@ class PerturbationConfig:
         if self.action_delay_steps < 0 or min(others) < 0:
             raise ValueError("noises, offsets and action_delay_steps must be >= 0")
 
+    @classmethod
+    def nominal(cls, episodes: int = 1, seed: int = 0) -> PerturbationConfig:
+        """Every half-range, noise, delay and offset 0: ``episodes`` copies of the nominal evaluation."""
+        zero = {f.name: 0 for f in dataclasses.fields(cls) if f.name not in ("episodes", "seed")}
+        return cls(episodes=episodes, seed=seed, **zero)
+
     def env_config(self, base: EnvConfig) -> EnvConfig:
         """``base`` with ``episodes`` envs, seeded with ``seed``, and this observation noise."""
         obs = dataclasses.replace(base.obs, qpos_noise_std=self.qpos_noise_std, qvel_noise_std=self.qvel_noise_std)

@@ -19,18 +19,7 @@ from contrack.sim.physics import ModelParams
 
 EPISODES = 3
 CONFIG = PerturbationConfig(episodes=EPISODES, seed=7)
-ZERO = PerturbationConfig(
-    episodes=EPISODES,
-    mass_scale=0.0,
-    friction_scale=0.0,
-    kp_scale=0.0,
-    kd_scale=0.0,
-    qpos_noise_std=0.0,
-    qvel_noise_std=0.0,
-    action_delay_steps=0,
-    object_pos_noise_m=0.0,
-    object_yaw_noise_deg=0.0,
-)
+ZERO = PerturbationConfig.nominal(EPISODES)
 
 
 @pytest.fixture(scope="module")
