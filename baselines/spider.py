@@ -159,13 +159,19 @@ def interpolation_matrix(num_steps: int, num_knots: int, knot_steps: int) -> np.
     return m
 
 
+ROBUST_STREAM = 0x5EED_0B
+"""Second seed word of the robustification groups' draws (any episode index of an evaluation is smaller)."""
+
+
 def robust_group_params(config: SpiderConfig) -> ModelParams:
     """(K,) the physics scales of the ``robust.groups`` K worlds: group 0 nominal, groups 1..K-1 drawn once
-    from ``default_rng([seed, 1])`` uniform in ``[1 - r, 1 + r]`` per scale (:class:`RobustConfig`)."""
+    from ``default_rng([seed, ROBUST_STREAM])`` uniform in ``[1 - r, 1 + r]`` per scale (:class:`RobustConfig`);
+    a stream apart from the perturbed evaluation's (``default_rng([seed, episode])``), so the sampler never
+    optimises in the worlds it is evaluated in."""
     r = config.robust
     draws = ModelParams.uniform(
         r.groups - 1,
-        np.random.default_rng([config.seed, 1]),
+        np.random.default_rng([config.seed, ROBUST_STREAM]),
         mass=r.mass_scale,
         friction=r.friction_scale,
         kp=r.kp_scale,

@@ -14,6 +14,7 @@ from contrack.baselines.spider import SpiderPlanner, robust_group_params, run_sp
 from contrack.contacts.link_groups import link_names
 from contrack.datasets.clip import ContactSet, ContactTrack, write_clip
 from contrack.datasets.toy import make_toy_clip
+from contrack.evaluation.perturbation import PerturbationConfig, draw_perturbations
 from contrack.evaluation.trajectory_eval import evaluate_trajectory
 from contrack.robot.spec import N_ARM
 from contrack.sim.config import EnvConfig, SimConfig
@@ -98,6 +99,9 @@ def test_robust_groups_reach_the_sample_worlds(toy_path):
     np.testing.assert_array_equal(params.table()[0], 1.0)  # group 0 is the nominal world
     assert not np.allclose(params.table()[1], 1.0)
     np.testing.assert_array_equal(params.table(), robust_group_params(CONTACT).table())  # seeded
+    # never one of the perturbed evaluation's worlds (same seed): the sampler does not optimise in its test worlds
+    evaluation = draw_perturbations(PerturbationConfig(episodes=64, seed=CONTACT.seed)).params.table()
+    assert not np.isclose(evaluation[:, None, :], params.table()[None, 1:, :]).all(axis=-1).any()
     planner = SpiderPlanner(toy_path, CONTACT)
     try:
         assert planner.env.num_envs == 16
