@@ -38,12 +38,15 @@ with each step scored against its reference frame as the environment does (SPIDE
 1.0 / 0.3; arm and finger weights are ours, SPIDER's base-pose 1.0 / 0.3 and finger 0.003 act on a floating
 wrist). A sample whose object breaks the evaluation thresholds (0.10 m / 1.00 rad) at step s is frozen
 there and charged ``fail`` = 1.0 per remaining step, more than any surviving step can cost, so surviving
-longer always wins. SPIDER's 1e-4 velocity term and its worst-case over domain-randomised groups are left
-out.
+longer always wins. SPIDER's 1e-4 velocity term is left out. With ``robust.groups`` K > 1 every sample runs
+in K physics worlds (:func:`robust_group_params`: the nominal one and K - 1 drawn once per run) and scores
+their worst (``robust.aggregate``; SPIDER's minimum reward over its randomised groups).
 
-**Virtual contact guidance (curriculum).** The environment's virtual object controller
-(:mod:`contrack.sim.virtual_object`) pulls each object toward its reference pose during the first
-iterations of every replanning window; its gain is annealed to zero over the iterations
+**Virtual contact guidance (curriculum).** With ``guidance.mode`` ``object`` (the default) the
+environment's virtual object controller (:mod:`contrack.sim.virtual_object`) pulls each object toward its
+reference pose during the first iterations of every replanning window; with ``contact`` (SPIDER's) the
+reference contact points on the object are pulled toward the matching robot links instead
+(:mod:`contrack.sim.contact_guidance`). Either gain is annealed to zero over the iterations
 (:class:`WindowGuidanceSchedule`)::
 
     K_g = min(K - 1, max(1, round(guided_fraction * K)))          guided iterations (0 with --no-guidance)
@@ -62,9 +65,14 @@ not moving the plan. The committed steps are always simulated with gain 0, and t
 re-simulated from the reference frame-0 state with gain 0 (it must equal the committed rollout bit for bit:
 :attr:`SpiderResult.resim_exact`); the result is physically feasible without guidance.
 
-Result: a trajectory file (:mod:`contrack.datasets.trajectory`) naming its clip, method ``spider``
-(``spider-noguide`` without guidance), the executed ``q_target`` at 60 Hz and the simulated joint positions
-and object poses, the parameters in ``params``; ``contrack eval TRAJ`` re-simulates it
+**Commit rule** (:attr:`SpiderConfig.commit_rule`): ``best`` (the default with object guidance) commits the
+best evaluated unguided sample, as above; ``mean`` (the default with contact guidance) commits the
+optimiser's mean after its last iteration and warm-starts the next window from it, as SPIDER's
+``make_optimize_fn`` / ``run_mjwp.py`` do (docs/baselines.md#commit-rule).
+
+Result: a trajectory file (:mod:`contrack.datasets.trajectory`) naming its clip, method
+:attr:`SpiderConfig.method` (``spider``, ``spider-contact``, ``spider-noguide`` without guidance), the
+executed ``q_target`` at 60 Hz and the simulated joint positions and object poses, the parameters in ``params``; ``contrack eval TRAJ`` re-simulates it
 (:mod:`contrack.evaluation.trajectory_eval`).
 """
 

@@ -1,9 +1,9 @@
 """``contrack spider CLIP --out TRAJ``: the SPIDER-like sampling baseline (:mod:`contrack.baselines.spider`).
 
-Optimises joint targets for the clip in physics (receding horizon, annealed sampling, virtual object
-guidance annealed to zero), writes the trajectory file (method ``spider``, or ``spider-noguide`` with
-``--no-guidance``) and prints its evaluation metrics next to the reference replay's (both re-simulated from
-the reference frame-0 state with gain 0; the trajectory's are what ``contrack eval TRAJ`` reports).
+Optimises joint targets for the clip in physics (receding horizon, annealed sampling, virtual object or
+contact guidance annealed to zero, optionally over randomised physics groups), writes the trajectory file
+(method ``spider``, ``spider-contact``, or ``spider-noguide`` with ``--no-guidance``) and prints its
+evaluation metrics next to the reference replay's (both re-simulated from the reference frame-0 state with gain 0; the trajectory's are what ``contrack eval TRAJ`` reports).
 
 Every field of :class:`~contrack.baselines.config.SpiderConfig` is reachable with ``--set PATH=VALUE``
 (:mod:`contrack.core.config_tree`, e.g. ``--set sampling.temperature=0.2``, ``--set cost.obj_rot=0.5``);
@@ -119,8 +119,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="SPIDER-like sampling baseline: optimise joint targets in physics, write a trajectory file",
         description="Receding-horizon annealed sampling (1.6 s horizon, 4 knots 0.4 s apart, replan every 0.4 s, "
         "top-10 % softmax update) of joint-target offsets around the clip's reference, with virtual object "
-        "guidance annealed to zero within every window. Writes a trajectory file (contrack eval / export-real "
-        "accept it) and prints its metrics next to the reference replay.",
+        "or contact guidance (--guidance) annealed to zero within every window. Writes a trajectory file "
+        "(contrack eval / export-real accept it) and prints its metrics next to the reference replay.",
     )
     p.add_argument("clip", help="clip file (.h5)")
     p.add_argument("--out", required=True, help="trajectory file to write (.h5)")
