@@ -72,8 +72,8 @@ optimiser's mean after its last iteration and warm-starts the next window from i
 
 Result: a trajectory file (:mod:`contrack.datasets.trajectory`) naming its clip, method
 :attr:`SpiderConfig.method` (``spider``, ``spider-contact``, ``spider-noguide`` without guidance), the
-executed ``q_target`` at 60 Hz and the simulated joint positions and object poses, the parameters in ``params``; ``contrack eval TRAJ`` re-simulates it
-(:mod:`contrack.evaluation.trajectory_eval`).
+executed ``q_target`` at 60 Hz and the simulated joint positions and object poses, the parameters in
+``params``; ``contrack eval TRAJ`` re-simulates it (:mod:`contrack.evaluation.trajectory_eval`).
 """
 
 from __future__ import annotations

@@ -3,7 +3,8 @@
 Optimises joint targets for the clip in physics (receding horizon, annealed sampling, virtual object or
 contact guidance annealed to zero, optionally over randomised physics groups), writes the trajectory file
 (method ``spider``, ``spider-contact``, or ``spider-noguide`` with ``--no-guidance``) and prints its
-evaluation metrics next to the reference replay's (both re-simulated from the reference frame-0 state with gain 0; the trajectory's are what ``contrack eval TRAJ`` reports).
+evaluation metrics next to the reference replay's (both re-simulated from the reference frame-0 state with
+gain 0; the trajectory's are what ``contrack eval TRAJ`` reports).
 
 Every field of :class:`~contrack.baselines.config.SpiderConfig` is reachable with ``--set PATH=VALUE``
 (:mod:`contrack.core.config_tree`, e.g. ``--set sampling.temperature=0.2``, ``--set cost.obj_rot=0.5``);
