@@ -13,6 +13,8 @@ import numpy as np
 from contrack.baselines.sampling import SamplingConfig
 
 RATE_HZ = 60.0
+DEFAULT_ARM_MAX_OFFSET = 0.15
+"""The sampler's default arm offset bound (rad); ConTrack's arm residual range is 0.01 (``--arm-scale``)."""
 
 
 GUIDANCE_MODES = ("object", "contact")
@@ -99,7 +101,7 @@ class SpiderConfig:
     )
     arm_noise: float = 0.03  # rad, per-dimension noise scale
     finger_noise: float = 0.15
-    arm_max_offset: float = 0.15  # rad, |delta| bound
+    arm_max_offset: float = DEFAULT_ARM_MAX_OFFSET  # rad, |delta| bound
     finger_max_offset: float = 0.6
     cost: CostWeights = field(default_factory=CostWeights)
     guidance: WindowGuidanceSchedule = field(default_factory=WindowGuidanceSchedule)
@@ -136,7 +138,8 @@ class SpiderConfig:
     @property
     def method(self) -> str:
         """``spider`` (object guidance), ``spider-contact`` or ``spider-noguide``; ``-best`` / ``-mean`` when the
-        commit rule is not the mode's default, ``-robust<K>`` with K physics groups."""
+        commit rule is not the mode's default, ``-robust<K>`` with K physics groups, ``-arm<X>`` with an arm
+        offset bound X other than the default 0.15 rad (``--arm-scale``)."""
         if self.guidance.gain <= 0:
             name, default = "spider-noguide", "best"
         elif self.guidance.mode == "contact":
@@ -147,6 +150,8 @@ class SpiderConfig:
             name += f"-{self.commit_rule}"
         if self.robust.groups > 1:
             name += f"-robust{self.robust.groups}"
+        if self.arm_max_offset != DEFAULT_ARM_MAX_OFFSET:
+            name += f"-arm{self.arm_max_offset:g}"
         return name
 
     def validate(self) -> None:

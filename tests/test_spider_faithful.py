@@ -62,8 +62,9 @@ def contact_run(toy_path):
 def test_config_names_and_defaults():
     default = SpiderConfig()
     assert default.guidance.mode == "object" and default.commit_rule == "best" and default.method == "spider"
-    assert CONTACT.commit_rule == "mean" and CONTACT.method == "spider-contact-robust2"
-    assert dataclasses.replace(CONTACT, commit="best").method == "spider-contact-best-robust2"
+    assert CONTACT.commit_rule == "mean" and CONTACT.method == "spider-contact-robust2-arm0.01"
+    assert dataclasses.replace(CONTACT, commit="best").method == "spider-contact-best-robust2-arm0.01"
+    assert with_arm_scale(default, 0.15).method == "spider"
     assert CONTACT.arm_max_offset == 0.01 and CONTACT.arm_noise == pytest.approx(0.002)
     with pytest.raises(ValueError):
         with_arm_scale(default, 0.0)
@@ -136,7 +137,7 @@ def test_contact_guidance_is_annealed_to_exactly_zero_in_the_final_resimulation(
     # any guidance channel reproduces the file's metrics
     assert result.resim_exact
     traj = result.trajectory
-    assert traj.method == "spider-contact-robust2" and traj.params["guidance_mode"] == "contact"
+    assert traj.method == "spider-contact-robust2-arm0.01" and traj.params["guidance_mode"] == "contact"
     assert traj.params["commit_rule"] == "mean" and traj.params["guidance_gains"][-1] == 0.0
     assert len(traj.params["robust_groups"]) == 2
     fresh = evaluate_trajectory(out)
