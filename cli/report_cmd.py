@@ -7,11 +7,14 @@ import json
 import sys
 from pathlib import Path
 
+from contrack.cli.train_cmd import perturbation_from_args
+from contrack.core import config_tree
 from contrack.core.argtypes import POSITIVE_FLOAT
 from contrack.core.atomic import write_text_atomic
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
 from contrack.core.versions import physics_versions
+from contrack.evaluation.perturbation_config import EvalTree
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -44,6 +47,7 @@ def _report(args: argparse.Namespace) -> int:
             args.run_missing,
             log=lambda s: print(s, file=sys.stderr),
             overwrite=args.overwrite,
+            perturb=perturbation_from_args(args, {"perturb_episodes": ("perturb", "episodes")}),
         )
     except TrainingInterrupted as exc:
         again = "run the same contrack bench report command again (the interrupted run continues)"
@@ -102,5 +106,15 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
         "instead of continuing them (needed when their settings differ from the budget)",
     )
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--perturb",
+        action="store_true",
+        help="also a perturbed table: every result found evaluated in seeded perturbed episodes "
+        "(docs/evaluation.md#perturbed-evaluation; the seed is --set perturb.seed=S)",
+    )
+    p.add_argument(
+        "--perturb-episodes", type=int, default=None, metavar="N", help="with --perturb: episodes per result (8)"
+    )
+    config_tree.add_arguments(p, EvalTree, {}, set_help="with --perturb, e.g. --set perturb.seed=1")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(func=_report)

@@ -40,7 +40,7 @@ import numpy as np
 
 from contrack.core.errors import UserError
 from contrack.sim.config import WarpConfig
-from contrack.sim.physics import FULLPHYSICS, StepOutput
+from contrack.sim.physics import FULLPHYSICS, ModelParams, StepOutput
 
 DIVERGENCE_BITS = (
     "NEFC",
@@ -254,6 +254,21 @@ class WarpBackend:
             self._mjw.set_state(self._m, self._d, self._stage, FULLPHYSICS, self._mask)
         self.t_cur[ids] = self.t_stage[ids]
         self.states[ids_np] = self.t_stage[ids].cpu().numpy()
+
+    @property
+    def model_params(self) -> ModelParams:
+        """Every env at the nominal model: per-env parameters are not implemented on Warp."""
+        return ModelParams.nominal(self.num_envs)
+
+    def set_model_params(self, env_ids: np.ndarray, params: ModelParams) -> None:
+        """Accepts only the nominal scales (all 1): per-env masses, friction and actuator gains are not
+        implemented on the Warp backend (docs/warp_physics.md#what-differs); anything else is refused in one
+        line (perturbed evaluation, the sampler's robustification groups: use ``--physics mujoco``)."""
+        if not np.all(params.table() == 1.0):
+            raise UserError(
+                "env.sim.physics=warp: per-env physics parameters (perturbed evaluation, spider robust groups) are "
+                "not implemented on the Warp backend (expected --physics mujoco)"
+            )
 
     def step(self, ctrl: np.ndarray, env_ids: np.ndarray | None = None, xfrc: np.ndarray | None = None) -> StepOutput:
         torch = self._torch
