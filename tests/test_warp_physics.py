@@ -142,6 +142,17 @@ def test_capture_restore_is_exact(pair):
             np.testing.assert_array_equal(a.terms[name], b.terms[name])
 
 
+def test_per_env_parameters_only_nominal(pair):
+    from contrack.sim.physics import ModelParams
+
+    w = pair["w"]
+    w.set_physics_params(np.arange(ENVS), ModelParams.nominal(ENVS))
+    assert np.all(w.physics_params.table() == 1.0)
+    scaled = ModelParams(np.full(ENVS, 1.2), np.ones(ENVS), np.ones(ENVS), np.ones(ENVS))
+    with pytest.raises(UserError, match="not implemented on the Warp backend"):
+        w.set_physics_params(np.arange(ENVS), scaled)
+
+
 def test_subset_step_and_graph(pair):
     """Stepping a subset leaves the other worlds exactly where they were and gives the stepped worlds the
     all-worlds result; graph replay equals direct launches."""
