@@ -31,7 +31,9 @@ class PPO:
         self.cfg = cfg
         self.generator = generator
         self.learning_rate = float(cfg.learning_rate)
-        self.optimizer = torch.optim.Adam(policy.parameters(), lr=self.learning_rate)
+        self._params = list(policy.parameters())
+        # foreach: the same per-element arithmetic as the single-tensor loop (bit-identical), fewer kernel calls
+        self.optimizer = torch.optim.Adam(self._params, lr=self.learning_rate, foreach=True)
 
     def _set_lr(self, lr: float) -> None:
         self.learning_rate = lr
@@ -46,46 +48,57 @@ class PPO:
             self._set_lr(min(c.lr_max, self.learning_rate * c.lr_factor))
 
     def update(self, storage: RolloutStorage, w_task: float) -> dict[str, float]:
-        """Run the epochs over ``storage`` (advantages already computed); return mean diagnostics."""
+        """Run the epochs over ``storage`` (advantages already computed); return mean diagnostics.
+
+        The one host synchronisation per minibatch is the KL the learning rate adapts to; the loss
+        diagnostics stay on the device and are read once at the end (the same float32 values, summed in
+        the same order as reading each one).
+        """
         c = self.cfg
         mixed = mix_advantages(storage.advantages, w_task, c.advantage_mode)
+        kls: list[float] = []
+        diagnostics: list[torch.Tensor] = []  # per minibatch: policy loss, value loss, entropy, clip fraction
+        for mb in storage.minibatches(mixed, c.num_minibatches, self.generator, c.num_epochs):
+            dist = self.policy.distribution(mb["obs"])
+            log_prob = dist.log_prob(mb["actions"]).sum(-1)
+            entropy = dist.entropy().sum(-1).mean()
+            values = self.policy.values(mb["critic_obs"])
+
+            with torch.no_grad():
+                kl = gaussian_kl(mb["means"], mb["stds"], dist.mean, dist.stddev).mean().item()
+            if c.schedule == "adaptive":
+                self._adapt_lr(kl)
+
+            ratio = torch.exp(log_prob - mb["log_probs"])
+            adv = mb["advantages"]
+            surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - c.clip_param, 1.0 + c.clip_param)).mean()
+
+            returns = mb["returns"]
+            if c.clipped_value_loss:
+                clipped = mb["values"] + (values - mb["values"]).clamp(-c.clip_param, c.clip_param)
+                value_loss = torch.max((values - returns).square(), (clipped - returns).square()).mean()
+            else:
+                value_loss = (values - returns).square().mean()
+
+            loss = surrogate + c.value_loss_coef * value_loss - c.entropy_coef * entropy
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(self._params, c.max_grad_norm, foreach=True)
+            self.optimizer.step()
+
+            with torch.no_grad():
+                clip_frac = ((ratio - 1.0).abs() > c.clip_param).float().mean()
+                diagnostics.append(torch.stack([surrogate, value_loss, entropy, clip_frac]))
+            kls.append(kl)
         sums = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "kl": 0.0, "clip_frac": 0.0}
-        n = 0
-        for _ in range(c.num_epochs):
-            for mb in storage.minibatches(mixed, c.num_minibatches, self.generator):
-                dist = self.policy.distribution(mb["obs"])
-                log_prob = dist.log_prob(mb["actions"]).sum(-1)
-                entropy = dist.entropy().sum(-1).mean()
-                values = self.policy.values(mb["critic_obs"])
-
-                with torch.no_grad():
-                    kl = gaussian_kl(mb["means"], mb["stds"], dist.mean, dist.stddev).mean().item()
-                if c.schedule == "adaptive":
-                    self._adapt_lr(kl)
-
-                ratio = torch.exp(log_prob - mb["log_probs"])
-                adv = mb["advantages"]
-                surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - c.clip_param, 1.0 + c.clip_param)).mean()
-
-                returns = mb["returns"]
-                if c.clipped_value_loss:
-                    clipped = mb["values"] + (values - mb["values"]).clamp(-c.clip_param, c.clip_param)
-                    value_loss = torch.max((values - returns).square(), (clipped - returns).square()).mean()
-                else:
-                    value_loss = (values - returns).square().mean()
-
-                loss = surrogate + c.value_loss_coef * value_loss - c.entropy_coef * entropy
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(self.policy.parameters(), c.max_grad_norm)
-                self.optimizer.step()
-
-                sums["policy_loss"] += surrogate.item()
-                sums["value_loss"] += value_loss.item()
-                sums["entropy"] += entropy.item()
-                sums["kl"] += kl
-                sums["clip_frac"] += ((ratio - 1.0).abs() > c.clip_param).float().mean().item()
-                n += 1
+        rows = torch.stack(diagnostics).tolist() if diagnostics else []
+        for (p_loss, v_loss, ent, frac), kl in zip(rows, kls):
+            sums["policy_loss"] += p_loss
+            sums["value_loss"] += v_loss
+            sums["entropy"] += ent
+            sums["kl"] += kl
+            sums["clip_frac"] += frac
+        n = len(kls)
         stats = {k: v / max(n, 1) for k, v in sums.items()}
         stats["learning_rate"] = self.learning_rate
         stats["action_std"] = float(self.policy.action_std().mean().item())

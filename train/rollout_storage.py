@@ -92,24 +92,39 @@ def mix_advantages(advantages: torch.Tensor, w_task: float, mode: str = "two_cha
 
 
 class RolloutStorage:
-    """Fixed-size buffers for one update's rollout (normalised observations, as the policy saw them)."""
+    """Fixed-size buffers for one update's rollout (normalised observations, as the policy saw them), on the
+    learner's ``device``.
+
+    :meth:`minibatches` packs the fields a PPO step reads into one ``(S * N, width)`` tensor once per update
+    and gathers each minibatch with one ``index_select`` (a view per field): the same values as indexing
+    every buffer, with one copy instead of nine per minibatch.
+    """
 
     def __init__(
-        self, num_steps: int, num_envs: int, obs_dim: int, critic_obs_dim: int, action_dim: int, num_channels: int
+        self,
+        num_steps: int,
+        num_envs: int,
+        obs_dim: int,
+        critic_obs_dim: int,
+        action_dim: int,
+        num_channels: int,
+        device: torch.device | str = "cpu",
     ):
         s, n = num_steps, num_envs
         self.num_steps, self.num_envs, self.num_channels = s, n, num_channels
-        self.obs = torch.zeros(s, n, obs_dim)
-        self.critic_obs = torch.zeros(s, n, critic_obs_dim)
-        self.actions = torch.zeros(s, n, action_dim)
-        self.log_probs = torch.zeros(s, n)
-        self.means = torch.zeros(s, n, action_dim)
-        self.stds = torch.zeros(s, n, action_dim)
-        self.values = torch.zeros(s, n, num_channels)
-        self.rewards = torch.zeros(s, n, num_channels)
-        self.dones = torch.zeros(s, n, dtype=torch.bool)
-        self.advantages = torch.zeros(s, n, num_channels)  # standardised per channel
-        self.returns = torch.zeros(s, n, num_channels)
+        self.device = torch.device(device)
+        kw = {"device": self.device}
+        self.obs = torch.zeros(s, n, obs_dim, **kw)
+        self.critic_obs = torch.zeros(s, n, critic_obs_dim, **kw)
+        self.actions = torch.zeros(s, n, action_dim, **kw)
+        self.log_probs = torch.zeros(s, n, **kw)
+        self.means = torch.zeros(s, n, action_dim, **kw)
+        self.stds = torch.zeros(s, n, action_dim, **kw)
+        self.values = torch.zeros(s, n, num_channels, **kw)
+        self.rewards = torch.zeros(s, n, num_channels, **kw)
+        self.dones = torch.zeros(s, n, dtype=torch.bool, **kw)
+        self.advantages = torch.zeros(s, n, num_channels, **kw)  # standardised per channel
+        self.returns = torch.zeros(s, n, num_channels, **kw)
         self.step = 0
 
     def add(self, obs, critic_obs, sample, rewards: torch.Tensor, dones: torch.Tensor) -> None:
@@ -138,23 +153,33 @@ class RolloutStorage:
         return raw
 
     def minibatches(
-        self, mixed_advantages: torch.Tensor, num_minibatches: int, generator: torch.Generator
+        self, mixed_advantages: torch.Tensor, num_minibatches: int, generator: torch.Generator, epochs: int = 1
     ) -> Iterator[dict[str, torch.Tensor]]:
-        """One epoch of shuffled minibatches over all ``S * N`` transitions."""
+        """``epochs`` epochs of shuffled minibatches over all ``S * N`` transitions (one permutation per epoch,
+        drawn from the CPU ``generator`` when the epoch starts)."""
         total = self.num_steps * self.num_envs
         size = total // num_minibatches
-        perm = torch.randperm(total, generator=generator)
-        flat = {
-            "obs": self.obs.reshape(total, -1),
-            "critic_obs": self.critic_obs.reshape(total, -1),
-            "actions": self.actions.reshape(total, -1),
-            "log_probs": self.log_probs.reshape(total),
-            "means": self.means.reshape(total, -1),
-            "stds": self.stds.reshape(total, -1),
-            "values": self.values.reshape(total, -1),
-            "returns": self.returns.reshape(total, -1),
-            "advantages": mixed_advantages.reshape(total),
+        fields = {
+            "obs": self.obs,
+            "critic_obs": self.critic_obs,
+            "actions": self.actions,
+            "log_probs": self.log_probs,
+            "means": self.means,
+            "stds": self.stds,
+            "values": self.values,
+            "returns": self.returns,
+            "advantages": mixed_advantages,
         }
-        for i in range(num_minibatches):
-            idx = perm[i * size : (i + 1) * size]
-            yield {k: v[idx] for k, v in flat.items()}
+        flat = [v.reshape(total, -1) for v in fields.values()]
+        packed = torch.cat(flat, dim=1)
+        columns: dict[str, slice | int] = {}  # (S, N, D) fields -> a slice of columns, (S, N) fields -> one column
+        start = 0
+        for name, v in zip(fields, flat):
+            width = v.shape[1]
+            columns[name] = slice(start, start + width) if fields[name].dim() == 3 else start
+            start += width
+        for _ in range(epochs):
+            perm = torch.randperm(total, generator=generator).to(self.device)
+            for i in range(num_minibatches):
+                rows = packed.index_select(0, perm[i * size : (i + 1) * size])
+                yield {k: rows[:, c] for k, c in columns.items()}
