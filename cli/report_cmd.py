@@ -12,6 +12,7 @@ from contrack.core.atomic import write_text_atomic
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
 from contrack.core.versions import physics_versions
+from contrack.train.config import DEVICE_CHOICES
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -28,7 +29,10 @@ def _report(args: argparse.Namespace) -> int:
         seed=args.seed,
         spider_samples=args.spider_samples,
         spider_iterations=args.spider_iterations,
-        train_overrides={("ppo", "init_std"): args.init_std} if args.init_std is not None else {},
+        train_overrides={
+            ("run", "device"): args.device,
+            **({("ppo", "init_std"): args.init_std} if args.init_std is not None else {}),
+        },
     )
     results = check_output(args.results, args.clips, flag="--results", kind="folder")
     for name in ("report.json", "report.md"):
@@ -100,6 +104,12 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="with --run-missing: train unfinished runs again from scratch "
         "instead of continuing them (needed when their settings differ from the budget)",
+    )
+    p.add_argument(
+        "--device",
+        choices=DEVICE_CHOICES,
+        default="cpu",
+        help="learner device of missing training runs (default cpu)",
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")

@@ -16,6 +16,7 @@ from pathlib import Path
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
 from contrack.train.config import (
+    DEVICE_CHOICES,
     SCALING_NOTE,
     TrainConfig,
     add_config_arguments,
@@ -108,7 +109,7 @@ def _eval(args: argparse.Namespace) -> int:
         return 0
     from contrack.train.evaluate_run import evaluate_run, format_metrics
 
-    metrics = evaluate_run(args.run, args.episodes, checkpoint=args.checkpoint, clip=args.clip)
+    metrics = evaluate_run(args.run, args.episodes, checkpoint=args.checkpoint, clip=args.clip, device=args.device)
     print(json.dumps(metrics) if args.json else format_metrics(metrics))
     return 0
 
@@ -181,6 +182,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a run's last checkpoint, or the best periodic evaluation's (training with --eval-every)",
     )
     p.add_argument("--clip", default=None, metavar="CLIP", help=CLIP_HELP + "; eval.json is then not written")
+    p.add_argument(
+        "--device",
+        choices=DEVICE_CHOICES,
+        default="cpu",
+        help="where the policy runs (default cpu; a checkpoint loads on either device)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_eval)
 

@@ -76,7 +76,7 @@ class SimConfig:
     decimation: int = 2  # action rate 60 Hz
     arm_action_scale: float = 0.01  # rad
     finger_action_scale: float = 0.25  # rad
-    nthread: int = 0  # rollout worker threads; 0 = os.cpu_count()
+    nthread: int = 0  # rollout worker threads; 0 = the cores this process may use (contrack.core.cores)
     chunk_size: int = 0  # envs per rollout job; 0 = auto (about 16 jobs per thread)
     solver_iterations: int = 100  # MuJoCo defaults
     solver_tolerance: float = 1e-8

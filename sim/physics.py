@@ -24,13 +24,14 @@ time did not advance by ``substeps * dt`` or whose state is not finite.
 from __future__ import annotations
 
 import contextlib
-import os
 from dataclasses import dataclass
 from typing import Protocol
 
 import mujoco
 import mujoco.rollout
 import numpy as np
+
+from contrack.core.cores import usable_cores
 
 FULLPHYSICS = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
 CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
@@ -100,7 +101,7 @@ class MujocoRolloutBackend:
         self.model = model
         self.num_envs = int(num_envs)
         self.substeps = int(substeps)
-        self.nthread = int(nthread) if nthread > 0 else max(1, os.cpu_count() or 1)
+        self.nthread = int(nthread) if nthread > 0 else usable_cores()
         self.nstate = mujoco.mj_stateSize(model, FULLPHYSICS)
         self.nsensordata = int(model.nsensordata)
         self.nu = int(model.nu)

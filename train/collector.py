@@ -24,6 +24,7 @@ import torch
 from contrack.core.errors import UserError
 from contrack.sim.api import TrackingEnvAPI
 from contrack.train.config import PPOConfig
+from contrack.train.device import to_device
 from contrack.train.episode_stats import GROUPS, EpisodeStats
 from contrack.train.networks import ActorCritic
 from contrack.train.reset_library import ResetLibrary
@@ -41,7 +42,7 @@ class RolloutCollector:
         library: the reset library (start frames and states; the states reached).
         cfg: PPO settings (discount, time-out bootstrap, advantage channels).
         curriculum: whether ending episodes feed the env's threshold curriculum.
-        generator: the torch RNG of the action noise.
+        generator: the torch RNG of the action noise (on the policy's device).
     """
 
     def __init__(
@@ -66,7 +67,7 @@ class RolloutCollector:
         self.stats = EpisodeStats(n, t)
         starts, states = library.sample(n)
         self._reset(np.arange(n), starts, states)
-        self._set_obs(*env.observations())
+        self._set_obs(*to_device(list(env.observations()), storage.device))
 
     # ---------------------------------------------------------------------------------------------
     def collect(self, num_steps: int) -> EpisodeStats:
@@ -79,27 +80,21 @@ class RolloutCollector:
         return self.stats
 
     def step(self) -> None:
-        """One step of every env (the module docstring's steps 1 to 5)."""
+        """One step of every env (the module docstring's steps 1 to 5).
+
+        The env's host-side work (library, statistics, resets) runs first; then one batched copy moves the
+        step's rewards, flags and next observations onto the learner's device
+        (:func:`~contrack.train.device.to_device`), where bootstrapping, the storage and the normalisers
+        use them in the order of steps 2 and 5.
+        """
         cfg = self.cfg
         sample = self.policy.act(self.obs_n, self.critic_obs_n, self.generator)
-        res = self.env.step(sample.actions.numpy())
-        rewards = torch.from_numpy(
-            channel_rewards(res.rewards["rg"], res.rewards["rs"], res.rewards["rp"], cfg.advantage_mode)
-        )
+        res = self.env.step(sample.actions.cpu().numpy())
+        rewards = channel_rewards(res.rewards["rg"], res.rewards["rs"], res.rewards["rp"], cfg.advantage_mode)
         terminated = np.asarray(res.terminated, dtype=bool)
         timeouts = np.asarray(res.truncated, dtype=bool) & ~terminated
         dones = terminated | timeouts
-        if timeouts.any():
-            if cfg.timeout_bootstrap == "next":
-                with torch.no_grad():
-                    c = self.policy.critic_obs_normalizer(
-                        torch.from_numpy(np.asarray(res.critic_obs, dtype=np.float32))
-                    )
-                    boot = self.policy.values(c)
-            else:
-                boot = sample.values
-            rewards = bootstrap_timeouts(rewards, boot, torch.from_numpy(timeouts), cfg.gamma)
-        self.storage.add(self.obs_n, self.critic_obs_n, sample, rewards, torch.from_numpy(dones))
+        any_timeout = bool(timeouts.any())
 
         frames = np.asarray(res.frame, dtype=np.int64)
         self.library.record(frames, self.env.capture_states())
@@ -110,13 +105,28 @@ class RolloutCollector:
         self.frames = np.minimum(frames + 1, self.env.num_frames - 1)
 
         obs, critic_obs = np.asarray(res.obs), np.asarray(res.critic_obs)
+        final_critic = critic_obs  # the post-step observations, before any restart (the 'next' bootstrap)
         if dones.any():
             ids = np.flatnonzero(dones)
             self._end_episodes(ids, frames[ids], terminated[ids])
             new_obs, new_critic = self.env.observations()
             obs, critic_obs = obs.copy(), critic_obs.copy()
             obs[ids], critic_obs[ids] = new_obs[ids], new_critic[ids]
-        self._set_obs(obs, critic_obs)
+
+        host = [rewards, timeouts, dones, obs, critic_obs]
+        if any_timeout and cfg.timeout_bootstrap == "next":
+            host.append(final_critic)
+        moved = to_device(host, self.storage.device)
+        rewards_t, timeouts_t, dones_t, obs_t, critic_t = moved[:5]
+        if any_timeout:
+            if cfg.timeout_bootstrap == "next":
+                with torch.no_grad():
+                    boot = self.policy.values(self.policy.critic_obs_normalizer(moved[5]))
+            else:
+                boot = sample.values
+            rewards_t = bootstrap_timeouts(rewards_t, boot, timeouts_t, cfg.gamma)
+        self.storage.add(self.obs_n, self.critic_obs_n, sample, rewards_t, dones_t.bool())
+        self._set_obs(obs_t, critic_t)
         self.env_steps += self.env.num_envs
 
     def _end_episodes(self, ids: np.ndarray, ends: np.ndarray, terminated: np.ndarray) -> None:
@@ -144,9 +154,8 @@ class RolloutCollector:
         self.lengths[ids] = 0
         self.reset_counts += np.bincount(starts, minlength=self.env.num_frames)
 
-    def _set_obs(self, obs: np.ndarray, critic_obs: np.ndarray) -> None:
-        o = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))
-        c = torch.from_numpy(np.ascontiguousarray(critic_obs, dtype=np.float32))
+    def _set_obs(self, o: torch.Tensor, c: torch.Tensor) -> None:
+        """The next raw observations (float32 on the learner's device): normalisers updated, then applied."""
         self.policy.obs_normalizer.update(o)
         self.policy.critic_obs_normalizer.update(c)
         self.obs_raw, self.critic_obs_raw = o, c
@@ -164,10 +173,10 @@ class RolloutCollector:
                 "frames": self.frames.copy(),
                 "ep_sums": {k: v.copy() for k, v in self.returns.items()},
                 "ep_len": self.lengths.copy(),
-                "obs_raw": self.obs_raw.clone(),
-                "critic_obs_raw": self.critic_obs_raw.clone(),
-                "obs_n": self.obs_n.clone(),
-                "critic_obs_n": self.critic_obs_n.clone(),
+                "obs_raw": self.obs_raw.cpu().clone(),
+                "critic_obs_raw": self.critic_obs_raw.cpu().clone(),
+                "obs_n": self.obs_n.cpu().clone(),
+                "critic_obs_n": self.critic_obs_n.cpu().clone(),
             },
             "reset_hist": np.stack(self.reset_hist)
             if self.reset_hist
@@ -186,8 +195,9 @@ class RolloutCollector:
         self.frames = np.asarray(ep["frames"]).copy()
         self.returns = {k: np.asarray(v).copy() for k, v in ep["ep_sums"].items()}
         self.lengths = np.asarray(ep["ep_len"]).copy()
-        self.obs_raw, self.critic_obs_raw = ep["obs_raw"].clone(), ep["critic_obs_raw"].clone()
-        self.obs_n, self.critic_obs_n = ep["obs_n"].clone(), ep["critic_obs_n"].clone()
+        device = self.storage.device
+        self.obs_raw, self.critic_obs_raw = ep["obs_raw"].to(device, copy=True), ep["critic_obs_raw"].to(device, copy=True)
+        self.obs_n, self.critic_obs_n = ep["obs_n"].to(device, copy=True), ep["critic_obs_n"].to(device, copy=True)
         self.reset_hist = [row.copy() for row in np.asarray(state["reset_hist"])]
         self.reset_counts = np.asarray(state["reset_hist_pending"]).copy()
         self.stats = EpisodeStats(n, self.env.num_frames)

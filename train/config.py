@@ -46,6 +46,9 @@ SCALING_NOTE = (
 )
 
 
+DEVICE_CHOICES = ("cpu", "cuda", "auto")
+"""``--device``: the learner's device (:mod:`contrack.train.device`)."""
+
 PRESETS: dict[str, dict[tuple[str, ...], Any]] = {
     "contrack": {},
     # ManipTrans-like: residual RL with fixed reward weights (one return rg + rs + rp), reference-state
@@ -208,6 +211,12 @@ class RunConfig:
         "torch intra-op threads (0 = leave torch's default); "
         "1 is fastest for these small networks on a busy 2-core CPU",
     )
+    device: str = _f(
+        "cpu",
+        "learner device: policy, normalisers, rollout storage and PPO update (cpu: a seed gives the CPU "
+        "numbers exactly; cuda: one GPU; auto: cuda when available); the physics stays where env.sim puts it",
+        choices=DEVICE_CHOICES,
+    )
     progress_bar: bool = _f(True, "show a progress bar")
     plots: bool = _f(True, "redraw the plots in RUN/plots at every checkpoint")
     preset: str = _f(
@@ -268,7 +277,7 @@ class TrainConfig:
 
 
 ENV_FLAGS: dict[config_tree.Path, Flag] = {
-    ("env", "sim", "nthread"): Flag("env-threads", "physics threads (0 = all cores)"),
+    ("env", "sim", "nthread"): Flag("env-threads", "physics threads (0 = the cores this process may use: affinity mask, cgroup quota)"),
     ("env", "termination", "curriculum"): Flag(
         "curriculum", "threshold curriculum (0.10 m / 1.0 rad -> 0.05 / 0.5 as training success rises)"
     ),

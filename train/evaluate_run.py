@@ -27,6 +27,7 @@ from contrack.evaluation.replay import METHOD as REPLAY_METHOD
 from contrack.evaluation.replay import reference_replay
 from contrack.train.checkpointing import checkpoint_path, load_checkpoint
 from contrack.train.config import TrainConfig, config_from_dict
+from contrack.train.device import resolve_device
 from contrack.train.envs import make_env
 from contrack.train.evaluator import EVAL_SEED_OFFSET
 from contrack.train.networks import ActorCritic, build_policy
@@ -53,9 +54,11 @@ def check_run_dir(run_dir: str | Path) -> Path:
 
 
 def load_policy(
-    run_dir: str | Path, checkpoint: str = "last", clip: str | Path | None = None
+    run_dir: str | Path, checkpoint: str = "last", clip: str | Path | None = None, device: str = "cpu"
 ) -> tuple[ActorCritic, TrainConfig, dict[str, Any]]:
     """The trained policy of a run folder (``checkpoint`` last or best), its config and the checkpoint's bookkeeping.
+
+    The policy is put on ``device`` (``cpu``, ``cuda`` or ``auto``), whichever device it was trained on.
 
     ``info["clip"]`` is the clip to run the policy on: ``clip`` when given (``--clip``), else the run's own
     clip, refused when its content changed since training. Check the env built from it with :func:`check_fits`.
@@ -68,6 +71,7 @@ def load_policy(
             f"{run_dir}: no checkpoints/{path.name} "
             "(best checkpoints are written at periodic evaluations: train with --eval-every K)"
         )
+    torch_device = resolve_device(device)
     state = load_checkpoint(path)
     try:
         cfg = config_from_dict(TrainConfig, state["config"])
@@ -77,7 +81,7 @@ def load_policy(
         raise UserError(
             f"{path}: the checkpoint does not fit {run_dir / 'config.json'} ({type(exc).__name__}: {str(exc)[:160]})"
         ) from None
-    policy.eval()
+    policy.to(torch_device).eval()
     info = {
         "clip": run_clip(run_dir, state["clip"], state["clip_sha256"], clip),
         "update": state["update"],
@@ -124,16 +128,22 @@ def train_run(
 
 
 def evaluate_run(
-    run_dir: str | Path, episodes: int = 1, write: bool = True, checkpoint: str = "last", clip: str | Path | None = None
+    run_dir: str | Path,
+    episodes: int = 1,
+    write: bool = True,
+    checkpoint: str = "last",
+    clip: str | Path | None = None,
+    device: str = "cpu",
 ) -> dict[str, Any]:
     """Evaluation metrics of a run's policy from frame 0; written to ``RUN/eval.json`` (``eval_best.json``)
     when ``write``.
 
     ``clip`` (``--clip``) evaluates on another clip than the run's; the result is then not written.
+    ``device`` runs the policy there (``--device``).
     """
     if episodes < 1:
         raise UserError("--episodes must be >= 1")
-    policy, cfg, info = load_policy(run_dir, checkpoint, clip)
+    policy, cfg, info = load_policy(run_dir, checkpoint, clip, device)
     env = make_env(info["clip"], cfg.env, episodes, cfg.run.seed + EVAL_SEED_OFFSET, evaluation=True)
     check_fits(run_dir, info, env)
     metrics = evaluate_policy(env, policy.policy_fn(), clip=Path(info["clip"]).stem, method=method_name(cfg))

@@ -99,10 +99,10 @@ class ActorCritic(nn.Module):
 
     @torch.no_grad()
     def act(self, obs_n: torch.Tensor, critic_obs_n: torch.Tensor, generator: torch.Generator) -> ActionSample:
-        """Sample actions for normalised observations (no gradients)."""
+        """Sample actions for normalised observations (no gradients); ``generator`` is on the module's device."""
         mean = self.action_mean(obs_n)
         std = self.action_std().expand_as(mean)
-        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
+        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
         actions = mean + std * noise
         dist = torch.distributions.Normal(mean, std, validate_args=False)
         return ActionSample(actions, dist.log_prob(actions).sum(-1), mean, std, self.values(critic_obs_n))
@@ -114,12 +114,14 @@ class ActorCritic(nn.Module):
         return self.action_mean(self.obs_normalizer(obs))
 
     def policy_fn(self):
-        """A numpy ``obs (n, obs_dim) -> action (n, A)`` callable: the deterministic policy."""
+        """A numpy ``obs (n, obs_dim) -> action (n, A)`` callable: the deterministic policy (on the module's
+        device: one copy there and one back per call)."""
+        device = self.std.device
 
         def fn(obs: np.ndarray) -> np.ndarray:
-            x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+            x = torch.as_tensor(np.asarray(obs, dtype=np.float32)).to(device)
             squeeze = x.ndim == 1
-            out = self.act_inference(x[None] if squeeze else x).numpy()
+            out = self.act_inference(x[None] if squeeze else x).cpu().numpy()
             return out[0] if squeeze else out
 
         return fn

@@ -57,10 +57,12 @@ RESUME_OVERRIDABLE = (
     "eval_every",
     "eval_episodes",
     "torch_threads",
+    "device",
     "progress_bar",
     "plots",
 )
-"""Run options (``RunConfig`` fields) a resumed run may change: they do not enter the training computation."""
+"""Run options (``RunConfig`` fields) a resumed run may change: they do not enter the training computation
+(``device`` moves it: a run continues on another device with that device's floating-point results)."""
 
 
 def _run_paths(run_dir: Path, temporaries: bool) -> list[Path]:
@@ -128,9 +130,12 @@ def prepare_run_dir(run_dir: str | Path, resume: bool, overwrite: bool, checkpoi
 # ---------------------------------------------------------------------------------------------- config.json
 
 
-def write_run_config(run_dir: Path, clip: str, clip_sha256: str | None, cfg: TrainConfig, env: TrackingEnvAPI) -> None:
+def write_run_config(
+    run_dir: Path, clip: str, clip_sha256: str | None, cfg: TrainConfig, env: TrackingEnvAPI, device: str = "cpu"
+) -> None:
     """Write ``RUN/config.json``: the clip and the sha256 of its bytes, the whole configuration, the physics
-    versions and the env's sizes (:func:`env_meta`)."""
+    versions, the env's sizes (:func:`env_meta`) and the learner's device (its name, e.g. ``cpu`` or
+    ``cuda:0 (NVIDIA H100 80GB HBM3)``; ``config.run.device`` is what was asked for)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     meta = {
         "clip": clip,
@@ -138,6 +143,7 @@ def write_run_config(run_dir: Path, clip: str, clip_sha256: str | None, cfg: Tra
         "config": config_to_dict(cfg),
         **physics_versions(),
         "env": env_meta(env),
+        "device": device,
     }
     write_text_atomic(run_dir / "config.json", json.dumps(meta, indent=2) + "\n")
 

@@ -47,6 +47,7 @@ from contrack.train.checkpointing import (
 )
 from contrack.train.collector import RolloutCollector
 from contrack.train.config import TrainConfig, config_to_dict
+from contrack.train.device import device_name, resolve_device
 from contrack.train.dual import DualController
 from contrack.train.envs import make_env
 from contrack.train.evaluator import EvalFn, PeriodicEvaluator
@@ -88,16 +89,27 @@ class Trainer:
         seed, p = cfg.run.seed, cfg.ppo
         if cfg.run.torch_threads > 0:
             torch.set_num_threads(cfg.run.torch_threads)
+        self.device = resolve_device(cfg.run.device)
         random.seed(seed)
         np.random.seed(seed % 2**32)
         torch.manual_seed(seed)
         self.env = env if env is not None else make_env(self.clip, cfg.env, cfg.env.num_envs, seed)
         e = self.env
-        self.policy = build_policy(cfg, e.obs_dim, e.critic_obs_dim, e.action_dim)
+        self.policy = build_policy(cfg, e.obs_dim, e.critic_obs_dim, e.action_dim).to(self.device)
+        # minibatch orders: a CPU generator; the action noise: the same one on the CPU (the CPU learner's
+        # numbers), a generator of the device otherwise
         self.generator = torch.Generator().manual_seed(seed)
+        on_cpu = self.device.type == "cpu"
+        self.noise_generator = self.generator if on_cpu else torch.Generator(self.device).manual_seed(seed)
         self.ppo = PPO(self.policy, p, self.generator)
         self.storage = RolloutStorage(
-            p.steps_per_env, e.num_envs, e.obs_dim, e.critic_obs_dim, e.action_dim, len(CHANNELS[p.advantage_mode])
+            p.steps_per_env,
+            e.num_envs,
+            e.obs_dim,
+            e.critic_obs_dim,
+            e.action_dim,
+            len(CHANNELS[p.advantage_mode]),
+            device=self.device,
         )
         self.dual = DualController(cfg.dual)
         self.library = ResetLibrary(e.reference_states(), e.num_envs, cfg.reset, np.random.default_rng(seed + 1))
@@ -111,7 +123,7 @@ class Trainer:
         self.guidance = GuidanceGainDecay(cfg.guidance, cfg.run.updates)
         self.guidance.apply(self.env)
         self.collector = RolloutCollector(
-            e, self.policy, self.storage, self.library, p, cfg.env.termination.curriculum, self.generator
+            e, self.policy, self.storage, self.library, p, cfg.env.termination.curriculum, self.noise_generator
         )
 
     @property
@@ -167,7 +179,7 @@ class Trainer:
         logger = None
         if self.run_dir is not None:
             remove_temporaries(self.run_dir)
-            write_run_config(self.run_dir, self.clip, self.clip_sha256, self.cfg, self.env)
+            write_run_config(self.run_dir, self.clip, self.clip_sha256, self.cfg, self.env, device_name(self.device))
             logger = RunLogger(self.run_dir, start_update=self.update)
         rows: list[dict[str, float]] = []
         with StopSignals(enabled=self.run_dir is not None) as stop:
@@ -248,8 +260,14 @@ class Trainer:
             "env_state": self.env.state_dict(),
             **self.evaluator.state_dict(),  # eval_curve, replay, best
             "guidance": self.guidance.state_dict(),
-            "rng": rng_state(self.generator),
+            "rng": self._rng_state(),
         }
+
+    def _rng_state(self) -> dict[str, Any]:
+        state = rng_state(self.generator)
+        if self.noise_generator is not self.generator:
+            state["device_generator"] = self.noise_generator.get_state()
+        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore everything :meth:`state_dict` saved (the env must be the same clip and size)."""
@@ -267,6 +285,10 @@ class Trainer:
         self.guidance.load_state_dict(state["guidance"])
         self.guidance.apply(self.env)
         restore_rng(state["rng"], self.generator)
+        if self.noise_generator is not self.generator and "device_generator" in state["rng"]:
+            # the action noise of a run that was on a device; one that moves there from the CPU keeps the
+            # device generator's fresh seeded stream
+            self.noise_generator.set_state(state["rng"]["device_generator"])
 
     def save(self, final: bool = True) -> Path:
         """Write the checkpoint (atomically) and the run files beside it (plots when ``final`` or a while after
