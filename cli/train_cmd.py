@@ -215,3 +215,44 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_config_arguments(p, TrainConfig)
     p.set_defaults(func=_ablate)
+
+
+def _bench_train(args: argparse.Namespace) -> int:
+    from contrack.train.bench import PHYSICS_PATH, bench_train, physics_overrides
+    from contrack.train.envs import check_clip
+
+    overrides = given_overrides(args)
+    updates = int(overrides.pop(("run", "updates"), 3))
+    if PHYSICS_PATH not in overrides:  # --physics of this command (a build whose config names it has its own flag)
+        overrides.update(physics_overrides(args.bench_physics))
+    check_clip(args.clip, preset_config(overrides).env)
+    print(f"bench train: {updates} timed updates after {args.warmup} warm-up ...", file=sys.stderr)
+    result = bench_train(args.clip, overrides, updates=updates, warmup=args.warmup)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for k, v in result.items():
+            print(f"{k:<24}{v}")
+    return 0
+
+
+def register_bench(bench_sub: argparse._SubParsersAction) -> None:
+    p = bench_sub.add_parser(
+        "train",
+        help="end-to-end training env steps/s, the split physics / rewards+obs / acting / learning, "
+        "and the paper's budget (5000 x 16 x 8000 env steps) in hours at that rate",
+        description="Times --updates training updates (default 3) after --warmup untimed ones on the clip, "
+        "with every train setting (--device, --envs, --env-threads, --set ...).",
+    )
+    p.add_argument("clip", help="clip file (.h5)")
+    p.add_argument("--warmup", type=int, default=1, help="untimed updates first (default 1)")
+    p.add_argument("--json", action="store_true", help="print one JSON line")
+    add_config_arguments(p, TrainConfig)
+    if "--physics" not in p._option_string_actions:
+        p.add_argument(
+            "--physics",
+            dest="bench_physics",
+            default="mujoco",
+            help="physics backend (env.sim.physics; this build: mujoco)",
+        )
+    p.set_defaults(func=_bench_train)

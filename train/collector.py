@@ -196,7 +196,10 @@ class RolloutCollector:
         self.returns = {k: np.asarray(v).copy() for k, v in ep["ep_sums"].items()}
         self.lengths = np.asarray(ep["ep_len"]).copy()
         device = self.storage.device
-        self.obs_raw, self.critic_obs_raw = ep["obs_raw"].to(device, copy=True), ep["critic_obs_raw"].to(device, copy=True)
+        self.obs_raw, self.critic_obs_raw = (
+            ep["obs_raw"].to(device, copy=True),
+            ep["critic_obs_raw"].to(device, copy=True),
+        )
         self.obs_n, self.critic_obs_n = ep["obs_n"].to(device, copy=True), ep["critic_obs_n"].to(device, copy=True)
         self.reset_hist = [row.copy() for row in np.asarray(state["reset_hist"])]
         self.reset_counts = np.asarray(state["reset_hist_pending"]).copy()

@@ -277,7 +277,9 @@ class TrainConfig:
 
 
 ENV_FLAGS: dict[config_tree.Path, Flag] = {
-    ("env", "sim", "nthread"): Flag("env-threads", "physics threads (0 = the cores this process may use: affinity mask, cgroup quota)"),
+    ("env", "sim", "nthread"): Flag(
+        "env-threads", "physics threads (0 = the cores this process may use: affinity mask, cgroup quota)"
+    ),
     ("env", "termination", "curriculum"): Flag(
         "curriculum", "threshold curriculum (0.10 m / 1.0 rad -> 0.05 / 0.5 as training success rises)"
     ),

@@ -46,14 +46,15 @@ def device_name(device: torch.device) -> str:
     return str(device)
 
 
-def to_device(arrays: list[np.ndarray], device: torch.device) -> list[torch.Tensor]:
+def to_device(arrays: list[np.ndarray], device: torch.device, pack: bool | None = None) -> list[torch.Tensor]:
     """Each host array (n, ...) as a float32 tensor on ``device``, with one host-to-device copy.
 
-    On the CPU the arrays are converted one by one (no copy beyond the float32 cast); on another device
-    they are packed into one contiguous ``(n, sum of widths)`` block, copied once and split there.
+    ``pack`` (default: on any device but the CPU) packs them into one contiguous ``(n, sum of widths)``
+    block, copied once and split there (views); without it each array is converted on its own (on the CPU
+    no copy beyond the float32 cast). Both give the same values.
     """
-    if device.type == "cpu":
-        return [torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)) for a in arrays]
+    if not (device.type != "cpu" if pack is None else pack):
+        return [torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)).to(device) for a in arrays]
     n = arrays[0].shape[0]
     flat = [np.asarray(a, dtype=np.float32).reshape(n, -1) for a in arrays]
     block = torch.from_numpy(np.concatenate(flat, axis=1)).to(device)
