@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 from contrack.core import config_tree
+from contrack.core.cores import usable_cores
 from contrack.core.errors import UserError
 from contrack.core.versions import physics_versions
 from contrack.evaluation.metrics import METRIC_KEYS, format_metric
@@ -74,6 +75,14 @@ def _bench_sim(args: argparse.Namespace) -> int:
     )
     print(f"bench sim: {args.envs} envs x {args.steps} steps x {args.reps} reps ...", file=sys.stderr)
     result = bench_sim(_check_clip(args.clip), num_envs=args.envs, steps=args.steps, reps=args.reps, config=cfg)
+    if args.scaling:
+        from contrack.sim.bench import bench_sim_scaling
+
+        top = args.threads if args.threads > 0 else usable_cores()
+        print(f"bench sim: thread scaling over 1..{top} threads ...", file=sys.stderr)
+        result.update(
+            bench_sim_scaling(args.clip, top, num_envs=args.envs, steps=args.steps, reps=args.reps, config=cfg)
+        )
     if changed:
         result["settings"] = changed
     if args.json:
@@ -110,7 +119,12 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     p.add_argument("--envs", type=int, default=64, help="number of environments (default 64)")
     p.add_argument("--steps", type=int, default=100, help="env steps per repetition (default 100)")
     p.add_argument("--reps", type=int, default=10, help="interleaved repetitions (default 10)")
-    p.add_argument("--threads", type=int, default=0, help="rollout threads (default: all cores)")
+    p.add_argument("--threads", type=int, default=0, help="rollout threads (default: the cores this process may use)")
+    p.add_argument(
+        "--scaling",
+        action="store_true",
+        help="also run at 1, 2, 4, ... --threads threads and report each count's steps/s and speed-up ('scaling')",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON line")
     config_tree.add_arguments(p, EnvTree, {}, set_help="e.g. --set env.sim.solver_iterations=50")
     p.set_defaults(func=_bench_sim)

@@ -15,6 +15,10 @@ Protocol (:func:`bench_sim`), on one clip with N environments:
    repetition of each is reported (also the medians), and ``ratio`` = best env steps/s over best raw
    env-step equivalents/s (``raw_steps_per_s`` = raw physics steps/s / decimation). On a shared machine
    ``ratio_paired_median`` (the median over back-to-back env/raw pairs) is the steadier figure.
+
+:func:`bench_sim_scaling` (``--scaling``) repeats the protocol at 1, 2, 4, ... N physics threads (N: the
+cores this process may use, :func:`contrack.core.cores.usable_cores`, or ``--threads``) and reports each
+count's steps/s and speed-up over one thread.
 """
 
 from __future__ import annotations
@@ -96,3 +100,37 @@ def bench_sim(
         "max_state_diff_env_vs_raw": max_diff,
         **physics_versions(),
     }
+
+
+def scaling_threads(max_threads: int) -> list[int]:
+    """1, 2, 4, ... below ``max_threads``, then ``max_threads`` itself: the thread counts of a scaling run."""
+    out, k = [], 1
+    while k < max_threads:
+        out.append(k)
+        k *= 2
+    return [*out, max(1, max_threads)]
+
+
+def bench_sim_scaling(
+    clip: Clip | str | Path,
+    max_threads: int,
+    num_envs: int = 64,
+    steps: int = 100,
+    reps: int = 10,
+    config: EnvConfig | None = None,
+) -> dict:
+    """:func:`bench_sim` at 1, 2, 4, ... ``max_threads`` physics threads: env and raw steps/s per count and
+    the speed-up over one thread (the best repetition of each count)."""
+    base = config or EnvConfig()
+    rows = []
+    for n in scaling_threads(max_threads):
+        cfg = dataclasses.replace(base, sim=dataclasses.replace(base.sim, nthread=n))
+        r = bench_sim(clip, num_envs=num_envs, steps=steps, reps=reps, config=cfg)
+        rows.append(
+            {k: r[k] for k in ("nthread", "env_steps_per_s", "raw_steps_per_s", "ratio", "ratio_paired_median")}
+        )
+    one_env, one_raw = rows[0]["env_steps_per_s"], rows[0]["raw_steps_per_s"]
+    for row in rows:
+        row["env_speedup"] = round(row["env_steps_per_s"] / max(one_env, 1e-9), 3)
+        row["raw_speedup"] = round(row["raw_steps_per_s"] / max(one_raw, 1e-9), 3)
+    return {"scaling": rows, "max_threads": max_threads}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 
 from contrack.core.cores import affinity_cores, cgroup_cores, quota_cores, usable_cores
+from contrack.sim.bench import scaling_threads
 from contrack.sim.physics import MujocoRolloutBackend
 
 
@@ -41,3 +42,10 @@ def test_affinity_and_default_threads():
         "<mujoco><worldbody><body><freejoint/><geom size='.1'/></body></worldbody></mujoco>"
     )
     assert MujocoRolloutBackend(model, 2, nthread=0).nthread == usable_cores()
+
+
+def test_scaling_thread_counts():
+    assert scaling_threads(1) == [1]
+    assert scaling_threads(2) == [1, 2]
+    assert scaling_threads(6) == [1, 2, 4, 6]
+    assert scaling_threads(16) == [1, 2, 4, 8, 16]

@@ -166,6 +166,12 @@ def test_cli_replay_and_bench(dexter_path, tmp_path, monkeypatch, capsys):
     assert out["env_steps_per_s"] > 0 and out["ratio"] > 0
     assert out["mujoco_version"] == mujoco.__version__
 
+    args = _parser().parse_args([*argv, "--threads", "2", "--scaling"])
+    assert args.func(args) == 0
+    rows = json.loads(capsys.readouterr().out)["scaling"]
+    assert [r["nthread"] for r in rows] == [1, 2] and rows[0]["env_speedup"] == 1.0
+    assert all(r["env_steps_per_s"] > 0 and r["raw_speedup"] > 0 for r in rows)
+
 
 def test_cli_missing_clip_is_a_user_error():
     from contrack.core.errors import UserError
