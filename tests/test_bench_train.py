@@ -39,3 +39,11 @@ def test_bench_train_unknown_physics_is_one_line(capfd):
     clip = release_clip("Cuboid_01")
     assert main(["bench", "train", str(clip), "--physics", "bogus", "--json"]) == 1
     one_line_error(capfd, "bogus")
+
+
+def test_gpu_check_script_parses():
+    import subprocess
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "gpu_check.sh"
+    assert subprocess.run(["bash", "-n", str(script)], capture_output=True).returncode == 0
