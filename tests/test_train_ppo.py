@@ -134,3 +134,36 @@ def test_running_normalizer_matches_numpy():
     np.testing.assert_allclose(norm.var.numpy(), allx.var(0))
     x = rng.normal(size=(2, 3))
     np.testing.assert_allclose(norm(torch.as_tensor(x)).numpy(), (x - allx.mean(0)) / (allx.std(0) + 0.01), rtol=1e-5)
+
+
+def test_flat_adam_is_torch_adam_bit_for_bit():
+    from contrack.train.flat_adam import FlatAdam
+
+    def model_and_data():
+        torch.manual_seed(3)
+        return ActorCritic(5, 5, 2, actor_hidden=(8,), critic_hidden=(8,)), torch.randn(16, 5)
+
+    def loss_of(m, x):
+        return m.distribution(x).log_prob(torch.zeros(16, 2)).sum(-1).mean() + m.values(x).square().mean()
+
+    ref, x = model_and_data()
+    flat_model, _ = model_and_data()
+    ref_opt = torch.optim.Adam(ref.parameters(), lr=1e-2)
+    flat_opt = FlatAdam(flat_model.parameters(), lr=1e-2)
+    for step in range(5):
+        for m, opt in ((ref, ref_opt), (flat_model, flat_opt)):
+            opt.zero_grad()
+            loss_of(m, x).backward()
+            torch.nn.utils.clip_grad_norm_(list(m.parameters()), 0.5)
+            opt.step()
+        if step == 2:  # the per-tensor layout: a torch Adam state loads into a FlatAdam and back
+            sd = flat_opt.state_dict()
+            torch_sd = ref_opt.state_dict()
+            assert sd["state"].keys() == torch_sd["state"].keys()
+            for i, s in torch_sd["state"].items():
+                assert all(torch.equal(s[k], sd["state"][i][k]) for k in ("step", "exp_avg", "exp_avg_sq"))
+            flat_opt.load_state_dict(torch_sd)
+    for a, b in zip(ref.parameters(), flat_model.parameters()):
+        assert torch.equal(a, b)
+    with pytest.raises(ValueError, match="parameters"):
+        flat_opt.load_state_dict({"state": {}, "param_groups": [{"params": [0]}]})

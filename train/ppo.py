@@ -14,6 +14,7 @@ from __future__ import annotations
 import torch
 
 from contrack.train.config import PPOConfig
+from contrack.train.flat_adam import FlatAdam
 from contrack.train.networks import ActorCritic
 from contrack.train.rollout_storage import CHANNELS, RolloutStorage, mix_advantages
 
@@ -32,8 +33,8 @@ class PPO:
         self.generator = generator
         self.learning_rate = float(cfg.learning_rate)
         self._params = list(policy.parameters())
-        # foreach: the same per-element arithmetic as the single-tensor loop (bit-identical), fewer kernel calls
-        self.optimizer = torch.optim.Adam(self._params, lr=self.learning_rate, foreach=True)
+        # Adam over one flat buffer: the per-element arithmetic of Adam over the tensors, few kernel calls
+        self.optimizer = FlatAdam(self._params, lr=self.learning_rate)
 
     def _set_lr(self, lr: float) -> None:
         self.learning_rate = lr
@@ -81,7 +82,7 @@ class PPO:
                 value_loss = (values - returns).square().mean()
 
             loss = surrogate + c.value_loss_coef * value_loss - c.entropy_coef * entropy
-            self.optimizer.zero_grad(set_to_none=True)
+            self.optimizer.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(self._params, c.max_grad_norm, foreach=True)
             self.optimizer.step()
