@@ -21,6 +21,9 @@ import typing
 # Headless rendering: MuJoCo picks its GL backend when it is first imported. EGL (Mesa) works without a
 # display; set MUJOCO_GL=osmesa (or glfw on a desktop) to choose another.
 os.environ.setdefault("MUJOCO_GL", "egl")
+# OpenMP threads (torch's intra-op pool: the PPO epochs use every usable core) sleep rather than spin while
+# waiting: on a machine shared with other work, spinning threads stall each other (read when torch loads).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from contrack import __version__
 from contrack.core.errors import Interrupted, UserError

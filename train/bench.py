@@ -122,6 +122,7 @@ def bench_train(
         "physics": str(config_tree.get(cfg, PHYSICS_PATH)) if has_physics_setting() else "mujoco",
         "paper_budget_hours": round(PAPER_ENV_STEPS / rate / 3600.0, 2),
         "torch_threads": cfg.run.torch_threads,
+        "learner_threads": trainer.ppo.threads,
         "load_avg_1min": round(os.getloadavg()[0], 2),
         **physics_versions(),
     }

@@ -211,6 +211,11 @@ class RunConfig:
         "torch intra-op threads (0 = leave torch's default); "
         "1 is fastest for these small networks on a busy 2-core CPU",
     )
+    learner_threads: int = _f(
+        1,
+        "torch threads of the PPO epochs (0 = the cores this process may use: the physics threads are idle "
+        "then; worth it on a machine of your own, harmful on a busy shared one); acting keeps --torch-threads",
+    )
     device: str = _f(
         "cpu",
         "learner device: policy, normalisers, rollout storage and PPO update (cpu: a seed gives the CPU "

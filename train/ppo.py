@@ -27,8 +27,9 @@ def gaussian_kl(mu0: torch.Tensor, std0: torch.Tensor, mu1: torch.Tensor, std1: 
 class PPO:
     """The update step. ``policy`` is the :class:`ActorCritic`; ``generator`` draws minibatch orders."""
 
-    def __init__(self, policy: ActorCritic, cfg: PPOConfig, generator: torch.Generator):
+    def __init__(self, policy: ActorCritic, cfg: PPOConfig, generator: torch.Generator, threads: int = 0):
         self.policy = policy
+        self.threads = int(threads)  # torch threads of the epochs (0: leave the process's setting)
         self.cfg = cfg
         self.generator = generator
         self.learning_rate = float(cfg.learning_rate)
@@ -55,6 +56,17 @@ class PPO:
         diagnostics stay on the device and are read once at the end (the same float32 values, summed in
         the same order as reading each one).
         """
+        outer = torch.get_num_threads()
+        if self.threads > 0 and self.threads != outer:
+            torch.set_num_threads(self.threads)
+        try:
+            kls, diagnostics = self._epochs(storage, w_task)
+        finally:
+            torch.set_num_threads(outer)
+        return self._stats(storage, kls, diagnostics)
+
+    def _epochs(self, storage: RolloutStorage, w_task: float) -> tuple[list[float], list[torch.Tensor]]:
+        """The minibatch steps; per step the KL and the stacked loss diagnostics."""
         c = self.cfg
         mixed = mix_advantages(storage.advantages, w_task, c.advantage_mode)
         kls: list[float] = []
@@ -91,6 +103,11 @@ class PPO:
                 clip_frac = ((ratio - 1.0).abs() > c.clip_param).float().mean()
                 diagnostics.append(torch.stack([surrogate, value_loss, entropy, clip_frac]))
             kls.append(kl)
+        return kls, diagnostics
+
+    def _stats(self, storage: RolloutStorage, kls: list[float], diagnostics: list[torch.Tensor]) -> dict[str, float]:
+        """Mean diagnostics over the minibatch steps, the learning rate, the action std, explained variances."""
+        c = self.cfg
         sums = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "kl": 0.0, "clip_frac": 0.0}
         rows = torch.stack(diagnostics).tolist() if diagnostics else []
         for (p_loss, v_loss, ent, frac), kl in zip(rows, kls):

@@ -57,6 +57,7 @@ RESUME_OVERRIDABLE = (
     "eval_every",
     "eval_episodes",
     "torch_threads",
+    "learner_threads",
     "device",
     "progress_bar",
     "plots",

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from contrack.core.cores import usable_cores
 from contrack.core.errors import UserError
 from contrack.evaluation.episodes import PolicyFn
 from contrack.evaluation.metrics import METRIC_KEYS
@@ -101,7 +102,9 @@ class Trainer:
         self.generator = torch.Generator().manual_seed(seed)
         on_cpu = self.device.type == "cpu"
         self.noise_generator = self.generator if on_cpu else torch.Generator(self.device).manual_seed(seed)
-        self.ppo = PPO(self.policy, p, self.generator)
+        # the epochs' torch threads (0: every usable core, the physics threads are idle then); CPU learner only
+        learner_threads = cfg.run.learner_threads if cfg.run.learner_threads > 0 else usable_cores()
+        self.ppo = PPO(self.policy, p, self.generator, threads=learner_threads if on_cpu else 0)
         self.storage = RolloutStorage(
             p.steps_per_env,
             e.num_envs,
