@@ -113,18 +113,18 @@ class RolloutStorage:
         s, n = num_steps, num_envs
         self.num_steps, self.num_envs, self.num_channels = s, n, num_channels
         self.device = torch.device(device)
-        kw = {"device": self.device}
-        self.obs = torch.zeros(s, n, obs_dim, **kw)
-        self.critic_obs = torch.zeros(s, n, critic_obs_dim, **kw)
-        self.actions = torch.zeros(s, n, action_dim, **kw)
-        self.log_probs = torch.zeros(s, n, **kw)
-        self.means = torch.zeros(s, n, action_dim, **kw)
-        self.stds = torch.zeros(s, n, action_dim, **kw)
-        self.values = torch.zeros(s, n, num_channels, **kw)
-        self.rewards = torch.zeros(s, n, num_channels, **kw)
-        self.dones = torch.zeros(s, n, dtype=torch.bool, **kw)
-        self.advantages = torch.zeros(s, n, num_channels, **kw)  # standardised per channel
-        self.returns = torch.zeros(s, n, num_channels, **kw)
+        d = self.device
+        self.obs = torch.zeros(s, n, obs_dim, device=d)
+        self.critic_obs = torch.zeros(s, n, critic_obs_dim, device=d)
+        self.actions = torch.zeros(s, n, action_dim, device=d)
+        self.log_probs = torch.zeros(s, n, device=d)
+        self.means = torch.zeros(s, n, action_dim, device=d)
+        self.stds = torch.zeros(s, n, action_dim, device=d)
+        self.values = torch.zeros(s, n, num_channels, device=d)
+        self.rewards = torch.zeros(s, n, num_channels, device=d)
+        self.dones = torch.zeros(s, n, dtype=torch.bool, device=d)
+        self.advantages = torch.zeros(s, n, num_channels, device=d)  # standardised per channel
+        self.returns = torch.zeros(s, n, num_channels, device=d)
         self.step = 0
 
     def add(self, obs, critic_obs, sample, rewards: torch.Tensor, dones: torch.Tensor) -> None:
