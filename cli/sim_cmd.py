@@ -19,6 +19,7 @@ from pathlib import Path
 from contrack.core import config_tree
 from contrack.core.cores import usable_cores
 from contrack.core.errors import UserError
+from contrack.core.outputs import print_result
 from contrack.core.versions import physics_versions
 from contrack.evaluation.metrics import METRIC_KEYS, format_metric
 from contrack.sim.config import EnvSettings, EnvTree
@@ -85,11 +86,7 @@ def _bench_sim(args: argparse.Namespace) -> int:
         )
     if changed:
         result["settings"] = changed
-    if args.json:
-        print(json.dumps(result))
-    else:
-        for k, v in result.items():
-            print(f"{k:<28}{v}")
+    print_result(result, args.json)
     return 0
 
 

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from contrack.core.errors import UserError
-from contrack.core.outputs import check_output
+from contrack.core.outputs import check_output, print_result
 from contrack.train.config import (
     DEVICE_CHOICES,
     SCALING_NOTE,
@@ -227,12 +227,7 @@ def _bench_train(args: argparse.Namespace) -> int:
         overrides.update(physics_overrides(args.bench_physics))
     check_clip(args.clip, preset_config(overrides).env)
     print(f"bench train: {updates} timed updates after {args.warmup} warm-up ...", file=sys.stderr)
-    result = bench_train(args.clip, overrides, updates=updates, warmup=args.warmup)
-    if args.json:
-        print(json.dumps(result))
-    else:
-        for k, v in result.items():
-            print(f"{k:<24}{v}")
+    print_result(bench_train(args.clip, overrides, updates=updates, warmup=args.warmup), args.json)
     return 0
 
 

@@ -12,6 +12,7 @@ Example:
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Iterable
 from pathlib import Path
@@ -87,3 +88,12 @@ def check_output(
 
 
 __all__ = ["check_output", "same_path"]
+
+
+def print_result(result: dict, as_json: bool, width: int = 28) -> None:
+    """A benchmark's result on stdout: one JSON line, or one aligned ``key value`` line per key."""
+    if as_json:
+        print(json.dumps(result))
+        return
+    for k, v in result.items():
+        print(f"{k:<{width}}{v}")
