@@ -7,7 +7,9 @@ Modules (rsl_rl-style separation; each readable on its own):
   two-head critic, running observation normalisers;
 * :mod:`~contrack.train.rollout_storage`: rollout buffers, time-out bootstrap, per-channel GAE,
   standardisation and advantage mixing;
-* :mod:`~contrack.train.ppo`: the clipped PPO update with the adaptive-KL learning rate;
+* :mod:`~contrack.train.ppo`: the clipped PPO update with the adaptive-KL learning rate (Adam over one flat
+  buffer, :mod:`~contrack.train.flat_adam`);
+* :mod:`~contrack.train.device`: the learner's device (``--device``) and the batched host-to-device copy;
 * :mod:`~contrack.train.dual`: the task/style dual controller (Algorithm 1);
 * :mod:`~contrack.train.reset_library`: the adaptive mid-trajectory reset library (Algorithm 2);
 * :mod:`~contrack.train.runner`: the training loop (one update read top to bottom) and exact resume, over
@@ -21,7 +23,8 @@ Modules (rsl_rl-style separation; each readable on its own):
   :mod:`contrack.sim.factory`); :mod:`~contrack.train.evaluate_run`, :mod:`~contrack.train.rollout`:
   run-folder helpers (train, load, evaluate from frame 0 with :mod:`contrack.evaluation.episodes`, record);
 * :mod:`~contrack.train.variants`: the named ablation variants and the method name of a config;
-* :mod:`~contrack.train.plots`, :mod:`~contrack.train.logger`: plots and CSV / TensorBoard logs.
+* :mod:`~contrack.train.plots`, :mod:`~contrack.train.logger`: plots and CSV / TensorBoard logs;
+* :mod:`~contrack.train.bench`: ``contrack bench train`` (end-to-end steps/s and where the time goes).
 
 The ablation study that trains the variants is :mod:`contrack.experiments.ablation`.
 """

@@ -25,7 +25,9 @@ def gaussian_kl(mu0: torch.Tensor, std0: torch.Tensor, mu1: torch.Tensor, std1: 
 
 
 class PPO:
-    """The update step. ``policy`` is the :class:`ActorCritic`; ``generator`` draws minibatch orders."""
+    """The update step. ``policy`` is the :class:`ActorCritic`, already on its device (its parameters become
+    views of the optimiser's flat buffer); ``generator`` (CPU) draws minibatch orders; ``threads`` > 0 runs
+    the epochs on that many torch threads."""
 
     def __init__(self, policy: ActorCritic, cfg: PPOConfig, generator: torch.Generator, threads: int = 0):
         self.policy = policy
