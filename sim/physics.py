@@ -33,13 +33,14 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import os
 from dataclasses import dataclass
 from typing import Protocol
 
 import mujoco
 import mujoco.rollout
 import numpy as np
+
+from contrack.core.cores import usable_cores
 
 FULLPHYSICS = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
 CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
@@ -213,7 +214,7 @@ class MujocoRolloutBackend:
         self.object_bodies = np.zeros(0, dtype=np.int64) if object_bodies is None else np.asarray(object_bodies)
         self.num_envs = int(num_envs)
         self.substeps = int(substeps)
-        self.nthread = int(nthread) if nthread > 0 else max(1, os.cpu_count() or 1)
+        self.nthread = int(nthread) if nthread > 0 else usable_cores()
         self.nstate = mujoco.mj_stateSize(model, FULLPHYSICS)
         self.nsensordata = int(model.nsensordata)
         self.nu = int(model.nu)
