@@ -22,7 +22,7 @@ from contrack.core.errors import UserError
 from contrack.core.outputs import print_result
 from contrack.core.versions import physics_versions
 from contrack.evaluation.metrics import METRIC_KEYS, format_metric
-from contrack.sim.config import PHYSICS_FLAG, PHYSICS_PATH, EnvConfig, EnvSettings, EnvTree
+from contrack.sim.config import PHYSICS_BACKENDS, PHYSICS_FLAG, PHYSICS_PATH, EnvConfig, EnvSettings, EnvTree
 
 ENV_FLAGS: dict[config_tree.Path, config_tree.Flag] = {PHYSICS_PATH: PHYSICS_FLAG}
 """Named flags of env settings (``--physics``; the rest: ``--set env.<path>=VALUE``)."""
@@ -49,7 +49,7 @@ def add_physics_argument(p: argparse.ArgumentParser, default: str | None = "mujo
     """``--physics mujoco|warp`` of a command whose env settings are not on the config tree (spider, eval)."""
     p.add_argument(
         "--physics",
-        choices=PHYSICS_FLAG.choices,
+        choices=PHYSICS_BACKENDS,
         default=default,
         help=f"{PHYSICS_FLAG.help}{note} (default: {default or 'the run' + chr(39) + 's'})",
     )

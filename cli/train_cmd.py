@@ -287,9 +287,12 @@ def _bench_train(args: argparse.Namespace) -> int:
 
     overrides = given_overrides(args)
     updates = int(overrides.pop(("run", "updates"), 3))
-    if PHYSICS_PATH not in overrides:  # --physics of this command (a build whose config names it has its own flag)
-        overrides.update(physics_overrides(args.bench_physics))
-    check_clip(args.clip, preset_config(overrides).env)
+    physics = getattr(args, "bench_physics", None)  # a build without the train flag --physics adds its own
+    if PHYSICS_PATH not in overrides and physics is not None:
+        overrides.update(physics_overrides(physics))
+    env_settings = preset_config(overrides).env
+    env_settings.check()  # bad env settings (e.g. --physics) in one line before anything runs
+    check_clip(args.clip, env_settings)
     print(f"bench train: {updates} timed updates after {args.warmup} warm-up ...", file=sys.stderr)
     print_result(bench_train(args.clip, overrides, updates=updates, warmup=args.warmup), args.json)
     return 0

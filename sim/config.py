@@ -78,8 +78,7 @@ PHYSICS_FLAG = Flag(
     "physics",
     "physics backend: mujoco (C MuJoCo on CPU threads) or warp (MuJoCo Warp on the first CUDA GPU, else Warp's "
     "CPU device; the gpu extra; commands with --set env.*: env.sim.warp.device=cpu|cuda picks it)",
-    choices=PHYSICS_BACKENDS,
-)
+)  # no argparse choices: the setting's own check refuses other names in one line
 """``--physics mujoco|warp`` (= ``--set env.sim.physics=...``) of every command that simulates."""
 PHYSICS_PATH: tuple[str, ...] = ("env", "sim", "physics")
 
@@ -108,7 +107,7 @@ class WarpConfig:
 class SimConfig:
     """Timing, actions, threads, the physics backend and instability detection."""
 
-    physics: str = field(default="mujoco", metadata={"choices": PHYSICS_BACKENDS})  # docs/warp_physics.md
+    physics: str = "mujoco"  # one of PHYSICS_BACKENDS (checked by EnvSettings.check), docs/warp_physics.md
     physics_dt: float = 1.0 / 120.0
     decimation: int = 2  # action rate 60 Hz
     arm_action_scale: float = 0.01  # rad
@@ -208,6 +207,7 @@ class EnvSettings:
             (s.decimation >= 1, "sim.decimation", s.decimation, ">= 1"),
             (s.nthread >= 0 and s.chunk_size >= 0, "sim.nthread / sim.chunk_size", (s.nthread, s.chunk_size), ">= 0"),
             (s.solver_iterations >= 1, "sim.solver_iterations", s.solver_iterations, ">= 1"),
+            (s.physics in PHYSICS_BACKENDS, "sim.physics", s.physics, " or ".join(PHYSICS_BACKENDS)),
             (
                 s.warp.nconmax >= 1 and s.warp.njmax >= 1,
                 "sim.warp.nconmax / njmax",
