@@ -25,7 +25,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from contrack.cli.retarget_cmd import config_from_args, write_valid
+from contrack.cli.retarget_cmd import config_from_args
+from contrack.datasets.clip import write_valid_clip
 from contrack.core import config_tree
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
@@ -51,7 +52,7 @@ def _refine(args: argparse.Namespace) -> int:
     clip = _read(args.clip)
     log = (lambda _line: None) if args.json else (lambda line: print(line, flush=True))
     result = refine_clip(clip, config, smooth, log=log, stage_params={"input": str(args.clip)})
-    out = write_valid(result.clip, Path(args.out))
+    out = write_valid_clip(result.clip, Path(args.out))
     before, after = result.before.summary(), result.after.summary()
     if args.json:
         record = {

@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from contrack.cli.batch_args import add_parallel_arguments, parallel_from_args, report_counts
 from contrack.core import config_tree
 from contrack.core.argtypes import NON_NEGATIVE_FLOAT, POSITIVE_FLOAT
 from contrack.core.config_tree import Flag
@@ -112,26 +113,6 @@ def _read_motion(args: argparse.Namespace):
     return read_keypoints(args.sequence, frames=frames, force=args.force)
 
 
-def write_valid(clip: Any, out: Path) -> Path:
-    """Write ``clip`` to ``out`` only if it passes the clip validation (``inspect``); else one error line.
-
-    Input accepted with ``--force`` can still give a clip nothing downstream could use (arm bases hundreds of
-    metres away): that is refused here rather than written.
-    """
-    from contrack.core.atomic import atomic_path
-    from contrack.datasets.clip import write_clip
-    from contrack.datasets.validate import validate_clip_file
-
-    with atomic_path(out) as tmp:
-        write_clip(clip, tmp)
-        problems = validate_clip_file(tmp)
-        if problems:
-            first = dataclasses.replace(problems[0], path=str(out))
-            more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-            raise UserError(f"{first}{more}; not written: the retargeted clip would not be a valid clip")
-    return out
-
-
 def _input_paths(args: argparse.Namespace) -> list[Path]:
     """The files ``retarget`` reads: the sequence (resolved as its reader does) and the given MANO files."""
     if args.dataset == "grab":
@@ -150,7 +131,52 @@ def _input_paths(args: argparse.Namespace) -> list[Path]:
     return paths
 
 
+def _retarget_batch(args: argparse.Namespace) -> int:
+    """``retarget grab|arctic --root ROOT --all|--match GLOB --out DATASET``: every sequence, one clip each."""
+    from contrack.experiments.dataset_stages import RetargetJob, retarget_dataset
+
+    if args.sequence is not None:
+        raise UserError(f"{args.sequence}: SEQ: given with --all / --match (expected one sequence, or a batch)")
+    if args.root is None:
+        raise UserError("--root: required with --all / --match (the dataset folder to retarget)")
+    out = check_output(args.out, [args.root], kind="folder", may_hold_inputs=False)
+    config, smooth = config_from_args(args)
+    frames = parse_frames(args.frames)
+
+    def make_job(sequence: str, clip: str) -> RetargetJob:
+        return RetargetJob(
+            dataset=args.dataset,
+            sequence=sequence,
+            root=str(Path(args.root).resolve()),
+            out=clip,
+            config=config,
+            smooth=smooth,
+            mano=None if args.mano_dir is None else str(Path(args.mano_dir).resolve()),
+            frames=frames,
+            ground=args.ground,
+            fix_left=bool(getattr(args, "fix_left", False)),
+            force=bool(args.force),
+        )
+
+    counts = retarget_dataset(
+        args.dataset,
+        args.root,
+        out,
+        make_job,
+        pattern=None if args.all else args.match,
+        redo=args.redo,
+        parallel=parallel_from_args(args),
+    )
+    return report_counts(counts, "retarget", str(out))
+
+
 def _retarget(args: argparse.Namespace) -> int:
+    from contrack.datasets.clip import write_valid_clip
+
+    if getattr(args, "all", False) or getattr(args, "match", None) is not None:
+        return _retarget_batch(args)
+    if args.sequence is None:
+        raise UserError("SEQ: missing (expected a sequence, or --all / --match GLOB with --root for a batch)")
     from contrack.retarget.diagnostics import format_summary
     from contrack.retarget.pipeline import retarget_motion
 
@@ -172,7 +198,7 @@ def _retarget(args: argparse.Namespace) -> int:
         "force": bool(args.force),
     }
     result = retarget_motion(motion, config, smooth, log=log, stage_params=params)
-    out = write_valid(result.clip, Path(args.out))
+    out = write_valid_clip(result.clip, Path(args.out))
     summary = result.diagnostics.summary()
     if args.json:
         print(
@@ -195,7 +221,12 @@ def _retarget(args: argparse.Namespace) -> int:
 
 
 def _add_common(p: argparse.ArgumentParser, mano: bool) -> None:
-    p.add_argument("--out", required=True, metavar="CLIP", help="output clip file (.h5), written atomically")
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="CLIP",
+        help="output clip file (.h5), written atomically; with --all / --match a dataset folder",
+    )
     p.add_argument("--frames", metavar="A:B", help="raw frame range [A, B) of the sequence (default: all)")
     if mano:
         p.add_argument("--mano-dir", metavar="DIR", help="folder (or file) with MANO_RIGHT.pkl / MANO_LEFT.pkl")
@@ -216,6 +247,13 @@ def _add_common(p: argparse.ArgumentParser, mano: bool) -> None:
     )
 
 
+def _add_batch(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--all", action="store_true", help="every sequence under --root, into the dataset folder --out"
+    )
+    add_parallel_arguments(p)
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``retarget grab|arctic|keypoints`` to the ``contrack`` command line."""
     p = subparsers.add_parser(
@@ -227,8 +265,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=lambda _args: (p.print_help(), 2)[1])
 
     g = sub.add_parser("grab", help="a GRAB sequence (.npz)")
-    g.add_argument("sequence", metavar="SEQ", help="GRAB sequence .npz (or an id under --root)")
+    g.add_argument("sequence", metavar="SEQ", nargs="?", help="GRAB sequence .npz (or an id under --root)")
     _add_common(g, mano=True)
+    _add_batch(g)
     g.add_argument(
         "--ground",
         choices=("object", "table", "none"),
@@ -238,8 +277,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.set_defaults(func=_retarget)
 
     a = sub.add_parser("arctic", help="an ARCTIC sequence (.mano.npy + .object.npy)")
-    a.add_argument("sequence", metavar="SEQ", help="ARCTIC .mano.npy (or an id like s01/box_use_01 under --root)")
+    a.add_argument(
+        "sequence", metavar="SEQ", nargs="?", help="ARCTIC .mano.npy (or an id like s01/box_use_01 under --root)"
+    )
     _add_common(a, mano=True)
+    _add_batch(a)
     a.add_argument(
         "--ground",
         choices=("object", "none"),

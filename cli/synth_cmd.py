@@ -2,7 +2,8 @@
 
 * ``synth mano-model --out DIR``: ``MANO_RIGHT.pkl`` / ``MANO_LEFT.pkl`` of the procedural hand model
   (:mod:`contrack.human.synthetic_mano`), same keys, shapes and tree as the MANO files.
-* ``synth grab --out DIR``: a GRAB-layout folder (hand-over and in-hand rotation of a cube).
+* ``synth grab --out DIR [--sequences N]``: a GRAB-layout folder (hand-over and in-hand rotation of a cube;
+  N distinct sequences: the scenes turned and moved on the table).
 * ``synth arctic --out DIR``: an ARCTIC-layout folder (a hand opens a hinged box lid).
 
 Dataset folders are written atomically (built beside ``DIR``, then renamed) and carry the MANO model and
@@ -15,6 +16,7 @@ import argparse
 import time
 from pathlib import Path
 
+from contrack.core.argtypes import POSITIVE_INT
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
 
@@ -51,7 +53,7 @@ def _grab(args: argparse.Namespace) -> int:
     out = check_output(args.out, kind="folder")
     print(f"generating synthetic GRAB data ({', '.join(scenes)}, seed {args.seed}) ...")
     t0 = time.perf_counter()
-    truth = write_grab(out, seed=args.seed, scenes=scenes, replace=args.force)
+    truth = write_grab(out, seed=args.seed, scenes=scenes, replace=args.force, sequences=args.sequences)
     _report(truth, out, time.perf_counter() - t0)
     return 0
 
@@ -90,6 +92,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g = sub.add_parser("grab", help="write a GRAB-layout folder: cube hand-over and in-hand rotation")
     _common(g, "dataset (must be new or empty unless --force)")
     g.add_argument("--scenes", default="handover,inhand", help="comma list of scenes: handover, inhand (default both)")
+    g.add_argument(
+        "--sequences",
+        type=POSITIVE_INT,
+        default=None,
+        metavar="N",
+        help="write N distinct sequences: the scenes in turn, repeats turned and moved on the table "
+        "(cubesmall_pass_2, ...); default one per scene",
+    )
     g.set_defaults(func=_grab)
 
     a = sub.add_parser("arctic", help="write an ARCTIC-layout folder: a hand opens a hinged box lid")

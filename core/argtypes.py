@@ -64,6 +64,21 @@ NON_NEGATIVE_FLOAT = float_range(0.0)
 """argparse type: a finite float >= 0."""
 
 
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not an integer (expected 1 or more)") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} (expected an integer >= 1)")
+    return value
+
+
+POSITIVE_INT = positive_int
+"""argparse type: an integer >= 1."""
+
+
 def port(text: str) -> int:
     """argparse type: a TCP port number, 1-65535."""
     try:
@@ -75,4 +90,8 @@ def port(text: str) -> int:
     return value
 
 
-__all__ = ["NON_NEGATIVE_FLOAT", "POSITIVE_FLOAT", "finite_float", "float_range", "parse_finite", "port"]
+__all__ = [
+    "NON_NEGATIVE_FLOAT",
+    "POSITIVE_FLOAT",
+    "POSITIVE_INT",
+    "positive_int", "finite_float", "float_range", "parse_finite", "port"]

@@ -48,6 +48,16 @@ ARTICULATION_AXIS = np.array([0.0, 0.0, -1.0])
 _RAW_SUBDIRS = ("raw_seqs", "data/raw_seqs", "arctic_data/data/raw_seqs", "data/arctic_data/data/raw_seqs")
 
 
+def list_sequences(root: str | Path) -> list[str]:
+    """The sequence ids under an ARCTIC root (its ``raw_seqs/s*/*.mano.npy``), e.g. ``s01/box_use_01``."""
+    for sub in ("",) + _RAW_SUBDIRS:
+        raw = Path(root) / sub
+        found = sorted(str(p.relative_to(raw))[: -len(".mano.npy")] for p in raw.glob("s*/*.mano.npy"))
+        if found:
+            return found
+    return []
+
+
 def resolve_sequence(sequence: str | Path, root: str | Path | None) -> tuple[Path, Path]:
     """(``.mano.npy`` path, ``.object.npy`` path) for a path or an id like ``s01/box_use_01``."""
     seq = Path(sequence)
@@ -290,4 +300,4 @@ def _mano_location(mano: str | Path | None, seq_path: Path) -> Path:
     return found
 
 
-__all__ = ["ARCTIC_FPS", "ARTICULATION_AXIS", "check_object_units", "read_arctic", "resolve_sequence"]
+__all__ = ["ARCTIC_FPS", "ARTICULATION_AXIS", "check_object_units", "list_sequences", "read_arctic", "resolve_sequence"]

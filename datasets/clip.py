@@ -37,8 +37,8 @@ import numpy as np
 
 from contrack import __version__
 from contrack.core.atomic import atomic_path
-from contrack.core.errors import exception_line, field_error
-from contrack.datasets.validate import raise_if_invalid
+from contrack.core.errors import UserError, exception_line, field_error
+from contrack.datasets.validate import raise_if_invalid, validate_clip_file
 from contrack.robot.spec import Side, clip_urdf_name, side_of
 
 SCHEMA_VERSION = "contrack-clip/1"
@@ -300,6 +300,23 @@ def write_clip(clip: Clip, path: str | Path) -> Path:
 
 
 # ---- reading --------------------------------------------------------------------------------------
+
+
+def write_valid_clip(clip: Clip, out: str | Path) -> Path:
+    """Write ``clip`` to ``out`` atomically only if it passes the clip validation (``inspect``); else one line.
+
+    Input accepted with ``--force`` can still give a clip nothing downstream could use (arm bases hundreds of
+    metres away): that is refused here rather than written.
+    """
+    out = Path(out)
+    with atomic_path(out) as tmp:
+        write_clip(clip, tmp)
+        problems = validate_clip_file(tmp)
+        if problems:
+            first = dataclasses.replace(problems[0], path=str(out))
+            more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+            raise UserError(f"{first}{more}; not written: the retargeted clip would not be a valid clip")
+    return out
 
 
 def _decode(value: Any) -> str:

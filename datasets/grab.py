@@ -75,6 +75,13 @@ def _available(grab_dir: Path, limit: int = 6) -> str:
     return "one of " + ", ".join(names[:limit]) + more
 
 
+def list_sequences(root: str | Path) -> list[str]:
+    """The sequence ids under a GRAB root (``ROOT/s*/*.npz`` or ``ROOT/grab/s*/*.npz``), e.g. ``s1/cubesmall_pass_1``."""
+    r = Path(root)
+    grab_dir = r / "grab" if (r / "grab").is_dir() else r
+    return sorted(str(p.relative_to(grab_dir).with_suffix("")) for p in grab_dir.glob("s*/*.npz"))
+
+
 def resolve_sequence(sequence: str | Path, root: str | Path | None) -> tuple[Path, Path]:
     """(sequence file, GRAB root holding ``tools/``) for a path or an id like ``s1/cubesmall_pass_1``."""
     seq = Path(sequence)
@@ -301,4 +308,4 @@ def read_grab(
     return motion
 
 
-__all__ = ["GRAB_FPS", "load_grab_npz", "read_grab", "resolve_sequence"]
+__all__ = ["GRAB_FPS", "list_sequences", "load_grab_npz", "read_grab", "resolve_sequence"]

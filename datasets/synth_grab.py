@@ -17,12 +17,14 @@ parameters (no body model is generated). The table top is at z = 0.76 m; readers
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from contrack.core.atomic import atomic_directory
 from contrack.datasets.meshio import save_mesh
@@ -68,7 +70,11 @@ def _object_labels(scene: Scene, states: dict[str, HandState]) -> np.ndarray:
 
 
 def _sequence_npz(
-    scene: Scene, states: dict[str, HandState], subject: str = "s1", gender: str = "male"
+    scene: Scene,
+    states: dict[str, HandState],
+    subject: str = "s1",
+    gender: str = "male",
+    labels: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     T = scene.n_frames
     part = scene.parts[0]
@@ -118,12 +124,49 @@ def _sequence_npz(
             "table_mesh": "tools/object_meshes/contact_meshes/table.ply",
         }
     )
-    out["contact"] = _obj({"body": np.zeros((T, 10475), dtype=np.int8), "object": _object_labels(scene, states)})
+    labels = _object_labels(scene, states) if labels is None else labels
+    out["contact"] = _obj({"body": np.zeros((T, 10475), dtype=np.int8), "object": labels})
     return out
 
 
-def build_grab(folder: Path, seed: int = 0, scenes: Sequence[str] = ("handover", "inhand")) -> dict:
-    """Write the dataset into ``folder`` (not atomically; see :func:`write_grab`); returns the truth summary."""
+def variant(scene: Scene, k: int, seed: int = 0) -> Scene:
+    """Variant ``k`` of ``scene`` (0: the scene itself): the whole scene turned about the vertical through the
+    table centre by up to 15 degrees and moved up to 3 cm on the table, renamed ``..._<k+1>``.
+
+    A rigid motion of hands and objects together: the object-frame contacts (labels, truth distances) are
+    the scene's, the world tracks differ.
+    """
+    if k == 0:
+        return scene
+    rng = np.random.default_rng([seed, k])
+    turn = Rotation.from_euler("z", rng.uniform(-15.0, 15.0), degrees=True)
+    centre = np.array([0.45, 0.0, 0.0])
+    shift = np.array([*rng.uniform(-0.03, 0.03, 2), 0.0])
+
+    def move(R: Rotation, p: np.ndarray) -> tuple[Rotation, np.ndarray]:
+        return turn * R, turn.apply(p - centre) + centre + shift
+
+    hands = {}
+    for side, sh in scene.hands.items():
+        R, p = move(sh.R, sh.p)
+        hands[side] = dataclasses.replace(sh, R=R, p=p)
+    parts = []
+    for part in scene.parts:
+        R, p = move(part.R, part.p)
+        parts.append(dataclasses.replace(part, R=R, p=p))
+    stem, _, _ = scene.name.rpartition("_")
+    info = {**scene.info, "variant_of": scene.name, "variant_yaw_deg": float(turn.as_euler("xyz", degrees=True)[2])}
+    return dataclasses.replace(scene, name=f"{stem}_{k + 1}", hands=hands, parts=parts, info=info)
+
+
+def build_grab(
+    folder: Path, seed: int = 0, scenes: Sequence[str] = ("handover", "inhand"), sequences: int | None = None
+) -> dict:
+    """Write the dataset into ``folder`` (not atomically; see :func:`write_grab`); returns the truth summary.
+
+    ``sequences`` (default: one per scene): that many distinct sequences, the scenes in turn, each repeat a
+    :func:`variant` (``cubesmall_pass_1``, ``cubesmall_inspect_1``, ``cubesmall_pass_2``, ...).
+    """
     write_mano_model(folder / "mano")
     truth: dict = {
         "format": "contrack-synthetic-truth",
@@ -136,8 +179,16 @@ def build_grab(folder: Path, seed: int = 0, scenes: Sequence[str] = ("handover",
     }
     arrays: dict[str, np.ndarray] = {}
     subject_written = False
-    for key in scenes:
-        scene = SCENES[key](seed)
+    count = len(scenes) if sequences is None else sequences
+    base: dict[str, tuple[Scene, np.ndarray, dict, dict[str, np.ndarray]]] = {}
+    for i in range(count):
+        key = scenes[i % len(scenes)]
+        if key not in base:
+            scene0 = SCENES[key](seed)
+            states0 = {side: hand_state(sh) for side, sh in scene0.hands.items()}
+            base[key] = (scene0, _object_labels(scene0, states0), *measure_truth(scene0, states0))
+        scene0, labels, summary0, arrays0 = base[key]
+        scene = variant(scene0, i // len(scenes), seed)
         states = {side: hand_state(sh) for side, sh in scene.hands.items()}
         if not subject_written:
             for side, hk in (("left", "lhand"), ("right", "rhand")):
@@ -152,8 +203,10 @@ def build_grab(folder: Path, seed: int = 0, scenes: Sequence[str] = ("handover",
         save_mesh(folder / f"tools/object_meshes/contact_meshes/{part.name}.ply", part.vertices, part.faces)
         seq_file = folder / "grab" / f"{scene.name}.npz"
         seq_file.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(seq_file, allow_pickle=True, **_sequence_npz(scene, states))  # GRAB entries are pickles
-        summary, arr = measure_truth(scene, states)
+        npz = _sequence_npz(scene, states, labels=labels)
+        np.savez_compressed(seq_file, allow_pickle=True, **npz)  # GRAB entries are pickles
+        summary = {**summary0, **scene.info}
+        arr = {k.replace(scene0.name, scene.name, 1): v for k, v in arrays0.items()}
         summary["sequence"] = f"grab/{scene.name}.npz"
         summary["object_poses"] = "world = R v + t with R = the object's orientation; file stores R^T as GRAB does"
         truth["sequences"][scene.name] = summary
@@ -170,11 +223,16 @@ def build_grab(folder: Path, seed: int = 0, scenes: Sequence[str] = ("handover",
 
 
 def write_grab(
-    out: str | Path, seed: int = 0, scenes: Sequence[str] = ("handover", "inhand"), *, replace: bool = False
+    out: str | Path,
+    seed: int = 0,
+    scenes: Sequence[str] = ("handover", "inhand"),
+    *,
+    replace: bool = False,
+    sequences: int | None = None,
 ) -> dict:
     """Write the synthetic GRAB dataset atomically into ``out``; returns the truth summary."""
     with atomic_directory(out, replace=replace) as tmp:
-        return build_grab(tmp, seed, scenes)
+        return build_grab(tmp, seed, scenes, sequences)
 
 
-__all__ = ["SCENES", "build_grab", "write_grab"]
+__all__ = ["SCENES", "build_grab", "variant", "write_grab"]

@@ -1,0 +1,234 @@
+"""Run independent tasks (one per clip, or per clip x seed) on local processes or on Ray.
+
+:func:`run_tasks` hands each :class:`Task` to a worker and calls ``on_done`` in the calling process as each
+one finishes, in the order they finish, so the caller (the only writer of the dataset index) can record
+the result at once. A task that raises is not an error of the batch: the worker turns the exception into
+one line (:class:`Outcome` ``ok=False``) and the other tasks go on.
+
+* ``workers=N`` (default :func:`usable_cores`): a pool of N spawned processes.
+* ``ray=ADDRESS`` (``"auto"``, ``"ray://host:10001"``, ``"host:6379"``) connects to a running Ray cluster;
+  ``ray=""`` starts a local Ray with ``workers`` CPUs (docs/datasets.md#parallel). Each task asks for
+  ``threads`` CPUs.
+
+Every task runs with ``threads`` threads (default: the usable cores / workers, at least 1): the
+``OMP/MKL/OPENBLAS`` variables are set before the stage's libraries are imported in a worker, torch's
+intra-op threads are set before each task, and the task gets ``threads`` as its argument to pass to the
+physics (``env.sim.nthread``), so N workers never start N x cores threads.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from typing import Any
+
+from contrack.core.errors import UserError
+
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+"""Thread-count variables of the numeric libraries, set in every worker."""
+
+
+@dataclass(frozen=True)
+class Task:
+    """One unit of work: ``fn(*args, threads=threads)`` in a worker; ``key`` names it in the results."""
+
+    key: str
+    fn: Callable[..., Any]
+    args: tuple[Any, ...] = ()
+
+
+@dataclass
+class Outcome:
+    """What came back from a task: its value, or the one-line error; wall seconds in the worker."""
+
+    key: str
+    ok: bool
+    value: Any = None
+    error: str = ""
+    seconds: float = 0.0
+    worker: int = 0  # the worker's process id
+
+
+@dataclass
+class Counts:
+    """Progress of a batch: finished ok, skipped (up to date, never sent), failed."""
+
+    done: int = 0
+    skipped: int = 0
+    failed: int = 0
+    seconds: float = 0.0
+    failures: list[tuple[str, str]] = field(default_factory=list)
+
+
+def usable_cores() -> int:
+    """CPUs this process may run on (affinity mask), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def threads_per_worker(workers: int) -> int:
+    """Threads each of ``workers`` workers may use without oversubscribing the usable cores."""
+    return max(1, usable_cores() // max(1, workers))
+
+
+def limit_threads(threads: int) -> None:
+    """Set the numeric libraries' thread counts in this process (variables, and torch when loaded)."""
+    for name in THREAD_VARIABLES:
+        os.environ[name] = str(threads)
+    torch = sys.modules.get("torch")
+    if torch is not None and torch.get_num_threads() != threads:
+        torch.set_num_threads(threads)
+
+
+def _error_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    message = text[0] if text else ""
+    if isinstance(exc, UserError):
+        return message or type(exc).__name__
+    return f"{type(exc).__name__}: {message}" if message else type(exc).__name__
+
+
+def execute(task: Task, threads: int) -> Outcome:
+    """Run ``task`` here (in a worker) with ``threads`` threads; an exception becomes a failed outcome."""
+    limit_threads(threads)
+    t0 = time.perf_counter()
+    try:
+        value = task.fn(*task.args, threads=threads)
+    except Exception as exc:  # noqa: BLE001 - a failing clip is recorded with its message; the batch goes on
+        return Outcome(task.key, False, error=_error_line(exc), seconds=time.perf_counter() - t0, worker=os.getpid())
+    return Outcome(task.key, True, value=value, seconds=time.perf_counter() - t0, worker=os.getpid())
+
+
+def _progress(total: int, skipped: int, enabled: bool, desc: str):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=skipped, desc=desc, unit="task", dynamic_ncols=True, file=sys.stderr)
+
+
+def run_tasks(
+    tasks: Sequence[Task],
+    on_done: Callable[[Outcome], None],
+    *,
+    workers: int | None = None,
+    ray: str | None = None,
+    skipped: int = 0,
+    progress: bool = True,
+    desc: str = "batch",
+) -> Counts:
+    """Run ``tasks`` in parallel, calling ``on_done`` here as each finishes; the counts at the end.
+
+    ``skipped`` tasks (already up to date, not in ``tasks``) count toward the bar's total. ``ray`` None:
+    local processes; ``""``: a local Ray; else the address of a Ray cluster.
+    """
+    workers = max(1, workers or usable_cores())
+    threads = threads_per_worker(workers)
+    counts = Counts(skipped=skipped)
+    bar = _progress(len(tasks) + skipped, skipped, progress, desc)
+    t0 = time.perf_counter()
+
+    def finished(outcome: Outcome) -> None:
+        if outcome.ok:
+            counts.done += 1
+        else:
+            counts.failed += 1
+            counts.failures.append((outcome.key, outcome.error))
+        on_done(outcome)
+        if bar is not None:
+            bar.set_postfix_str(f"done {counts.done} skipped {counts.skipped} failed {counts.failed}", refresh=False)
+            bar.update(1)
+
+    try:
+        if not tasks:
+            pass
+        elif ray is not None:
+            _run_ray(tasks, finished, ray, workers, threads)
+        elif workers == 1:
+            for task in tasks:
+                finished(execute(task, threads))
+        else:
+            _run_local(tasks, finished, workers, threads)
+    finally:
+        if bar is not None:
+            bar.close()
+    counts.seconds = time.perf_counter() - t0
+    return counts
+
+
+def _init_worker(threads: int) -> None:
+    limit_threads(threads)
+
+
+def _run_local(tasks: Sequence[Task], finished: Callable[[Outcome], None], workers: int, threads: int) -> None:
+    # spawn: fresh interpreters (no threads or locks inherited from this process), like Ray's workers
+    with ProcessPoolExecutor(
+        max_workers=min(workers, len(tasks)),
+        mp_context=get_context("spawn"),
+        initializer=_init_worker,
+        initargs=(threads,),
+    ) as pool:
+        pending: dict[Future, Task] = {pool.submit(execute, task, threads): task for task in tasks}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                task = pending.pop(future)
+                try:
+                    outcome = future.result()
+                except Exception as exc:  # noqa: BLE001 - a worker that died (killed, out of memory) fails its task only
+                    outcome = Outcome(task.key, False, error=f"worker failed: {_error_line(exc)}")
+                finished(outcome)
+
+
+def start_ray(address: str, cpus: int) -> Any:
+    """Import and start Ray: connect to ``address``, or (``""``) start a local Ray with ``cpus`` CPUs."""
+    try:
+        import ray
+    except ImportError:
+        raise UserError("--ray: Ray is not installed (pip install -e '.[cluster]')") from None
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    if not ray.is_initialized():
+        quiet: dict[str, Any] = {"log_to_driver": False, "logging_level": "ERROR", "configure_logging": True}
+        if address:
+            ray.init(address=address, **quiet)
+        else:
+            os.environ.setdefault("RAY_AUTH_MODE", "disabled")  # a local, single-user Ray: no token file
+            ray.init(num_cpus=cpus, include_dashboard=False, **quiet)
+    return ray
+
+
+def _run_ray(
+    tasks: Sequence[Task], finished: Callable[[Outcome], None], address: str, workers: int, threads: int
+) -> None:
+    ray = start_ray(address, workers * threads)
+    remote = ray.remote(num_cpus=threads, max_retries=0)(execute)
+    pending = {remote.remote(task, threads): task for task in tasks}
+    while pending:
+        ready, _ = ray.wait(list(pending), num_returns=1)
+        for ref in ready:
+            task = pending.pop(ref)
+            try:
+                outcome = ray.get(ref)
+            except Exception as exc:  # noqa: BLE001 - a crashed or lost Ray worker fails its task only
+                outcome = Outcome(task.key, False, error=f"ray: {_error_line(exc)}")
+            finished(outcome)
+
+
+__all__ = [
+    "Counts",
+    "Outcome",
+    "Task",
+    "execute",
+    "limit_threads",
+    "run_tasks",
+    "start_ray",
+    "threads_per_worker",
+    "usable_cores",
+]
