@@ -1,7 +1,8 @@
 """``contrack contacts CLIP`` and ``contrack bench contacts``.
 
 ``contacts``: segment contacts (15) from the clip's MANO vertices, or the stored ones of a release clip, and
-the link-group targets (10) built from them; written atomically in place or to ``--out``.
+the link-group targets (10) built from them; written atomically in place or to ``--out``. Given a dataset
+folder, every clip whose contacts are missing, stale or failed (:mod:`contrack.experiments.dataset_stages`).
 
 ``bench contacts``: the exact contact query against brute force on release meshes
 (:mod:`contrack.contacts.bench`).
@@ -13,17 +14,39 @@ import argparse
 import json
 from pathlib import Path
 
+from contrack.cli.batch_args import add_parallel_arguments, parallel_from_args, report_counts
 from contrack.contacts.bench import BRUTE_SECONDS, MANO_VERTICES, bench_contacts
 from contrack.contacts.mesh_query import DEFAULT_MAX_EDGE
 from contrack.contacts.stage import annotate_clip
 from contrack.core.argtypes import POSITIVE_FLOAT
+from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
 from contrack.datasets.clip import DEFAULT_CONTACT_THRESHOLD, read_clip, write_clip
+from contrack.datasets.dataset_index import is_dataset
 
 # ---- contrack contacts -------------------------------------------------------------------------------
 
 
+def _contacts_batch(args: argparse.Namespace) -> int:
+    """``contacts DATASET``: every retarget-done clip whose contacts are missing, stale or failed."""
+    from contrack.experiments.dataset_stages import contacts_dataset
+
+    if args.out is not None:
+        raise UserError(f"{args.out}: --out: given with a dataset folder (its clips are updated in place)")
+    counts = contacts_dataset(
+        args.clip,
+        threshold=args.threshold,
+        embodiment=args.embodiment,
+        pattern=args.match,
+        redo=args.redo,
+        parallel=parallel_from_args(args),
+    )
+    return report_counts(counts, "contacts", args.clip)
+
+
 def _contacts(args: argparse.Namespace) -> int:
+    if is_dataset(args.clip):
+        return _contacts_batch(args)
     path = Path(args.clip)
     # updating CLIP in place (atomically) is the stage's design, so --out CLIP is allowed and means the same
     out = check_output(args.out if args.out else path)
@@ -64,7 +87,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "segment contacts are kept. Then the 10 link groups (c = max, y = sum(c y) / max(sum c, 1)) are written "
         "to link_contacts/.",
     )
-    p.add_argument("clip", help="clip file (.h5)")
+    p.add_argument("clip", metavar="CLIP|DATASET", help="clip file (.h5), or a dataset folder (all its clips)")
     p.add_argument("--out", help="write here instead of updating CLIP in place")
     p.add_argument(
         "--threshold",
@@ -75,6 +98,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--embodiment", default=None, help="link-group table (default: the clip's, else xarm7_xhand)")
     p.add_argument("--max-edge", type=POSITIVE_FLOAT, default=DEFAULT_MAX_EDGE, help=argparse.SUPPRESS)
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+    add_parallel_arguments(p)
     p.set_defaults(func=_contacts)
 
 

@@ -1,7 +1,8 @@
 """``contrack inspect CLIP...`` and ``contrack stats CLIP...``.
 
 Both check every file given and report every problem of every invalid one (not only the first file's),
-then exit with code 1 when any file was invalid.
+then exit with code 1 when any file was invalid. Given one dataset folder, every clip of its index
+(:mod:`contrack.datasets.dataset_report`); exit code 1 when any clip failed.
 """
 
 from __future__ import annotations
@@ -12,6 +13,15 @@ import sys
 
 from contrack.core.errors import UserError, ValidationError
 from contrack.datasets.clip import read_clip
+from contrack.datasets.dataset_index import is_dataset
+from contrack.datasets.dataset_report import (
+    dataset_rows,
+    dataset_totals,
+    format_inspection,
+    format_rows,
+    inspect_dataset,
+    rows_csv,
+)
 from contrack.datasets.stats import clip_stats, format_stats_table
 from contrack.datasets.summary import clip_summary, format_summary
 from contrack.datasets.validate import validate_clip_file
@@ -23,8 +33,35 @@ def _report_invalid(path: str, violations: list) -> None:
     print(f"{path}: INVALID ({len(violations)} problem{'s' if len(violations) > 1 else ''})", file=sys.stderr)
 
 
+def _dataset(args: argparse.Namespace) -> str | None:
+    """The dataset folder given as the only argument, else None (clip files)."""
+    if len(args.clips) == 1 and is_dataset(args.clips[0]):
+        return args.clips[0]
+    return None
+
+
+def _inspect_dataset(args: argparse.Namespace, folder: str) -> int:
+    report = inspect_dataset(folder)
+    print(json.dumps(report) if args.json else format_inspection(report))
+    return 1 if report["failed"] else 0
+
+
+def _stats_dataset(args: argparse.Namespace, folder: str) -> int:
+    rows = dataset_rows(folder)
+    if args.json:
+        print(json.dumps({"clips": rows, "totals": dataset_totals(rows)}))
+    elif args.csv:
+        sys.stdout.write(rows_csv(rows))
+    else:
+        print(format_rows(rows))
+    return 1 if any(r["status"] != "ok" for r in rows) else 0
+
+
 def _inspect(args: argparse.Namespace) -> int:
     """Validate every clip given; summarise the valid ones, report every problem of every invalid one."""
+    folder = _dataset(args)
+    if folder is not None:
+        return _inspect_dataset(args, folder)
     payload, bad = [], 0
     for i, path in enumerate(args.clips):
         violations = validate_clip_file(path)
@@ -47,6 +84,11 @@ def _inspect(args: argparse.Namespace) -> int:
 
 def _stats(args: argparse.Namespace) -> int:
     """One row per valid clip; every problem of every invalid clip on stderr (then exit code 1)."""
+    folder = _dataset(args)
+    if folder is not None:
+        return _stats_dataset(args, folder)
+    if args.csv:
+        raise UserError("--csv: only for a dataset folder (expected contrack stats DATASET --csv)")
     rows, bad = [], 0
     for path in args.clips:
         try:
@@ -71,7 +113,9 @@ def _stats(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("inspect", help="summarise and fully validate clip files (every problem of every file)")
-    p.add_argument("clips", nargs="+", metavar="CLIP", help="clip files (.h5)")
+    p.add_argument(
+        "clips", nargs="+", metavar="CLIP", help="clip files (.h5), or one dataset folder (every clip, the failures)"
+    )
     p.add_argument(
         "--json",
         action="store_true",
@@ -85,6 +129,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="One row per clip: dataset, clip, duration, hands, articulated, max object displacement, "
         "end-to-end rotation, contact occupancy. Definitions: contrack.datasets.stats (README).",
     )
-    p.add_argument("clips", nargs="+", help="clip files (.h5)")
-    p.add_argument("--json", action="store_true", help="print a JSON list of rows")
+    p.add_argument("clips", nargs="+", help="clip files (.h5), or one dataset folder (a row per clip plus totals)")
+    p.add_argument("--json", action="store_true", help="print a JSON list of rows (dataset: rows and totals)")
+    p.add_argument("--csv", action="store_true", help="dataset folder: print CSV, the totals as the last row")
     p.set_defaults(func=_stats)

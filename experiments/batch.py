@@ -52,6 +52,7 @@ class Outcome:
     error: str = ""
     seconds: float = 0.0
     worker: int = 0  # the worker's process id
+    raised: bool = False  # the task raised (its input or settings), rather than its worker being lost
 
 
 @dataclass
@@ -63,6 +64,13 @@ class Counts:
     failed: int = 0
     seconds: float = 0.0
     failures: list[tuple[str, str]] = field(default_factory=list)
+
+    def with_earlier_failures(self, failures: list[tuple[str, str]]) -> Counts:
+        """These counts with ``failures`` (skipped: failed before on the same inputs) counted as failed."""
+        self.skipped -= len(failures)
+        self.failed += len(failures)
+        self.failures = [*failures, *self.failures]
+        return self
 
 
 def usable_cores() -> int:
@@ -102,7 +110,8 @@ def execute(task: Task, threads: int) -> Outcome:
     try:
         value = task.fn(*task.args, threads=threads)
     except Exception as exc:  # noqa: BLE001 - a failing clip is recorded with its message; the batch goes on
-        return Outcome(task.key, False, error=_error_line(exc), seconds=time.perf_counter() - t0, worker=os.getpid())
+        seconds = time.perf_counter() - t0
+        return Outcome(task.key, False, error=_error_line(exc), seconds=seconds, worker=os.getpid(), raised=True)
     return Outcome(task.key, True, value=value, seconds=time.perf_counter() - t0, worker=os.getpid())
 
 

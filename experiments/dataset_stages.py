@@ -158,6 +158,15 @@ class _Recorder:
         write_index(self.folder, self.records)
 
 
+def failed_before(record: dict[str, Any] | None, config_hash: str, input_hash: str) -> bool:
+    """Whether ``record`` failed (in the stage, not a lost worker) on these very inputs and settings."""
+    return (
+        record is not None
+        and record.get("status") == "failed"
+        and record.get("attempt") == {"config_hash": config_hash, "input_hash": input_hash}
+    )
+
+
 def retarget_dataset(
     dataset: Dataset,
     root: str | Path,
@@ -171,12 +180,13 @@ def retarget_dataset(
     """Retarget every sequence of ``root`` (matching ``pattern``) into the dataset folder ``out``.
 
     ``make_job(sequence, clip_path)`` builds the job of one sequence. Up-to-date clips are skipped unless
-    ``redo``; a clip whose retargeting reruns gets its contacts stage marked stale.
+    ``redo``, and so are clips that failed on the same inputs and settings (counted as failed again, with
+    their recorded error); a clip whose retargeting reruns gets its contacts stage marked stale.
     """
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     records = read_index(folder)
-    tasks, skipped = [], 0
+    tasks, skipped, still_failed = [], 0, []
     inputs: dict[str, tuple[RetargetJob, str, str]] = {}
     for sequence in find_sequences(dataset, root, pattern):
         key = clip_name(sequence)
@@ -191,6 +201,9 @@ def retarget_dataset(
         inputs[key] = (job, config_hash, input_hash)
         if not redo and input_hash and stage_current(folder, records.get(key), "retarget", config_hash, input_hash):
             skipped += 1
+            continue
+        if not redo and input_hash and failed_before(records.get(key), config_hash, input_hash):
+            still_failed.append((key, records[key]["error"]))  # the same inputs and settings fail the same way
             continue
         tasks.append(Task(key, retarget_clip, (job,)))
     recorder = _Recorder(folder, records)
@@ -207,7 +220,10 @@ def retarget_dataset(
             "stages": old.get("stages", {}),
         }
         if not outcome.ok:  # the clip on disk (if any) is not this configuration's: no stage is done
-            recorder.put(outcome.key, failed({**base, "stages": {}}, outcome.error))
+            record = failed({**base, "stages": {}}, outcome.error)
+            if outcome.raised:  # the stage itself refused the input: the same attempt is not repeated
+                record["attempt"] = {"config_hash": config_hash, "input_hash": input_hash}
+            recorder.put(outcome.key, record)
             return
         value = outcome.value
         base.update(frames=value["frames"], hands=value["hands"], objects=value["objects"], status="ok", error="")
@@ -215,15 +231,16 @@ def retarget_dataset(
         entry = {"config_hash": config_hash, "input_hash": input_hash, "seconds": round(outcome.seconds, 3)}
         recorder.put(outcome.key, with_stage(base, "retarget", entry))
 
-    return run_tasks(
+    counts = run_tasks(
         tasks,
         done,
         workers=parallel.workers,
         ray=parallel.ray,
-        skipped=skipped,
+        skipped=skipped + len(still_failed),
         progress=parallel.progress,
         desc="retarget",
     )
+    return counts.with_earlier_failures(still_failed)
 
 
 def contacts_dataset(
