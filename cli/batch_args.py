@@ -13,7 +13,7 @@ from typing import Any
 from contrack.core.argtypes import POSITIVE_INT
 
 
-def add_parallel_arguments(p: argparse.ArgumentParser, match: bool = True) -> None:
+def add_parallel_arguments(p: argparse.ArgumentParser, match: bool = True, redo: bool = True) -> None:
     """Add the batch flags to ``p``."""
     g = p.add_argument_group("batch (a dataset folder)")
     g.add_argument(
@@ -32,7 +32,8 @@ def add_parallel_arguments(p: argparse.ArgumentParser, match: bool = True) -> No
         help="run the tasks on Ray: a cluster's ADDRESS (e.g. auto, or head:6379), or a local Ray with "
         "--workers CPUs when no ADDRESS is given (pip install -e '.[cluster]')",
     )
-    g.add_argument("--redo", action="store_true", help="redo clips whose inputs and settings are unchanged")
+    if redo:
+        g.add_argument("--redo", action="store_true", help="redo clips whose inputs and settings are unchanged")
     if match:
         g.add_argument("--match", metavar="GLOB", help="only sequences whose id matches GLOB (e.g. 's1/*pass*')")
     g.add_argument("--no-bar", action="store_true", help="no progress bar (done / skipped / failed, ETA)")
@@ -40,7 +41,7 @@ def add_parallel_arguments(p: argparse.ArgumentParser, match: bool = True) -> No
 
 def parallel_from_args(args: argparse.Namespace) -> Any:
     """The :class:`~contrack.experiments.dataset_stages.Parallel` of the flags."""
-    from contrack.experiments.dataset_stages import Parallel
+    from contrack.experiments.batch import Parallel
 
     return Parallel(workers=args.workers, ray=args.ray, progress=not args.no_bar)
 

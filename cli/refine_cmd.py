@@ -26,10 +26,10 @@ from pathlib import Path
 from typing import Any
 
 from contrack.cli.retarget_cmd import config_from_args
-from contrack.datasets.clip import write_valid_clip
 from contrack.core import config_tree
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
+from contrack.datasets.clip import write_valid_clip
 from contrack.retarget.config import RetargetSettings, refine_settings
 
 

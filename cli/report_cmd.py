@@ -14,8 +14,24 @@ from contrack.core.outputs import check_output
 from contrack.core.versions import physics_versions
 
 
+def _runs_report(args: argparse.Namespace, runs: str) -> int:
+    """``bench report RUNS``: the table over the evaluations of a runs folder (contrack train DATASET)."""
+    from contrack.experiments.dataset_runs import runs_report
+
+    report = runs_report(runs)
+    payload = {**report.as_json(), **physics_versions()}
+    write_text_atomic(Path(runs) / "report.json", json.dumps(payload, indent=2) + "\n")
+    write_text_atomic(Path(runs) / "report.md", report.markdown() + "\n")
+    print(json.dumps(payload) if args.json else report.markdown())
+    return 0
+
+
 def _report(args: argparse.Namespace) -> int:
+    from contrack.experiments.dataset_runs import is_runs_folder
     from contrack.experiments.report import Budget, build_report
+
+    if len(args.clips) == 1 and is_runs_folder(args.clips[0]):
+        return _runs_report(args, args.clips[0])
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     if not methods:
@@ -72,7 +88,12 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
         "<method>/<clip>/ run folders, spider/<clip>.traj.h5); with --run-missing the missing ones are computed "
         "with the budget flags and stored there.",
     )
-    p.add_argument("clips", nargs="+", help="clip files (.h5)")
+    p.add_argument(
+        "clips",
+        nargs="+",
+        help="clip files (.h5), or one runs folder (contrack train DATASET --out RUNS: mean +- std over its "
+        "clips x seeds per method, RUNS/report.md and report.json; the other flags do not apply)",
+    )
     p.add_argument(
         "--methods",
         default="replay,spider,contrack",

@@ -18,7 +18,6 @@ fingertip targets, plus a 360-frame bimanual timing (:mod:`contrack.retarget.ben
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import time
@@ -248,9 +247,7 @@ def _add_common(p: argparse.ArgumentParser, mano: bool) -> None:
 
 
 def _add_batch(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--all", action="store_true", help="every sequence under --root, into the dataset folder --out"
-    )
+    p.add_argument("--all", action="store_true", help="every sequence under --root, into the dataset folder --out")
     add_parallel_arguments(p)
 
 

@@ -13,6 +13,7 @@ import shlex
 import sys
 from pathlib import Path
 
+from contrack.cli.batch_args import add_parallel_arguments, parallel_from_args, report_counts
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
 from contrack.train.config import (
@@ -49,8 +50,36 @@ def _progress_bar(total: int, initial: int, enabled: bool):
     return bar, on_row
 
 
+def _train_batch(args: argparse.Namespace) -> int:
+    """``train DATASET --seeds 0,1 --out RUNS``: one run per clip x seed, finished runs skipped, stopped ones
+    continued."""
+    from contrack.experiments.ablation import parse_seeds
+    from contrack.experiments.dataset_runs import train_dataset
+
+    if args.resume:
+        raise UserError("--resume: not for a dataset (a batch continues its stopped runs by itself)")
+    out = check_output(args.out, [args.clip], kind="folder", may_hold_inputs=False)
+    base = preset_config(given_overrides(args)).validate()
+    counts = train_dataset(
+        args.clip,
+        out,
+        base,
+        parse_seeds(args.seeds) if args.seeds is not None else [base.run.seed],
+        pattern=args.match,
+        redo=args.redo or args.overwrite,
+        parallel=parallel_from_args(args),
+    )
+    return report_counts(counts, "train", str(out))
+
+
 def _train(args: argparse.Namespace) -> int:
+    from contrack.datasets.dataset_index import is_dataset
     from contrack.train.checkpointing import checkpoint_path, load_checkpoint
+
+    if is_dataset(args.clip):
+        return _train_batch(args)
+    if args.seeds is not None or args.match is not None:
+        raise UserError("--seeds / --match: only for a dataset folder (expected contrack train DATASET ...)")
     from contrack.train.interrupt import TrainingInterrupted
     from contrack.train.run_folder import clip_identity, prepare_run_dir
     from contrack.train.runner import Trainer
@@ -93,8 +122,27 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _eval_batch(args: argparse.Namespace) -> int:
+    from contrack.experiments.dataset_runs import evaluate_runs
+    from contrack.train.evaluate_run import format_metrics
+
+    rows, counts = evaluate_runs(args.run, args.episodes, parallel_from_args(args))
+    if args.json:
+        print(json.dumps(rows))
+    else:
+        for row in rows:
+            print(f"{row['run']}: error: {row['error']}" if "error" in row else format_metrics(row) + "\n")
+    return report_counts(counts, "eval", args.run)
+
+
 def _eval(args: argparse.Namespace) -> int:
     from contrack.datasets.trajectory import is_trajectory_file
+    from contrack.experiments.dataset_runs import is_runs_folder
+
+    if is_runs_folder(args.run):
+        if args.clip is not None or args.checkpoint != "last":
+            raise UserError("--clip / --checkpoint: not for a runs folder (each run is evaluated on its own clip)")
+        return _eval_batch(args)
 
     if is_trajectory_file(args.run):  # a sampling-baseline (or exported) trajectory: replayed open loop
         if args.clip is not None:
@@ -153,8 +201,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Train ConTrack on one clip into a run folder: checkpoints/last.pt, log.csv, tb/, "
         "reset_hist.npy, reset_library.npz, plots/. " + SCALING_NOTE,
     )
-    p.add_argument("clip", help="clip file (.h5)")
-    p.add_argument("--out", required=True, metavar="RUN", help="run folder")
+    p.add_argument("clip", metavar="CLIP|DATASET", help="clip file (.h5), or a dataset folder (a run per clip x seed)")
+    p.add_argument("--out", required=True, metavar="RUN", help="run folder (a dataset: the runs folder RUNS)")
+    p.add_argument(
+        "--seeds", default=None, help="dataset: a count (0..S-1) or a comma list of seeds, one run each (default 1)"
+    )
     p.add_argument(
         "--resume",
         action="store_true",
@@ -168,11 +219,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         "files (checkpoints, log.csv, tb/, plots, ...) and nothing else",
     )
     p.add_argument("--bar", action="store_true", help=argparse.SUPPRESS)  # force the progress bar off a tty
+    add_parallel_arguments(p)
     add_config_arguments(p, TrainConfig)
     p.set_defaults(func=_train)
 
     p = sub.add_parser("eval", help="evaluate a trained run or a trajectory file from frame 0 (the paper's metrics)")
-    p.add_argument("run", help="run folder written by contrack train, or a trajectory file (contrack spider --out)")
+    p.add_argument(
+        "run",
+        help="run folder written by contrack train, a trajectory file (contrack spider --out), or a runs folder "
+        "(contrack train DATASET --out RUNS: every run, RUNS/eval.json)",
+    )
     p.add_argument("--episodes", type=int, default=1, metavar="M", help="evaluation episodes (default: 1)")
     p.add_argument(
         "--checkpoint",
@@ -181,7 +237,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a run's last checkpoint, or the best periodic evaluation's (training with --eval-every)",
     )
     p.add_argument("--clip", default=None, metavar="CLIP", help=CLIP_HELP + "; eval.json is then not written")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--json", action="store_true", help="print one JSON object (a runs folder: a list)")
+    add_parallel_arguments(p, match=False, redo=False)
     p.set_defaults(func=_eval)
 
     p = sub.add_parser(

@@ -94,4 +94,9 @@ __all__ = [
     "NON_NEGATIVE_FLOAT",
     "POSITIVE_FLOAT",
     "POSITIVE_INT",
-    "positive_int", "finite_float", "float_range", "parse_finite", "port"]
+    "positive_int",
+    "finite_float",
+    "float_range",
+    "parse_finite",
+    "port",
+]

@@ -80,7 +80,7 @@ def rows_csv(rows: list[dict[str, Any]]) -> str:
     writer.writerows(rows)
     totals = dataset_totals(rows)
     writer.writerow(
-        {f: "" for f in fields}
+        dict.fromkeys(fields, "")
         | {"clip": "TOTAL", "status": f"{totals['ok']} ok / {totals['failed']} failed", "frames": totals["frames"]}
         | {"duration_s": totals["duration_s"], "contact_occ": totals["mean_contact_occ"]}
     )

@@ -76,7 +76,7 @@ def _available(grab_dir: Path, limit: int = 6) -> str:
 
 
 def list_sequences(root: str | Path) -> list[str]:
-    """The sequence ids under a GRAB root (``ROOT/s*/*.npz`` or ``ROOT/grab/s*/*.npz``), e.g. ``s1/cubesmall_pass_1``."""
+    """The sequence ids under a GRAB root (``ROOT/s*/*.npz`` or ``ROOT/grab/s*/*.npz``): ``s1/cubesmall_pass_1``."""
     r = Path(root)
     grab_dir = r / "grab" if (r / "grab").is_dir() else r
     return sorted(str(p.relative_to(grab_dir).with_suffix("")) for p in grab_dir.glob("s*/*.npz"))

@@ -5,7 +5,8 @@ one finishes, in the order they finish, so the caller (the only writer of the da
 the result at once. A task that raises is not an error of the batch: the worker turns the exception into
 one line (:class:`Outcome` ``ok=False``) and the other tasks go on.
 
-* ``workers=N`` (default :func:`usable_cores`): a pool of N spawned processes.
+* ``workers=N`` (default :func:`usable_cores`): a pool of N spawned processes (N = 1: the tasks run in the
+  calling process, one after the other).
 * ``ray=ADDRESS`` (``"auto"``, ``"ray://host:10001"``, ``"host:6379"``) connects to a running Ray cluster;
   ``ray=""`` starts a local Ray with ``workers`` CPUs (docs/datasets.md#parallel). Each task asks for
   ``threads`` CPUs.
@@ -53,6 +54,16 @@ class Outcome:
     seconds: float = 0.0
     worker: int = 0  # the worker's process id
     raised: bool = False  # the task raised (its input or settings), rather than its worker being lost
+
+
+@dataclass(frozen=True)
+class Parallel:
+    """Where tasks run: ``workers`` local processes (None: :func:`usable_cores`), or Ray (``ray``: a cluster
+    address, ``""`` a local Ray); ``progress``: a progress bar on stderr."""
+
+    workers: int | None = None
+    ray: str | None = None
+    progress: bool = True
 
 
 @dataclass
@@ -103,9 +114,14 @@ def _error_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {message}" if message else type(exc).__name__
 
 
-def execute(task: Task, threads: int) -> Outcome:
-    """Run ``task`` here (in a worker) with ``threads`` threads; an exception becomes a failed outcome."""
-    limit_threads(threads)
+def execute(task: Task, threads: int, limit: bool = True) -> Outcome:
+    """Run ``task`` here (in a worker) with ``threads`` threads; an exception becomes a failed outcome.
+
+    ``limit=False`` (one worker: the tasks run in the calling process) leaves this process's thread settings
+    as they are.
+    """
+    if limit:
+        limit_threads(threads)
     t0 = time.perf_counter()
     try:
         value = task.fn(*task.args, threads=threads)
@@ -126,22 +142,21 @@ def _progress(total: int, skipped: int, enabled: bool, desc: str):
 def run_tasks(
     tasks: Sequence[Task],
     on_done: Callable[[Outcome], None],
+    parallel: Parallel | None = None,
     *,
-    workers: int | None = None,
-    ray: str | None = None,
     skipped: int = 0,
-    progress: bool = True,
     desc: str = "batch",
 ) -> Counts:
-    """Run ``tasks`` in parallel, calling ``on_done`` here as each finishes; the counts at the end.
+    """Run ``tasks`` as ``parallel`` says (default: local processes on every usable core), calling
+    ``on_done`` here as each finishes; the counts at the end.
 
-    ``skipped`` tasks (already up to date, not in ``tasks``) count toward the bar's total. ``ray`` None:
-    local processes; ``""``: a local Ray; else the address of a Ray cluster.
+    ``skipped`` tasks (already up to date, not in ``tasks``) count toward the bar's total.
     """
-    workers = max(1, workers or usable_cores())
+    parallel = parallel or Parallel()
+    workers = max(1, parallel.workers or usable_cores())
     threads = threads_per_worker(workers)
     counts = Counts(skipped=skipped)
-    bar = _progress(len(tasks) + skipped, skipped, progress, desc)
+    bar = _progress(len(tasks) + skipped, skipped, parallel.progress, desc)
     t0 = time.perf_counter()
 
     def finished(outcome: Outcome) -> None:
@@ -158,11 +173,11 @@ def run_tasks(
     try:
         if not tasks:
             pass
-        elif ray is not None:
-            _run_ray(tasks, finished, ray, workers, threads)
+        elif parallel.ray is not None:
+            _run_ray(tasks, finished, parallel.ray, workers, threads)
         elif workers == 1:
-            for task in tasks:
-                finished(execute(task, threads))
+            for task in tasks:  # in this process, one after the other
+                finished(execute(task, threads, limit=False))
         else:
             _run_local(tasks, finished, workers, threads)
     finally:
@@ -197,19 +212,20 @@ def _run_local(tasks: Sequence[Task], finished: Callable[[Outcome], None], worke
 
 
 def start_ray(address: str, cpus: int) -> Any:
-    """Import and start Ray: connect to ``address``, or (``""``) start a local Ray with ``cpus`` CPUs."""
+    """Import and start Ray: connect to ``address``, or (``""``) start a new local Ray with ``cpus`` CPUs."""
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    if not address:  # read when ray is imported: a private local Ray needs no token (~/.ray/auth_token)
+        os.environ.setdefault("RAY_AUTH_MODE", "disabled")
     try:
         import ray
     except ImportError:
         raise UserError("--ray: Ray is not installed (pip install -e '.[cluster]')") from None
-    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     if not ray.is_initialized():
-        quiet: dict[str, Any] = {"log_to_driver": False, "logging_level": "ERROR", "configure_logging": True}
+        quiet: dict[str, Any] = {"log_to_driver": False, "logging_level": "ERROR"}
         if address:
             ray.init(address=address, **quiet)
-        else:
-            os.environ.setdefault("RAY_AUTH_MODE", "disabled")  # a local, single-user Ray: no token file
-            ray.init(num_cpus=cpus, include_dashboard=False, **quiet)
+        else:  # "local": always a new Ray of our own, never one that happens to run on this machine
+            ray.init(address="local", num_cpus=cpus, include_dashboard=False, **quiet)
     return ray
 
 
@@ -233,6 +249,7 @@ def _run_ray(
 __all__ = [
     "Counts",
     "Outcome",
+    "Parallel",
     "Task",
     "execute",
     "limit_threads",

@@ -38,20 +38,11 @@ from contrack.datasets.dataset_index import (
     with_stage,
     write_index,
 )
-from contrack.experiments.batch import Counts, Outcome, Task, run_tasks
+from contrack.experiments.batch import Counts, Outcome, Parallel, Task, run_tasks
 from contrack.retarget.config import RetargetConfig, SmoothConfig
 from contrack.retarget.pipeline import retarget_motion
 
 Dataset = Literal["grab", "arctic"]
-
-
-@dataclass(frozen=True)
-class Parallel:
-    """Where the tasks run: ``workers`` local processes, or Ray (``ray``: an address, ``""`` local Ray)."""
-
-    workers: int | None = None
-    ray: str | None = None
-    progress: bool = True
 
 
 @dataclass(frozen=True)
@@ -115,8 +106,13 @@ def retarget_clip(job: RetargetJob, threads: int = 1) -> dict[str, Any]:
     del threads  # the IK is single-threaded; the worker's library threads are already limited
     if job.dataset == "grab":
         motion = grab.read_grab(
-            job.sequence, root=job.root, mano=job.mano, frames=job.frames, ground=job.ground, force=job.force
-        )  # type: ignore[arg-type]
+            job.sequence,
+            root=job.root,
+            mano=job.mano,
+            frames=job.frames,
+            ground=job.ground,  # type: ignore[arg-type]
+            force=job.force,
+        )
     else:
         motion = arctic.read_arctic(
             job.sequence,
@@ -175,7 +171,7 @@ def retarget_dataset(
     *,
     pattern: str | None = None,
     redo: bool = False,
-    parallel: Parallel = Parallel(),
+    parallel: Parallel | None = None,
 ) -> Counts:
     """Retarget every sequence of ``root`` (matching ``pattern``) into the dataset folder ``out``.
 
@@ -234,10 +230,8 @@ def retarget_dataset(
     counts = run_tasks(
         tasks,
         done,
-        workers=parallel.workers,
-        ray=parallel.ray,
+        parallel,
         skipped=skipped + len(still_failed),
-        progress=parallel.progress,
         desc="retarget",
     )
     return counts.with_earlier_failures(still_failed)
@@ -250,7 +244,7 @@ def contacts_dataset(
     embodiment: str | None = None,
     pattern: str | None = None,
     redo: bool = False,
-    parallel: Parallel = Parallel(),
+    parallel: Parallel | None = None,
 ) -> Counts:
     """The contacts stage on every retargeted clip of the dataset ``out`` (stale or new ones; all with ``redo``).
 
@@ -286,10 +280,8 @@ def contacts_dataset(
     return run_tasks(
         tasks,
         done,
-        workers=parallel.workers,
-        ray=parallel.ray,
+        parallel,
         skipped=skipped,
-        progress=parallel.progress,
         desc="contacts",
     )
 
@@ -302,7 +294,6 @@ def timed(fn: Callable[[], Counts]) -> tuple[Counts, float]:
 
 
 __all__ = [
-    "Parallel",
     "RetargetJob",
     "contacts_dataset",
     "contacts_clip",

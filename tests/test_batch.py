@@ -1,0 +1,200 @@
+"""Dataset folders and batch stages (issue 15): a synthetic GRAB root of 6 sequences, one corrupted.
+
+* ``retarget grab --all``: 5 ok, 1 failed with the reader's message, exit code 1; a second run skips all of
+  them in under 10 % of the first run's time; ``contacts DATASET`` then annotates the 5;
+* a changed retarget setting (``--set``) reruns retarget for every clip and marks contacts stale;
+* a batch killed (SIGKILL) mid-way finishes the rest when run again, redoing nothing it had finished;
+* ``--ray`` (local, 2 CPUs) gives the same index and the same clip contents as ``--workers 2``.
+
+Sequences are cut to 20 frames (``--frames 76:96``, where both kinds of scene have contacts) to stay small.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _synth_data import scratch
+
+from contrack.cli.main import main
+from contrack.datasets.clip import read_clip
+from contrack.datasets.dataset_index import read_index
+
+FRAMES = "76:96"
+BAD = "clips/s1_cubesmall_pass_2.h5"
+
+
+@pytest.fixture(scope="module")
+def root() -> Path:
+    from contrack.datasets.synth_grab import write_grab
+
+    folder = scratch() / "grab6"
+    write_grab(folder, seed=0, sequences=6)
+    seq = folder / "grab" / "s1" / "cubesmall_pass_2.npz"
+    seq.write_bytes(seq.read_bytes()[:4000])  # truncated: not a zip file any more
+    return folder
+
+
+def retarget(root: Path, out: Path, *extra: str) -> int:
+    args = ["retarget", "grab", "--root", str(root / "grab"), "--mano-dir", str(root / "mano"), "--all"]
+    return main([*args, "--out", str(out), "--frames", FRAMES, "--no-bar", *extra])
+
+
+def _stages(records: dict, stage: str) -> dict:
+    return {k: {f: v for f, v in r["stages"][stage].items() if f != "seconds"} for k, r in records.items()}
+
+
+@pytest.fixture(scope="module")
+def dataset(root: Path) -> tuple[Path, float]:
+    """The batch run once with ``--workers 2`` (retarget + contacts); its retarget seconds."""
+    out = scratch() / "ds"
+    t0 = time.perf_counter()
+    assert retarget(root, out, "--workers", "2") == 1  # one clip failed
+    seconds = time.perf_counter() - t0
+    assert main(["contacts", str(out), "--workers", "2", "--no-bar"]) == 0
+    return out, seconds
+
+
+def test_retarget_all_records_failures_and_skips_done_clips(root: Path, dataset: tuple[Path, float], capsys) -> None:
+    out, first = dataset
+    records = read_index(out)
+    assert len(records) == 6
+    ok = [k for k, r in records.items() if r["status"] == "ok"]
+    assert len(ok) == 5 and BAD not in ok
+    bad = records[BAD]
+    assert bad["status"] == "failed" and "cubesmall_pass_2.npz" in bad["error"] and "not a zip file" in bad["error"]
+    assert "\n" not in bad["error"]
+    for key in ok:
+        r = records[key]
+        assert r["frames"] == 20 and r["source"] == {
+            "dataset": "grab",
+            "sequence": r["source"]["sequence"],
+            "frames": [76, 96],
+        }
+        assert r["hands"] == ["left", "right"] and r["objects"] == ["cubesmall"]
+        assert set(r["stages"]) == {"retarget", "contacts"} and (out / key).is_file()
+        assert read_clip(out / key).contacts is not None
+    mtimes = {k: (out / k).stat().st_mtime_ns for k in ok}
+
+    capsys.readouterr()
+    t0 = time.perf_counter()
+    assert retarget(root, out, "--workers", "2") == 1  # the failure is still reported
+    second = time.perf_counter() - t0
+    err = capsys.readouterr().err
+    assert "0 done, 5 skipped (up to date), 1 failed" in err and "not a zip file" in err
+    assert second < 0.1 * first, (second, first)
+    assert {k: (out / k).stat().st_mtime_ns for k in ok} == mtimes
+    assert read_index(out) == records
+
+    assert main(["contacts", str(out), "--no-bar"]) == 0
+    assert "0 done, 5 skipped" in capsys.readouterr().err
+
+    assert main(["inspect", str(out)]) == 1
+    text = capsys.readouterr().out
+    assert "6 clips, 5 ok, 1 failed" in text and "1 x " in text and "not a zip file" in text
+    assert main(["stats", str(out), "--json"]) == 1
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["totals"]["ok"] == 5 and payload["totals"]["frames"] == 100
+    assert len(payload["clips"]) == 6 and all(
+        r["contact_occ"] is not None for r in payload["clips"] if r["status"] == "ok"
+    )
+    assert main(["stats", str(out), "--csv"]) == 1
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("clip,") and len(lines) == 8 and lines[-1].startswith("TOTAL")
+
+
+def test_changed_setting_reruns_retarget_and_marks_contacts_stale(
+    root: Path, dataset: tuple[Path, float], capsys
+) -> None:
+    out = scratch() / "ds_set"
+    shutil.copytree(dataset[0], out)
+    before = read_index(out)
+    capsys.readouterr()
+    assert retarget(root, out, "--workers", "1", "--set", "tip_cost=2") == 1
+    assert "5 done, 0 skipped" in capsys.readouterr().err
+    after = read_index(out)
+    for key, r in after.items():
+        if r["status"] != "ok":
+            continue
+        assert r["stages"]["retarget"]["config_hash"] != before[key]["stages"]["retarget"]["config_hash"]
+        assert r["stages"]["retarget"]["input_hash"] == before[key]["stages"]["retarget"]["input_hash"]
+        assert r["stages"]["contacts"]["stale"] is True
+        q_new, q_old = read_clip(out / key).qpos, read_clip(dataset[0] / key).qpos
+        assert not np.array_equal(q_new, q_old)  # the setting changed the result
+    assert main(["contacts", str(out), "--workers", "1", "--no-bar"]) == 0
+    assert "5 done, 0 skipped" in capsys.readouterr().err
+    assert not any(r["stages"].get("contacts", {}).get("stale") for r in read_index(out).values())
+
+
+def test_killed_batch_finishes_the_rest_when_run_again(root: Path, capsys) -> None:
+    out = scratch() / "ds_kill"
+    cmd = [sys.executable, "-m", "contrack.cli.main", "retarget", "grab", "--root", str(root / "grab")]
+    cmd += ["--mano-dir", str(root / "mano"), "--all", "--out", str(out), "--frames", FRAMES, "--workers", "1"]
+    proc = subprocess.Popen(
+        [*cmd, "--no-bar"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and proc.poll() is None:
+            try:
+                if sum(r["status"] == "ok" for r in read_index(out).values()) >= 2:
+                    break
+            except Exception:  # noqa: BLE001 - the index does not exist yet (it is never half-written)
+                pass
+            time.sleep(0.05)
+        assert proc.poll() is None, "the batch finished before it could be killed"
+        os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    finished = {k for k, r in read_index(out).items() if r["status"] == "ok"}
+    assert 2 <= len(finished) < 5
+    capsys.readouterr()
+    assert retarget(root, out, "--workers", "1") == 1
+    err = capsys.readouterr().err
+    assert f"{5 - len(finished)} done, {len(finished)} skipped" in err, err
+    records = read_index(out)
+    assert sum(r["status"] == "ok" for r in records.values()) == 5 and records[BAD]["status"] == "failed"
+    assert all((out / k).is_file() for k, r in records.items() if r["status"] == "ok")
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    os.environ.setdefault("RAY_AUTH_MODE", "disabled")  # read at import, as contrack's --ray sets it
+    ray = pytest.importorskip("ray")
+    yield
+    ray.shutdown()
+
+
+def test_ray_gives_the_same_dataset_as_workers(root: Path, dataset: tuple[Path, float], local_ray) -> None:
+    out = scratch() / "ds_ray"
+    assert retarget(root, out, "--ray", "--workers", "2") == 1
+    assert main(["contacts", str(out), "--ray", "--workers", "2", "--no-bar"]) == 0
+    ref, got = read_index(dataset[0]), read_index(out)
+
+    def strip(records: dict) -> dict:  # every field but the seconds
+        return {k: {**r, "stages": {s: _stages({k: r}, s)[k] for s in r["stages"]}} for k, r in records.items()}
+
+    assert strip(got) == strip(ref)
+    for key, r in ref.items():
+        if r["status"] != "ok":
+            continue
+        a, b = read_clip(dataset[0] / key), read_clip(out / key)
+        np.testing.assert_array_equal(a.qpos, b.qpos)
+        for oa, ob in zip(a.objects, b.objects):
+            np.testing.assert_array_equal(oa.translations, ob.translations)
+            np.testing.assert_array_equal(oa.orientations_xyzw, ob.orientations_xyzw)
+        assert a.contacts is not None and b.contacts is not None and a.link_contacts is not None
+        assert b.link_contacts is not None and a.contacts.any_contact().any()  # the frames have contacts
+        for ca, cb in zip(a.contacts.per_object, b.contacts.per_object):
+            np.testing.assert_array_equal(ca.is_contact, cb.is_contact)
+            np.testing.assert_array_equal(ca.points, cb.points)
+        for ca, cb in zip(a.link_contacts.per_object, b.link_contacts.per_object):
+            np.testing.assert_array_equal(ca.is_contact, cb.is_contact)
