@@ -39,6 +39,7 @@ COMMAND_MODULES = [
     "contrack.cli.export_cmd",
     "contrack.cli.render_cmd",
     "contrack.cli.report_cmd",
+    "contrack.cli.batch_cmd",
     "contrack.cli.demo_cmd",
 ]
 

@@ -5,8 +5,8 @@ one finishes, in the order they finish, so the caller (the only writer of the da
 the result at once. A task that raises is not an error of the batch: the worker turns the exception into
 one line (:class:`Outcome` ``ok=False``) and the other tasks go on.
 
-* ``workers=N`` (default :func:`usable_cores`): a pool of N spawned processes (N = 1: the tasks run in the
-  calling process, one after the other).
+* ``workers=N`` (default :func:`usable_cores`): a pool of N spawned processes, kept for the next batch of
+  the same process (N = 1: the tasks run in the calling process, one after the other).
 * ``ray=ADDRESS`` (``"auto"``, ``"ray://host:10001"``, ``"host:6379"``) connects to a running Ray cluster;
   ``ray=""`` starts a local Ray with ``workers`` CPUs (docs/datasets.md#parallel). Each task asks for
   ``threads`` CPUs.
@@ -19,11 +19,13 @@ physics (``env.sim.nthread``), so N workers never start N x cores threads.
 
 from __future__ import annotations
 
+import atexit
 import os
 import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from typing import Any
@@ -191,15 +193,38 @@ def _init_worker(threads: int) -> None:
     limit_threads(threads)
 
 
+_POOLS: dict[tuple[int, int], ProcessPoolExecutor] = {}
+
+
+def _pool(workers: int, threads: int) -> ProcessPoolExecutor:
+    """The process pool of ``workers`` x ``threads``, kept for the next batch of this process (the workers'
+    imports are paid once: retarget then contacts reuse them)."""
+    pool = _POOLS.get((workers, threads))
+    if pool is None:
+        # spawn: fresh interpreters (no threads or locks inherited from this process, and the thread-count
+        # variables are set before the numeric libraries load), as Ray's workers are
+        pool = ProcessPoolExecutor(
+            max_workers=workers, mp_context=get_context("spawn"), initializer=_init_worker, initargs=(threads,)
+        )
+        _POOLS[(workers, threads)] = pool
+    return pool
+
+
+def shutdown_pools() -> None:
+    """Stop the kept worker processes (also done at exit)."""
+    while _POOLS:
+        _, pool = _POOLS.popitem()
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+atexit.register(shutdown_pools)
+
+
 def _run_local(tasks: Sequence[Task], finished: Callable[[Outcome], None], workers: int, threads: int) -> None:
-    # spawn: fresh interpreters (no threads or locks inherited from this process), like Ray's workers
-    with ProcessPoolExecutor(
-        max_workers=min(workers, len(tasks)),
-        mp_context=get_context("spawn"),
-        initializer=_init_worker,
-        initargs=(threads,),
-    ) as pool:
-        pending: dict[Future, Task] = {pool.submit(execute, task, threads): task for task in tasks}
+    pool = _pool(workers, threads)
+    pending: dict[Future, Task] = {pool.submit(execute, task, threads): task for task in tasks}
+    broken = False
+    try:
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
@@ -207,8 +232,17 @@ def _run_local(tasks: Sequence[Task], finished: Callable[[Outcome], None], worke
                 try:
                     outcome = future.result()
                 except Exception as exc:  # noqa: BLE001 - a worker that died (killed, out of memory) fails its task only
+                    broken = broken or isinstance(exc, BrokenProcessPool)
                     outcome = Outcome(task.key, False, error=f"worker failed: {_error_line(exc)}")
                 finished(outcome)
+    except BaseException:
+        for future in pending:
+            future.cancel()
+        raise
+    finally:
+        if broken:  # a pool that lost a worker takes no more tasks: start a new one next time
+            _POOLS.pop((workers, threads), None)
+            pool.shutdown(wait=False, cancel_futures=True)
 
 
 def start_ray(address: str, cpus: int) -> Any:
@@ -254,6 +288,7 @@ __all__ = [
     "execute",
     "limit_threads",
     "run_tasks",
+    "shutdown_pools",
     "start_ray",
     "threads_per_worker",
     "usable_cores",

@@ -32,6 +32,14 @@ FRAMES = "76:96"
 BAD = "clips/s1_cubesmall_pass_2.h5"
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _stop_workers():
+    yield
+    from contrack.experiments.batch import shutdown_pools
+
+    shutdown_pools()  # the worker processes the batches kept
+
+
 @pytest.fixture(scope="module")
 def root() -> Path:
     from contrack.datasets.synth_grab import write_grab
