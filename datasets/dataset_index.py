@@ -85,6 +85,23 @@ def _check_record(path: Path, i: int, record: Any) -> dict[str, Any]:
     return record
 
 
+def read_json_index(path: Path, fmt: str) -> dict[str, Any] | None:
+    """The JSON object of an index file whose ``format`` is ``fmt``; None when the file is absent.
+
+    Raises:
+        UserError: not JSON, or another format (one line naming the file and field).
+    """
+    if not path.exists():
+        return None
+    try:
+        data = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise field_error(path, "index", f"not JSON ({exc})", f"a {fmt} index") from None
+    if not isinstance(data, dict) or data.get("format") != fmt:
+        raise field_error(path, "format", repr(data.get("format") if isinstance(data, dict) else data), fmt)
+    return data
+
+
 def read_index(folder: str | Path) -> dict[str, dict[str, Any]]:
     """The records of a dataset folder, by clip path; an absent index is an empty dataset.
 
@@ -92,14 +109,9 @@ def read_index(folder: str | Path) -> dict[str, dict[str, Any]]:
         UserError: the index is not JSON or not this format (one line naming the field).
     """
     path = Path(folder) / INDEX_NAME
-    if not path.exists():
+    data = read_json_index(path, FORMAT)
+    if data is None:
         return {}
-    try:
-        data = json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise field_error(path, "index", f"not JSON ({exc})", "a contrack dataset index") from None
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise field_error(path, "format", repr(data.get("format") if isinstance(data, dict) else data), FORMAT)
     if data.get("version") != VERSION:
         raise field_error(path, "version", repr(data.get("version")), str(VERSION))
     clips = data.get("clips")
@@ -169,6 +181,7 @@ __all__ = [
     "is_dataset",
     "one_line",
     "read_index",
+    "read_json_index",
     "require_dataset",
     "sha256_files",
     "sha256_json",

@@ -22,7 +22,7 @@ from typing import Any
 
 from contrack.core.atomic import write_text_atomic
 from contrack.core.errors import UserError, field_error
-from contrack.datasets.dataset_index import require_dataset
+from contrack.datasets.dataset_index import read_json_index, require_dataset
 from contrack.evaluation.tables import aggregate
 from contrack.experiments.batch import Counts, Outcome, Parallel, Task, run_tasks
 from contrack.experiments.report import Report
@@ -43,14 +43,11 @@ def is_runs_folder(path: str | Path) -> bool:
 def read_runs(folder: str | Path) -> dict[str, dict[str, Any]]:
     """The run records of a runs folder, by run path (relative to it); none when there is no index."""
     path = Path(folder) / RUNS_INDEX
-    if not path.exists():
+    data = read_json_index(path, RUNS_FORMAT)
+    if data is None:
         return {}
-    try:
-        data = json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise field_error(path, "runs", f"not JSON ({exc})", "a contrack runs index") from None
-    if not isinstance(data, dict) or data.get("format") != RUNS_FORMAT or not isinstance(data.get("runs"), list):
-        raise field_error(path, "format", "not a runs index", f"{{'format': '{RUNS_FORMAT}', 'runs': [...]}}")
+    if not isinstance(data.get("runs"), list):
+        raise field_error(path, "runs", "missing or not a list", "a list of run records")
     runs = {}
     for i, r in enumerate(data["runs"]):
         if not isinstance(r, dict) or not isinstance(r.get("run"), str) or ".." in Path(r["run"]).parts:

@@ -104,25 +104,11 @@ def retarget_config_hash(job: RetargetJob) -> str:
 def retarget_clip(job: RetargetJob, threads: int = 1) -> dict[str, Any]:
     """Worker task: read the sequence, retarget it, write the clip (validated, atomically); its record fields."""
     del threads  # the IK is single-threaded; the worker's library threads are already limited
-    if job.dataset == "grab":
-        motion = grab.read_grab(
-            job.sequence,
-            root=job.root,
-            mano=job.mano,
-            frames=job.frames,
-            ground=job.ground,  # type: ignore[arg-type]
-            force=job.force,
-        )
-    else:
-        motion = arctic.read_arctic(
-            job.sequence,
-            root=job.root,
-            mano=job.mano,
-            frames=job.frames,
-            ground=job.ground,  # type: ignore[arg-type]
-            fix_left=job.fix_left,
-            force=job.force,
-        )
+    extra: dict[str, Any] = {} if job.dataset == "grab" else {"fix_left": job.fix_left}
+    read: Callable[..., Any] = grab.read_grab if job.dataset == "grab" else arctic.read_arctic
+    motion = read(
+        job.sequence, root=job.root, mano=job.mano, frames=job.frames, ground=job.ground, force=job.force, **extra
+    )
     params = {"dataset": job.dataset, "input": job.sequence, "root": job.root, "frames": job.frames}
     result = retarget_motion(motion, job.config, job.smooth, stage_params=params)
     write_valid_clip(result.clip, job.out)
