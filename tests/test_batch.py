@@ -91,6 +91,8 @@ def test_retarget_all_records_failures_and_skips_done_clips(root: Path, dataset:
         assert set(r["stages"]) == {"retarget", "contacts"} and (out / key).is_file()
         assert read_clip(out / key).contacts is not None
     mtimes = {k: (out / k).stat().st_mtime_ns for k in ok}
+    one, three = read_clip(out / "clips/s1_cubesmall_pass_1.h5"), read_clip(out / "clips/s1_cubesmall_pass_3.h5")
+    assert not np.allclose(one.objects[0].translations, three.objects[0].translations, atol=1e-3)  # distinct
 
     capsys.readouterr()
     t0 = time.perf_counter()
@@ -206,3 +208,32 @@ def test_ray_gives_the_same_dataset_as_workers(root: Path, dataset: tuple[Path, 
             np.testing.assert_array_equal(ca.points, cb.points)
         for ca, cb in zip(a.link_contacts.per_object, b.link_contacts.per_object):
             np.testing.assert_array_equal(ca.is_contact, cb.is_contact)
+
+
+def test_train_eval_and_report_over_a_dataset(dataset: tuple[Path, float], capsys) -> None:
+    """One run per clip x seed; a longer budget continues the runs (resume); eval RUNS; bench report RUNS."""
+    runs = scratch() / "runs"
+    train = ["train", str(dataset[0]), "--match", "s1/cubesmall_pass_1", "--seeds", "0,1", "--out", str(runs)]
+    train += ["--envs", "4", "--workers", "1", "--no-bar", "--set", "run.plots=false"]
+    assert main([*train, "--updates", "1"]) == 0
+    assert "2 done, 0 skipped" in capsys.readouterr().err
+    assert main([*train, "--updates", "2"]) == 0  # continued from update 1, not started again
+    assert "2 done, 0 skipped" in capsys.readouterr().err
+    records = json.loads((runs / "runs.json").read_text())["runs"]
+    assert [(r["run"], r["seed"], r["status"], r["update"]) for r in records] == [
+        ("s1_cubesmall_pass_1/seed0", 0, "ok", 2),
+        ("s1_cubesmall_pass_1/seed1", 1, "ok", 2),
+    ]
+    logs = [(runs / r["run"] / "log.csv").read_text().splitlines() for r in records]
+    assert [len(log) for log in logs] == [3, 3]  # header + updates 1 and 2, the first row kept from the first call
+    assert main([*train, "--updates", "2"]) == 0
+    assert "0 done, 2 skipped" in capsys.readouterr().err
+    assert main(["eval", str(runs), "--json", "--workers", "1", "--no-bar"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [(r["run"], r["seed"], r["updates"]) for r in rows] == [(r["run"], r["seed"], 2) for r in records]
+    assert all(0.0 <= r["progress"] <= 1.0 for r in rows)
+    assert main(["bench", "report", str(runs), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert list(report["methods"]) == ["contrack"] and len(report["per_clip"]) == 2 and not report["missing"]
+    mean = sum(r["progress"] for r in rows) / 2
+    assert abs(report["methods"]["contrack"]["progress"] - mean) < 1e-9

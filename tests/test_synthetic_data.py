@@ -141,7 +141,7 @@ def test_cli_mano_model_and_arctic(tmp_path):
 def test_interrupted_generation_leaves_nothing(monkeypatch):
     import contrack.datasets.synth_grab as sg
 
-    def boom(folder, seed=0, scenes=()):
+    def boom(folder, seed=0, scenes=(), sequences=None):
         (folder / "grab").mkdir()
         (folder / "grab" / "half.npz").write_bytes(b"partial")
         raise RuntimeError("interrupted")
