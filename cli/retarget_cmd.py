@@ -5,7 +5,9 @@ a clip file for the xArm7 + XHAND1 arms (:mod:`contrack.retarget.pipeline`): per
 ``--solver placo``), object-aware by default (hand kept out of the objects' hulls, link groups pulled to
 the human's 5 mm contacts; ``--no-object`` turns that off), optionally refined over the whole clip
 (``--smooth``, casadi + IPOPT), with per-frame diagnostics stored under ``robot/diagnostics/`` and
-summarised on the terminal. Every field of
+summarised on the terminal. With ``--root ROOT --all`` (or ``--match GLOB``) and ``--out DATASET``: every
+sequence of the root into a dataset folder, in parallel, cached and resumable
+(:mod:`contrack.experiments.dataset_stages`). Every field of
 :class:`contrack.retarget.config.RetargetSettings` can be overridden with ``--set PATH=VALUE``
 (:mod:`contrack.core.config_tree`): the IK's by name (``--set tip_cost=2``), the whole-clip program's under
 ``smooth.`` (``--set smooth.acceleration_cost=1e-4``, which implies ``--smooth``).

@@ -179,8 +179,11 @@ def test_killed_batch_finishes_the_rest_when_run_again(root: Path, capsys) -> No
 def local_ray():
     os.environ.setdefault("RAY_AUTH_MODE", "disabled")  # read at import, as contrack's --ray sets it
     ray = pytest.importorskip("ray")
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     yield
     ray.shutdown()
+    for sig, handler in handlers.items():  # ray.init installs its own in the driver and leaves them
+        signal.signal(sig, handler)
 
 
 def test_ray_gives_the_same_dataset_as_workers(root: Path, dataset: tuple[Path, float], local_ray) -> None:
