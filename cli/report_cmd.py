@@ -7,11 +7,15 @@ import json
 import sys
 from pathlib import Path
 
+from contrack.cli.train_cmd import perturbation_from_args
+from contrack.core import config_tree
 from contrack.core.argtypes import POSITIVE_FLOAT
 from contrack.core.atomic import write_text_atomic
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
 from contrack.core.versions import physics_versions
+from contrack.evaluation.perturbation_config import EvalTree
+from contrack.train.config import DEVICE_CHOICES
 
 
 def _runs_report(args: argparse.Namespace, runs: str) -> int:
@@ -44,7 +48,10 @@ def _report(args: argparse.Namespace) -> int:
         seed=args.seed,
         spider_samples=args.spider_samples,
         spider_iterations=args.spider_iterations,
-        train_overrides={("ppo", "init_std"): args.init_std} if args.init_std is not None else {},
+        train_overrides={
+            ("run", "device"): args.device,
+            **({("ppo", "init_std"): args.init_std} if args.init_std is not None else {}),
+        },
     )
     results = check_output(args.results, args.clips, flag="--results", kind="folder")
     for name in ("report.json", "report.md"):
@@ -60,6 +67,7 @@ def _report(args: argparse.Namespace) -> int:
             args.run_missing,
             log=lambda s: print(s, file=sys.stderr),
             overwrite=args.overwrite,
+            perturb=perturbation_from_args(args, {"perturb_episodes": ("perturb", "episodes")}),
         )
     except TrainingInterrupted as exc:
         again = "run the same contrack bench report command again (the interrupted run continues)"
@@ -122,6 +130,22 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
         help="with --run-missing: train unfinished runs again from scratch "
         "instead of continuing them (needed when their settings differ from the budget)",
     )
+    p.add_argument(
+        "--device",
+        choices=DEVICE_CHOICES,
+        default="cpu",
+        help="learner device of missing training runs (default cpu)",
+    )
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--perturb",
+        action="store_true",
+        help="also a perturbed table: every result found evaluated in seeded perturbed episodes "
+        "(docs/evaluation.md#perturbed-evaluation; the seed is --set perturb.seed=S)",
+    )
+    p.add_argument(
+        "--perturb-episodes", type=int, default=None, metavar="N", help="with --perturb: episodes per result (8)"
+    )
+    config_tree.add_arguments(p, EvalTree, {}, set_help="with --perturb, e.g. --set perturb.seed=1")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(func=_report)

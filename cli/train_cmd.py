@@ -14,9 +14,12 @@ import sys
 from pathlib import Path
 
 from contrack.cli.batch_args import add_parallel_arguments, parallel_from_args, report_counts
+from contrack.core import config_tree
 from contrack.core.errors import UserError
-from contrack.core.outputs import check_output
+from contrack.core.outputs import check_output, print_result
+from contrack.evaluation.perturbation_config import EvalTree, PerturbationConfig
 from contrack.train.config import (
+    DEVICE_CHOICES,
     SCALING_NOTE,
     TrainConfig,
     add_config_arguments,
@@ -126,7 +129,8 @@ def _eval_batch(args: argparse.Namespace) -> int:
     from contrack.experiments.dataset_runs import evaluate_runs
     from contrack.train.evaluate_run import format_metrics
 
-    rows, counts = evaluate_runs(args.run, args.episodes, parallel_from_args(args))
+    episodes = 1 if args.episodes is None else args.episodes
+    rows, counts = evaluate_runs(args.run, episodes, parallel_from_args(args))
     if args.json:
         print(json.dumps(rows))
     else:
@@ -135,15 +139,44 @@ def _eval_batch(args: argparse.Namespace) -> int:
     return report_counts(counts, "eval", args.run)
 
 
+def perturbation_from_args(
+    args: argparse.Namespace, flags: dict[str, tuple[str, ...]], shared: tuple[str, ...] = ()
+) -> PerturbationConfig | None:
+    """The :class:`~contrack.evaluation.perturbation_config.PerturbationConfig` of ``--perturb`` and
+    ``--set perturb.*`` (None without ``--perturb``); ``flags``: argument attribute -> the field it sets,
+    refused without ``--perturb`` unless in ``shared`` (an option that means something without it too)."""
+    overrides = config_tree.given(args, EvalTree)
+    given = {attr: getattr(args, attr) for attr in flags if getattr(args, attr) is not None}
+    names = ["--set perturb.*", *(f"--{a.replace('_', '-')}" for a in flags if a not in shared)]
+    if not args.perturb:
+        if overrides or set(given) - set(shared):
+            raise UserError(f"{' / '.join(names)}: given without --perturb (they set the perturbed evaluation)")
+        return None
+    for attr, value in given.items():
+        path = flags[attr]
+        if path in overrides:
+            raise UserError(
+                f"--{attr.replace('_', '-')}: also given as --set {config_tree.dotted(path)} (give it once)"
+            )
+        overrides[path] = value
+    return config_tree.replace(EvalTree(), overrides).perturb
+
+
 def _eval(args: argparse.Namespace) -> int:
     from contrack.datasets.trajectory import is_trajectory_file
     from contrack.experiments.dataset_runs import is_runs_folder
 
     if is_runs_folder(args.run):
-        if args.clip is not None or args.checkpoint != "last":
-            raise UserError("--clip / --checkpoint: not for a runs folder (each run is evaluated on its own clip)")
+        if args.clip is not None or args.checkpoint != "last" or args.perturb or args.device != "cpu":
+            raise UserError(
+                "--clip / --checkpoint / --perturb / --device: not for a runs folder (each run is evaluated "
+                "on its own clip, last checkpoint, unperturbed, on the CPU; evaluate one run for the others)"
+            )
         return _eval_batch(args)
 
+    perturb = perturbation_from_args(
+        args, {"episodes": ("perturb", "episodes"), "seed": ("perturb", "seed")}, shared=("episodes",)
+    )
     if is_trajectory_file(args.run):  # a sampling-baseline (or exported) trajectory: replayed open loop
         if args.clip is not None:
             raise UserError(
@@ -151,12 +184,25 @@ def _eval(args: argparse.Namespace) -> int:
             )
         from contrack.evaluation.trajectory_eval import evaluate_trajectory, format_trajectory_metrics
 
-        metrics = evaluate_trajectory(args.run)
+        if perturb is not None:
+            from contrack.evaluation.perturbation import evaluate_trajectory_perturbed
+
+            metrics = evaluate_trajectory_perturbed(args.run, perturb)
+        else:
+            if args.episodes not in (None, 1):
+                raise UserError(
+                    f"--episodes {args.episodes}: a trajectory replays deterministically "
+                    "(one episode; several with --perturb)"
+                )
+            metrics = evaluate_trajectory(args.run)
         print(json.dumps(metrics) if args.json else format_trajectory_metrics(metrics))
         return 0
     from contrack.train.evaluate_run import evaluate_run, format_metrics
 
-    metrics = evaluate_run(args.run, args.episodes, checkpoint=args.checkpoint, clip=args.clip)
+    episodes = 1 if args.episodes is None else args.episodes
+    metrics = evaluate_run(
+        args.run, episodes, checkpoint=args.checkpoint, clip=args.clip, perturb=perturb, device=args.device
+    )
     print(json.dumps(metrics) if args.json else format_metrics(metrics))
     return 0
 
@@ -229,7 +275,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="run folder written by contrack train, a trajectory file (contrack spider --out), or a runs folder "
         "(contrack train DATASET --out RUNS: every run, RUNS/eval.json)",
     )
-    p.add_argument("--episodes", type=int, default=1, metavar="M", help="evaluation episodes (default: 1)")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        metavar="M",
+        help="evaluation episodes (default: 1; with --perturb 8, each its own draw)",
+    )
     p.add_argument(
         "--checkpoint",
         choices=("last", "best"),
@@ -237,7 +289,22 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a run's last checkpoint, or the best periodic evaluation's (training with --eval-every)",
     )
     p.add_argument("--clip", default=None, metavar="CLIP", help=CLIP_HELP + "; eval.json is then not written")
+    p.add_argument(
+        "--device",
+        choices=DEVICE_CHOICES,
+        default="cpu",
+        help="where the policy runs (default cpu; a checkpoint loads on either device)",
+    )
+    p.add_argument(
+        "--perturb",
+        action="store_true",
+        help="perturbed evaluation: seeded episodes with object mass / friction x U(0.7, 1.3), actuator kp / kd "
+        "x U(0.8, 1.2), observation noise, one step of action delay, initial object pose noise 5 mm / 5 deg "
+        "(docs/evaluation.md#perturbed-evaluation); a run's result goes to eval_perturbed.json",
+    )
+    p.add_argument("--seed", type=int, default=None, help="with --perturb: seed of the draws (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object (a runs folder: a list)")
+    config_tree.add_arguments(p, EvalTree, {}, set_help="with --perturb, e.g. --set perturb.mass_scale=0.5")
     add_parallel_arguments(p, match=False, redo=False)
     p.set_defaults(func=_eval)
 
@@ -265,3 +332,39 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_config_arguments(p, TrainConfig)
     p.set_defaults(func=_ablate)
+
+
+def _bench_train(args: argparse.Namespace) -> int:
+    from contrack.train.bench import PHYSICS_PATH, bench_train, physics_overrides
+    from contrack.train.envs import check_clip
+
+    overrides = given_overrides(args)
+    updates = int(overrides.pop(("run", "updates"), 3))
+    if PHYSICS_PATH not in overrides:  # --physics of this command (a build whose config names it has its own flag)
+        overrides.update(physics_overrides(args.bench_physics))
+    check_clip(args.clip, preset_config(overrides).env)
+    print(f"bench train: {updates} timed updates after {args.warmup} warm-up ...", file=sys.stderr)
+    print_result(bench_train(args.clip, overrides, updates=updates, warmup=args.warmup), args.json)
+    return 0
+
+
+def register_bench(bench_sub: argparse._SubParsersAction) -> None:
+    p = bench_sub.add_parser(
+        "train",
+        help="end-to-end training env steps/s, the split physics / rewards+obs / acting / learning, "
+        "and the paper's budget (5000 x 16 x 8000 env steps) in hours at that rate",
+        description="Times --updates training updates (default 3) after --warmup untimed ones on the clip, "
+        "with every train setting (--device, --envs, --env-threads, --set ...).",
+    )
+    p.add_argument("clip", help="clip file (.h5)")
+    p.add_argument("--warmup", type=int, default=1, help="untimed updates first (default 1)")
+    p.add_argument("--json", action="store_true", help="print one JSON line")
+    add_config_arguments(p, TrainConfig)
+    if "--physics" not in p._option_string_actions:
+        p.add_argument(
+            "--physics",
+            dest="bench_physics",
+            default="mujoco",
+            help="physics backend (env.sim.physics; this build: mujoco)",
+        )
+    p.set_defaults(func=_bench_train)

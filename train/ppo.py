@@ -14,6 +14,7 @@ from __future__ import annotations
 import torch
 
 from contrack.train.config import PPOConfig
+from contrack.train.flat_adam import FlatAdam
 from contrack.train.networks import ActorCritic
 from contrack.train.rollout_storage import CHANNELS, RolloutStorage, mix_advantages
 
@@ -24,14 +25,19 @@ def gaussian_kl(mu0: torch.Tensor, std0: torch.Tensor, mu1: torch.Tensor, std1: 
 
 
 class PPO:
-    """The update step. ``policy`` is the :class:`ActorCritic`; ``generator`` draws minibatch orders."""
+    """The update step. ``policy`` is the :class:`ActorCritic`, already on its device (its parameters become
+    views of the optimiser's flat buffer); ``generator`` (CPU) draws minibatch orders; ``threads`` > 0 runs
+    the epochs on that many torch threads."""
 
-    def __init__(self, policy: ActorCritic, cfg: PPOConfig, generator: torch.Generator):
+    def __init__(self, policy: ActorCritic, cfg: PPOConfig, generator: torch.Generator, threads: int = 0):
         self.policy = policy
+        self.threads = int(threads)  # torch threads of the epochs (0: leave the process's setting)
         self.cfg = cfg
         self.generator = generator
         self.learning_rate = float(cfg.learning_rate)
-        self.optimizer = torch.optim.Adam(policy.parameters(), lr=self.learning_rate)
+        self._params = list(policy.parameters())
+        # Adam over one flat buffer: the per-element arithmetic of Adam over the tensors, few kernel calls
+        self.optimizer = FlatAdam(self._params, lr=self.learning_rate)
 
     def _set_lr(self, lr: float) -> None:
         self.learning_rate = lr
@@ -46,46 +52,73 @@ class PPO:
             self._set_lr(min(c.lr_max, self.learning_rate * c.lr_factor))
 
     def update(self, storage: RolloutStorage, w_task: float) -> dict[str, float]:
-        """Run the epochs over ``storage`` (advantages already computed); return mean diagnostics."""
+        """Run the epochs over ``storage`` (advantages already computed); return mean diagnostics.
+
+        The one host synchronisation per minibatch is the KL the learning rate adapts to; the loss
+        diagnostics stay on the device and are read once at the end (the same float32 values, summed in
+        the same order as reading each one).
+        """
+        outer = torch.get_num_threads()
+        if self.threads > 0 and self.threads != outer:
+            torch.set_num_threads(self.threads)
+        try:
+            kls, diagnostics = self._epochs(storage, w_task)
+        finally:
+            torch.set_num_threads(outer)
+        return self._stats(storage, kls, diagnostics)
+
+    def _epochs(self, storage: RolloutStorage, w_task: float) -> tuple[list[float], list[torch.Tensor]]:
+        """The minibatch steps; per step the KL and the stacked loss diagnostics."""
         c = self.cfg
         mixed = mix_advantages(storage.advantages, w_task, c.advantage_mode)
+        kls: list[float] = []
+        diagnostics: list[torch.Tensor] = []  # per minibatch: policy loss, value loss, entropy, clip fraction
+        for mb in storage.minibatches(mixed, c.num_minibatches, self.generator, c.num_epochs):
+            dist = self.policy.distribution(mb["obs"])
+            log_prob = dist.log_prob(mb["actions"]).sum(-1)
+            entropy = dist.entropy().sum(-1).mean()
+            values = self.policy.values(mb["critic_obs"])
+
+            with torch.no_grad():
+                kl = gaussian_kl(mb["means"], mb["stds"], dist.mean, dist.stddev).mean().item()
+            if c.schedule == "adaptive":
+                self._adapt_lr(kl)
+
+            ratio = torch.exp(log_prob - mb["log_probs"])
+            adv = mb["advantages"]
+            surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - c.clip_param, 1.0 + c.clip_param)).mean()
+
+            returns = mb["returns"]
+            if c.clipped_value_loss:
+                clipped = mb["values"] + (values - mb["values"]).clamp(-c.clip_param, c.clip_param)
+                value_loss = torch.max((values - returns).square(), (clipped - returns).square()).mean()
+            else:
+                value_loss = (values - returns).square().mean()
+
+            loss = surrogate + c.value_loss_coef * value_loss - c.entropy_coef * entropy
+            self.optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(self._params, c.max_grad_norm, foreach=True)
+            self.optimizer.step()
+
+            with torch.no_grad():
+                clip_frac = ((ratio - 1.0).abs() > c.clip_param).float().mean()
+                diagnostics.append(torch.stack([surrogate, value_loss, entropy, clip_frac]))
+            kls.append(kl)
+        return kls, diagnostics
+
+    def _stats(self, storage: RolloutStorage, kls: list[float], diagnostics: list[torch.Tensor]) -> dict[str, float]:
+        """Mean diagnostics over the minibatch steps, the learning rate, the action std, explained variances."""
+        c = self.cfg
         sums = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "kl": 0.0, "clip_frac": 0.0}
-        n = 0
-        for _ in range(c.num_epochs):
-            for mb in storage.minibatches(mixed, c.num_minibatches, self.generator):
-                dist = self.policy.distribution(mb["obs"])
-                log_prob = dist.log_prob(mb["actions"]).sum(-1)
-                entropy = dist.entropy().sum(-1).mean()
-                values = self.policy.values(mb["critic_obs"])
-
-                with torch.no_grad():
-                    kl = gaussian_kl(mb["means"], mb["stds"], dist.mean, dist.stddev).mean().item()
-                if c.schedule == "adaptive":
-                    self._adapt_lr(kl)
-
-                ratio = torch.exp(log_prob - mb["log_probs"])
-                adv = mb["advantages"]
-                surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - c.clip_param, 1.0 + c.clip_param)).mean()
-
-                returns = mb["returns"]
-                if c.clipped_value_loss:
-                    clipped = mb["values"] + (values - mb["values"]).clamp(-c.clip_param, c.clip_param)
-                    value_loss = torch.max((values - returns).square(), (clipped - returns).square()).mean()
-                else:
-                    value_loss = (values - returns).square().mean()
-
-                loss = surrogate + c.value_loss_coef * value_loss - c.entropy_coef * entropy
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(self.policy.parameters(), c.max_grad_norm)
-                self.optimizer.step()
-
-                sums["policy_loss"] += surrogate.item()
-                sums["value_loss"] += value_loss.item()
-                sums["entropy"] += entropy.item()
-                sums["kl"] += kl
-                sums["clip_frac"] += ((ratio - 1.0).abs() > c.clip_param).float().mean().item()
-                n += 1
+        rows = torch.stack(diagnostics).tolist() if diagnostics else []
+        for (p_loss, v_loss, ent, frac), kl in zip(rows, kls):
+            sums["policy_loss"] += p_loss
+            sums["value_loss"] += v_loss
+            sums["entropy"] += ent
+            sums["kl"] += kl
+            sums["clip_frac"] += frac
+        n = len(kls)
         stats = {k: v / max(n, 1) for k, v in sums.items()}
         stats["learning_rate"] = self.learning_rate
         stats["action_std"] = float(self.policy.action_std().mean().item())
