@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from multiprocessing import get_context
 from typing import Any
 
+from contrack.core.cores import usable_cores
 from contrack.core.errors import UserError
 
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
@@ -84,14 +85,6 @@ class Counts:
         self.failed += len(failures)
         self.failures = [*failures, *self.failures]
         return self
-
-
-def usable_cores() -> int:
-    """CPUs this process may run on (affinity mask), at least 1."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
 
 
 def threads_per_worker(workers: int) -> int:
@@ -291,5 +284,4 @@ __all__ = [
     "shutdown_pools",
     "start_ray",
     "threads_per_worker",
-    "usable_cores",
 ]

@@ -18,9 +18,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from contrack.core.cores import usable_cores
 from contrack.datasets.dataset_index import read_index
 from contrack.datasets.synth_grab import write_grab
-from contrack.experiments.batch import Parallel, usable_cores
+from contrack.experiments.batch import Parallel
 from contrack.experiments.dataset_stages import RetargetJob, contacts_dataset, retarget_dataset
 from contrack.retarget.config import RetargetSettings
 
