@@ -55,16 +55,20 @@ def _train(args: argparse.Namespace) -> int:
     from contrack.train.run_folder import clip_identity, prepare_run_dir
     from contrack.train.runner import Trainer
 
-    out = check_output(args.out, [args.clip], kind="folder", may_hold_inputs=False)
+    inputs = [args.clip] + ([args.plan] if args.plan is not None else [])
+    out = check_output(args.out, inputs, kind="folder", may_hold_inputs=False)
     prepare_run_dir(out, args.resume, args.overwrite, checkpoint_path(out))
     if args.resume:
-        stored = load_checkpoint(checkpoint_path(out))["clip"]
-        if stored != clip_identity(args.clip)[0]:
-            raise UserError(f"{out}: was trained on {stored}, not {args.clip}")
+        state = load_checkpoint(checkpoint_path(out))
+        if state["clip"] != clip_identity(args.clip)[0]:
+            raise UserError(f"{out}: was trained on {state['clip']}, not {args.clip}")
+        plan = None if args.plan is None else clip_identity(args.plan)[0]
+        if args.plan is not None and state.get("plan") != plan:
+            raise UserError(f"{out}: was trained on the plan {state.get('plan')}, not {args.plan}")
         trainer = Trainer.resume(out, given_overrides(args))
     else:
         cfg = preset_config(given_overrides(args)).validate()
-        trainer = Trainer(args.clip, cfg, out)
+        trainer = Trainer(args.clip, cfg, out, plan=args.plan)
     cfg = trainer.cfg
     print(
         f"training {Path(args.clip).name}: {trainer.env.num_envs} envs, T = {trainer.env.num_frames}, "
@@ -166,6 +170,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="start again in an --out that holds a run: deletes that run's "
         "files (checkpoints, log.csv, tb/, plots, ...) and nothing else",
+    )
+    p.add_argument(
+        "--plan",
+        default=None,
+        metavar="TRAJ",
+        help="a trajectory file of the clip (contrack spider --out): its joint targets become the base of the "
+        "residual (q_tar = q_plan[t] + residual); rewards, contact priors and metrics still compare with the "
+        "clip's reference. Recorded with the run (path + sha256) and used by eval, export-real, stream, render",
     )
     p.add_argument("--bar", action="store_true", help=argparse.SUPPRESS)  # force the progress bar off a tty
     add_config_arguments(p, TrainConfig)

@@ -3,7 +3,8 @@
 One :meth:`RolloutCollector.step` (docs/training.md#the-update-loop):
 
 1. sample actions ``N(tanh(mu), std)`` for the normalised observations; step the env;
-2. channel rewards, time-outs bootstrapped with ``gamma * V``; the transition goes into the storage;
+2. channel rewards (times ``reward_scale``), time-outs bootstrapped with ``gamma * V``; the transition goes
+   into the storage;
 3. the post-step states go into the reset library; the episode returns, lengths and the update's
    :class:`~contrack.train.episode_stats.EpisodeStats` grow;
 4. envs whose episode ended make one reset call: the library folds their episodes in, the threshold
@@ -86,6 +87,8 @@ class RolloutCollector:
         rewards = torch.from_numpy(
             channel_rewards(res.rewards["rg"], res.rewards["rs"], res.rewards["rp"], cfg.advantage_mode)
         )
+        if cfg.reward_scale != 1.0:  # what the critic fits; the episode returns below stay unscaled
+            rewards = rewards * cfg.reward_scale
         terminated = np.asarray(res.terminated, dtype=bool)
         timeouts = np.asarray(res.truncated, dtype=bool) & ~terminated
         dones = terminated | timeouts

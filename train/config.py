@@ -79,17 +79,38 @@ class PPOConfig:
     critic_hidden: tuple[int, ...] = _f((256, 256, 128), "critic trunk hidden sizes (ELU), one head per channel")
     init_std: float = _f(1.0, "initial action std (a learnable per-dimension std, not its log)")
     min_std: float = _f(1e-6, "numerical floor applied to the std parameter when it is used")
+    std_type: str = _f(
+        "scalar",
+        "parameter of the state-independent action std: scalar = the std itself (release), "
+        "log = its logarithm (std = exp(p), multiplicative steps)",
+        choices=("scalar", "log"),
+    )
+    init_output_scale: float = _f(
+        1.0,
+        "factor on the actor's output-layer initial weights and biases (1 = PyTorch's default init; "
+        "small values start the policy near the zero residual)",
+    )
     learning_rate: float = _f(5e-4, "Adam learning rate (initial value under the adaptive schedule)")
     schedule: str = _f("adaptive", "learning-rate schedule", choices=("adaptive", "fixed"))
     desired_kl: float = _f(0.01, "adaptive schedule: target KL (lr /1.5 above 2x, x1.5 below 1/2)")
     lr_factor: float = _f(1.5, "adaptive schedule: multiplicative step")
     lr_min: float = _f(1e-5, "adaptive schedule: lower bound")
     lr_max: float = _f(1e-2, "adaptive schedule: upper bound")
+    critic_learning_rate: float = _f(
+        0.0,
+        "fixed Adam learning rate of the critic (trunk and heads), outside the adaptive schedule; "
+        "0 = the critic shares the actor's (scheduled) learning rate (release)",
+    )
     clip_param: float = _f(0.2, "PPO ratio clip (also the value-loss clip)")
     entropy_coef: float = _f(0.001, "entropy bonus coefficient (Gaussian entropy summed over action dims)")
     value_loss_coef: float = _f(1.0, "value loss coefficient (loss averaged over the heads)")
     clipped_value_loss: bool = _f(True, "use the clipped value loss")
     max_grad_norm: float = _f(1.0, "global gradient-norm clip")
+    reward_scale: float = _f(
+        1.0,
+        "factor on the channel rewards the critic and GAE see (the logs, J and the dual controller use the "
+        "unscaled rewards; the policy sees standardised advantages either way)",
+    )
     gamma: float = _f(0.99, "discount")
     lam: float = _f(0.95, "GAE lambda")
     num_epochs: int = _f(10, "epochs per update")
@@ -128,6 +149,15 @@ class DualConfig:
     lambda_init: float = _f(0.0, "initial lambda (w = 0.5)")
     episode_window: int = _f(100, "completed episodes averaged into J")
     update_window: int = _f(20, "updates over which J* is the max of J")
+    j_star: str = _f(
+        "window",
+        "normaliser J*: window = max of J over the last --update-window updates (release, appendix); "
+        "running_max = max over all updates, decayed by --j-star-decay per update (Algorithm 1's running "
+        "maximum when the decay is 1)",
+        choices=("window", "running_max"),
+        flag="j-star",
+    )
+    j_star_decay: float = _f(1.0, "running_max: J* <- max(J, decay * J*) after each update")
 
 
 @dataclass
@@ -253,6 +283,10 @@ class TrainConfig:
             (self.run.eval_episodes >= 1, "--eval-episodes must be >= 1"),
             (0.0 <= self.ppo.gamma <= 1.0 and 0.0 <= self.ppo.lam <= 1.0, "--gamma/--lam must be in [0, 1]"),
             (self.ppo.init_std > 0.0, "--init-std must be > 0"),
+            (self.ppo.init_output_scale > 0.0, "--init-output-scale must be > 0"),
+            (self.ppo.critic_learning_rate >= 0.0, "--critic-learning-rate must be >= 0"),
+            (self.ppo.reward_scale > 0.0, "--reward-scale must be > 0"),
+            (0.0 < self.dual.j_star_decay <= 1.0, "--j-star-decay must be in (0, 1]"),
             (self.env.toy_frames >= 3, "--toy-frames must be >= 3"),
             (
                 self.guidance.gain_init >= 0.0 and 0.0 < self.guidance.decay <= 1.0,

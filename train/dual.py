@@ -3,6 +3,10 @@
 * ``J`` = mean undiscounted task return (sum of rg) of the last 100 completed episodes, whatever their
   start frame;
 * ``J*`` = max of ``J`` over the last 20 updates, the current one included (so ``J / J* <= 1``);
+  with ``j_star = "running_max"`` instead ``J* <- max(J, decay * J*)`` over all updates (Algorithm 1's
+  running maximum for ``decay = 1``; a slow decay lets one lucky estimate be forgotten), so a task return
+  that erodes stays measured against its best and moves weight back to the task
+  (docs/training.md#dual-controller);
 * after each PPO update: ``lambda <- lambda + eta * (alpha - J / (J* + 1e-8))``, unbounded, ``lambda_0 = 0``;
 * the task weight used by an update is ``w = sigmoid(lambda)`` from before it.
 
@@ -32,6 +36,7 @@ class DualController:
         self.lam = float(cfg.lambda_init)
         self.episode_returns: deque[float] = deque(maxlen=cfg.episode_window)
         self.j_history: deque[float] = deque(maxlen=cfg.update_window)
+        self.j_star = float("nan")  # the running maximum (j_star = "running_max"); nan until J exists
         self.last: dict[str, float] = {}
 
     @property
@@ -49,7 +54,7 @@ class DualController:
         if self.episode_returns:
             j = float(np.mean(self.episode_returns))
             self.j_history.append(j)
-            j_star = max(self.j_history)
+            j_star = self._next_j_star(j)
             ratio = j / (j_star + 1e-8)
             if self.cfg.mode == "adaptive":
                 self.lam += self.cfg.eta * (self.cfg.alpha - ratio)
@@ -65,10 +70,24 @@ class DualController:
         }
         return self.last
 
+    def _next_j_star(self, j: float) -> float:
+        """J* after the estimate ``j`` of this update (the window's max, or the decayed running maximum)."""
+        if self.cfg.j_star == "window":
+            return max(self.j_history)
+        decayed = self.cfg.j_star_decay * self.j_star
+        self.j_star = j if math.isnan(self.j_star) else max(j, decayed)
+        return self.j_star
+
     def state_dict(self) -> dict:
-        return {"lambda": self.lam, "episode_returns": list(self.episode_returns), "j_history": list(self.j_history)}
+        return {
+            "lambda": self.lam,
+            "episode_returns": list(self.episode_returns),
+            "j_history": list(self.j_history),
+            "j_star": self.j_star,
+        }
 
     def load_state_dict(self, state: dict) -> None:
         self.lam = float(state["lambda"])
+        self.j_star = float(state["j_star"])
         self.episode_returns = deque(state["episode_returns"], maxlen=self.cfg.episode_window)
         self.j_history = deque(state["j_history"], maxlen=self.cfg.update_window)

@@ -7,7 +7,8 @@ simulator's :class:`contrack.sim.config.EnvConfig`, built by :func:`contrack.sim
 * ``mujoco``: the batched MuJoCo env of :mod:`contrack.sim.env` built from the clip with the run's env settings.
 
 The threshold curriculum (``termination.curriculum``) is on for training only (evaluation envs keep the
-fixed 0.10 m / 1.00 rad). Both kinds satisfy :class:`contrack.sim.api.TrackingEnvAPI`, all the trainer uses.
+fixed 0.10 m / 1.00 rad). With a plan (``--plan``) the env is wrapped so that the residual is added to the
+plan's joint targets (:class:`contrack.train.plan.PlanEnv`). Both kinds satisfy :class:`contrack.sim.api.TrackingEnvAPI`, all the trainer uses.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from contrack.sim.api import TrackingEnvAPI
 from contrack.sim.config import EnvConfig
 from contrack.sim.factory import make_env as make_sim_env
 from contrack.train.config import TrainEnvConfig
+from contrack.train.plan import Plan, plan_env
 
 
 def check_clip(clip: str, cfg: TrainEnvConfig) -> None:
@@ -35,13 +37,17 @@ def sim_env_config(cfg: TrainEnvConfig, num_envs: int, seed: int, evaluation: bo
     return dataclasses.replace(ecfg, termination=termination)
 
 
-def make_env(clip: str, cfg: TrainEnvConfig, num_envs: int, seed: int, evaluation: bool = False) -> TrackingEnvAPI:
-    """The environment of ``clip`` with ``num_envs`` copies, seeded; ``evaluation`` fixes the thresholds."""
+def make_env(
+    clip: str, cfg: TrainEnvConfig, num_envs: int, seed: int, evaluation: bool = False, plan: Plan | None = None
+) -> TrackingEnvAPI:
+    """The environment of ``clip`` with ``num_envs`` copies, seeded; ``evaluation`` fixes the thresholds;
+    ``plan`` makes the plan's joint targets the base of the residual."""
     check_clip(clip, cfg)
-    return make_sim_env(
+    env = make_sim_env(
         clip,
         sim_env_config(cfg, num_envs, seed, evaluation),
         kind=cfg.kind,
         toy_frames=cfg.toy_frames,
         evaluation=evaluation,
     )
+    return plan_env(env, plan)

@@ -30,6 +30,7 @@ from contrack.train.config import TrainConfig, config_from_dict
 from contrack.train.envs import make_env
 from contrack.train.evaluator import EVAL_SEED_OFFSET
 from contrack.train.networks import ActorCritic, build_policy
+from contrack.train.plan import run_plan
 from contrack.train.run_folder import (
     check_env_fits,
     clear_run,
@@ -59,6 +60,8 @@ def load_policy(
 
     ``info["clip"]`` is the clip to run the policy on: ``clip`` when given (``--clip``), else the run's own
     clip, refused when its content changed since training. Check the env built from it with :func:`check_fits`.
+    ``info["plan"]`` is the run's plan (:class:`contrack.train.plan.Plan`, the residual's base; refused when
+    missing or changed since training), or None.
     """
     run_dir = check_run_dir(run_dir)
     meta = read_run_meta(run_dir)
@@ -78,8 +81,10 @@ def load_policy(
             f"{path}: the checkpoint does not fit {run_dir / 'config.json'} ({type(exc).__name__}: {str(exc)[:160]})"
         ) from None
     policy.eval()
+    run_on = run_clip(run_dir, state["clip"], state["clip_sha256"], clip)
     info = {
-        "clip": run_clip(run_dir, state["clip"], state["clip_sha256"], clip),
+        "clip": run_on,
+        "plan": run_plan(run_dir, state.get("plan"), state.get("plan_sha256"), run_on),
         "update": state["update"],
         "env_steps": state["env_steps"],
         "wall_s": state["wall_s"],
@@ -94,12 +99,18 @@ def check_fits(run_dir: str | Path, info: dict[str, Any], env: Any) -> None:
 
 
 def train_run(
-    clip: str, cfg: TrainConfig, run_dir: Path, progress: Callable[[dict], None] | None = None, overwrite: bool = False
+    clip: str,
+    cfg: TrainConfig,
+    run_dir: Path,
+    progress: Callable[[dict], None] | None = None,
+    overwrite: bool = False,
+    plan: str | Path | None = None,
 ) -> Trainer:
-    """Train ``cfg`` on ``clip`` into ``run_dir``, a folder the calling command manages (ablate, bench report).
+    """Train ``cfg`` on ``clip`` (on ``plan``'s targets when given) into ``run_dir``, a folder the calling
+    command manages (ablate, bench report).
 
-    A checkpoint there with the same clip and settings is continued (to ``cfg``'s ``--updates``); one with
-    other settings is refused unless ``overwrite``, which (like a run that never reached its first
+    A checkpoint there with the same clip, plan and settings is continued (to ``cfg``'s ``--updates``); one
+    with other settings is refused unless ``overwrite``, which (like a run that never reached its first
     checkpoint) has its files cleared before training starts again.
     """
     path = checkpoint_path(run_dir)
@@ -108,6 +119,9 @@ def train_run(
         diffs = config_differences(state["config"], cfg)
         if state["clip"] != clip_identity(clip)[0]:
             diffs.insert(0, f"clip {state['clip']} in the run, {clip} now")
+        want_plan = None if plan is None else clip_identity(plan)[0]
+        if state.get("plan") != want_plan:
+            diffs.insert(0, f"plan {state.get('plan')} in the run, {want_plan} now")
         if int(state["update"]) > cfg.run.updates:
             diffs.append(f"--updates: the run has {state['update']}, more than {cfg.run.updates}")
         if diffs:
@@ -118,7 +132,7 @@ def train_run(
         trainer = Trainer.resume(run_dir, {("run", "updates"): cfg.run.updates})
     else:
         clear_run(run_dir)
-        trainer = Trainer(clip, cfg, run_dir)
+        trainer = Trainer(clip, cfg, run_dir, plan=plan)
     trainer.train(progress=progress)
     return trainer
 
@@ -134,7 +148,7 @@ def evaluate_run(
     if episodes < 1:
         raise UserError("--episodes must be >= 1")
     policy, cfg, info = load_policy(run_dir, checkpoint, clip)
-    env = make_env(info["clip"], cfg.env, episodes, cfg.run.seed + EVAL_SEED_OFFSET, evaluation=True)
+    env = make_env(info["clip"], cfg.env, episodes, cfg.run.seed + EVAL_SEED_OFFSET, evaluation=True, plan=info["plan"])
     check_fits(run_dir, info, env)
     metrics = evaluate_policy(env, policy.policy_fn(), clip=Path(info["clip"]).stem, method=method_name(cfg))
     out: dict[str, Any] = {"clip": Path(info["clip"]).stem, "method": method_name(cfg), "episodes": episodes}
@@ -170,10 +184,11 @@ def format_metrics(m: dict[str, Any]) -> str:
 def compare_with_replay(run_dir: str | Path, episodes: int = 1) -> tuple[dict[str, Any], dict[str, Any]]:
     """``(policy metrics, reference-replay metrics)`` of a run's clip: the demo's closing table.
 
-    The replay runs on the same evaluation env as the policy's (one copy).
+    The replay runs on the same evaluation env as the policy's (one copy); for a run on a plan it is the
+    plan's zero-residual replay.
     """
     _, cfg, info = load_policy(run_dir)
-    env = make_env(info["clip"], cfg.env, 1, cfg.run.seed + EVAL_SEED_OFFSET, evaluation=True)
+    env = make_env(info["clip"], cfg.env, 1, cfg.run.seed + EVAL_SEED_OFFSET, evaluation=True, plan=info["plan"])
     replay = reference_replay(env).metrics(clip=Path(info["clip"]).stem, method=REPLAY_METHOD)
     return evaluate_run(run_dir, episodes), replay
 

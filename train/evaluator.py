@@ -21,6 +21,7 @@ from contrack.evaluation.replay import reference_replay
 from contrack.sim.api import TrackingEnvAPI
 from contrack.train.config import TrainConfig
 from contrack.train.envs import make_env
+from contrack.train.plan import Plan
 from contrack.train.variants import method_name
 
 EVAL_SEED_OFFSET = 7919
@@ -38,10 +39,12 @@ class PeriodicEvaluator:
         clip: the run's clip.
         cfg: the run's configuration (env settings, seed, ``eval_episodes``, method name).
         eval_fn: replaces the default evaluation (and skips the reference replay).
+        plan: the run's plan (:mod:`contrack.train.plan`): the residual's base; the "reference replay" is
+            then the plan's zero-residual replay.
     """
 
-    def __init__(self, clip: str, cfg: TrainConfig, eval_fn: EvalFn | None = None):
-        self.clip, self.cfg, self.eval_fn = clip, cfg, eval_fn
+    def __init__(self, clip: str, cfg: TrainConfig, eval_fn: EvalFn | None = None, plan: Plan | None = None):
+        self.clip, self.cfg, self.eval_fn, self.plan = clip, cfg, eval_fn, plan
         self.env: TrackingEnvAPI | None = None  # built at the first evaluation
         self._env_state: dict[str, Any] | None = None
         self.curve: list[dict[str, float]] = []
@@ -82,7 +85,12 @@ class PeriodicEvaluator:
         """The evaluation env (``episodes`` copies, built once), in the state it had when built."""
         if self.env is None:
             self.env = make_env(
-                self.clip, self.cfg.env, episodes, self.cfg.run.seed + EVAL_SEED_OFFSET, evaluation=True
+                self.clip,
+                self.cfg.env,
+                episodes,
+                self.cfg.run.seed + EVAL_SEED_OFFSET,
+                evaluation=True,
+                plan=self.plan,
             )
             self._env_state = self.env.state_dict()
         assert self._env_state is not None

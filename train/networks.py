@@ -1,7 +1,8 @@
 """Actor and two-head critic (docs/training.md#networks).
 
 * Actor: MLP [256, 256, 128] with ELU, a linear output of ``action_dim``, **tanh on the mean**; a
-  state-independent learnable per-dimension standard deviation (the std itself, init 1.0). Actions are
+  state-independent learnable per-dimension standard deviation (the std itself, init 1.0; or its log with
+  ``std_type="log"``). Actions are
   sampled from N(tanh(mu), std) and the env clips them to [-1, 1]; the log-probability uses the unclipped
   sample; the deterministic policy is tanh(mu).
 * Critic: one shared ELU trunk [256, 256, 128] and one linear value head per reward channel (two for the
@@ -12,6 +13,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -55,6 +57,8 @@ class ActorCritic(nn.Module):
         num_channels: value heads (reward channels).
         actor_hidden, critic_hidden: hidden sizes.
         init_std: initial per-dimension std; ``min_std``: numerical floor when it is used.
+        std_type: ``"scalar"``, the parameter is the std (release), or ``"log"``, its logarithm.
+        init_output_scale: factor on the actor output layer's initial weights and bias (1 = PyTorch's init).
         obs_normalization, normalizer_eps: observation normalisers.
     """
 
@@ -68,6 +72,8 @@ class ActorCritic(nn.Module):
         critic_hidden: Sequence[int] = (256, 256, 128),
         init_std: float = 1.0,
         min_std: float = 1e-6,
+        std_type: str = "scalar",
+        init_output_scale: float = 1.0,
         obs_normalization: bool = True,
         normalizer_eps: float = 0.01,
     ):
@@ -76,7 +82,17 @@ class ActorCritic(nn.Module):
         self.num_channels = num_channels
         self.min_std = float(min_std)
         self.actor = mlp(obs_dim, actor_hidden, action_dim)
-        self.std = nn.Parameter(torch.full((action_dim,), float(init_std)))
+        if init_output_scale != 1.0:
+            with torch.no_grad():
+                out = self.actor[-1]
+                assert isinstance(out, nn.Linear)
+                out.weight.mul_(init_output_scale)
+                out.bias.mul_(init_output_scale)
+        if std_type not in ("scalar", "log"):
+            raise ValueError(f"unknown std_type {std_type!r} (expected scalar or log)")
+        self.log_std = std_type == "log"
+        first = math.log(init_std) if self.log_std else float(init_std)
+        self.std = nn.Parameter(torch.full((action_dim,), first))
         self.critic_trunk = mlp(critic_obs_dim, critic_hidden)
         self.value_heads = nn.Linear(int(critic_hidden[-1]) if critic_hidden else critic_obs_dim, num_channels)
         self.obs_normalizer = RunningNormalizer(obs_dim, normalizer_eps, obs_normalization)
@@ -87,7 +103,7 @@ class ActorCritic(nn.Module):
         return torch.tanh(self.actor(obs_n))
 
     def action_std(self) -> torch.Tensor:
-        return self.std.clamp_min(self.min_std)
+        return (self.std.exp() if self.log_std else self.std).clamp_min(self.min_std)
 
     def values(self, critic_obs_n: torch.Tensor) -> torch.Tensor:
         """(n, C) channel values."""
@@ -137,6 +153,8 @@ def build_policy(cfg: TrainConfig, obs_dim: int, critic_obs_dim: int, action_dim
         critic_hidden=p.critic_hidden,
         init_std=p.init_std,
         min_std=p.min_std,
+        std_type=p.std_type,
+        init_output_scale=p.init_output_scale,
         obs_normalization=p.obs_normalization,
         normalizer_eps=p.normalizer_eps,
     )

@@ -6,7 +6,10 @@ then one Adam step on
 
     loss = clipped surrogate(A_mix) + c_v * mean_heads(clipped value loss) - c_e * entropy
 
-with a global gradient-norm clip. The rollout itself (acting, rewards, bootstrapping) is the runner's.
+with a global gradient-norm clip. With ``critic_learning_rate > 0`` the critic (trunk and value heads) is
+its own Adam parameter group with that fixed rate and the schedule moves the actor's only (the KL measures
+the policy, so it need not slow the value fit). The rollout itself (acting, rewards, bootstrapping) is the
+runner's.
 """
 
 from __future__ import annotations
@@ -31,12 +34,22 @@ class PPO:
         self.cfg = cfg
         self.generator = generator
         self.learning_rate = float(cfg.learning_rate)
-        self.optimizer = torch.optim.Adam(policy.parameters(), lr=self.learning_rate)
+        if cfg.critic_learning_rate > 0.0:
+            critic = [*policy.critic_trunk.parameters(), *policy.value_heads.parameters()]
+            ids = {id(p) for p in critic}
+            actor = [p for p in policy.parameters() if id(p) not in ids]
+            groups = [{"params": actor}, {"params": critic, "lr": float(cfg.critic_learning_rate)}]
+            self.optimizer = torch.optim.Adam(groups, lr=self.learning_rate)
+        else:
+            self.optimizer = torch.optim.Adam(policy.parameters(), lr=self.learning_rate)
 
     def _set_lr(self, lr: float) -> None:
+        """The scheduled learning rate: every parameter's, or the actor's when the critic has its own."""
         self.learning_rate = lr
-        for group in self.optimizer.param_groups:
-            group["lr"] = lr
+        self.optimizer.param_groups[0]["lr"] = lr
+        if self.cfg.critic_learning_rate <= 0.0:
+            for group in self.optimizer.param_groups[1:]:
+                group["lr"] = lr
 
     def _adapt_lr(self, kl: float) -> None:
         c = self.cfg

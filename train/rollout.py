@@ -4,6 +4,8 @@
 the policy mean ``tanh(mu)`` from the reference frame-0 state over the **whole clip** (on an env whose
 termination is off, so the commands cover the clip's duration; where the simulated object first broke the
 evaluation thresholds is recorded), with the episode runner :func:`contrack.evaluation.episodes.run_episodes`.
+A run trained on a plan adds its residual to the plan's targets (:mod:`contrack.train.plan`), so the joint
+targets recorded and exported are ``q_plan + residual``.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from contrack.evaluation.episodes import Recording, run_episodes
 from contrack.sim.env import TrackingEnv
 from contrack.sim.factory import make_replay_env
 from contrack.train.evaluate_run import check_fits, load_policy
+from contrack.train.plan import plan_env
 from contrack.train.variants import method_name
 
 
@@ -34,7 +37,7 @@ def policy_rollout(run_dir: str | Path, checkpoint: str = "last", clip: str | Pa
     policy, cfg, info = load_policy(run_dir, checkpoint, clip)
     env = make_replay_env(info["clip"])
     check_fits(run_dir, info, env)
-    recording = run_episodes(env, policy.policy_fn(), trace=True).recording()
+    recording = run_episodes(plan_env(env, info["plan"]), policy.policy_fn(), trace=True).recording()
     return PolicyRollout(env, recording, str(info["clip"]), method_name(cfg), int(info["update"]))
 
 

@@ -128,13 +128,23 @@ def prepare_run_dir(run_dir: str | Path, resume: bool, overwrite: bool, checkpoi
 # ---------------------------------------------------------------------------------------------- config.json
 
 
-def write_run_config(run_dir: Path, clip: str, clip_sha256: str | None, cfg: TrainConfig, env: TrackingEnvAPI) -> None:
-    """Write ``RUN/config.json``: the clip and the sha256 of its bytes, the whole configuration, the physics
-    versions and the env's sizes (:func:`env_meta`)."""
+def write_run_config(
+    run_dir: Path,
+    clip: str,
+    clip_sha256: str | None,
+    cfg: TrainConfig,
+    env: TrackingEnvAPI,
+    plan: tuple[str, str] | None = None,
+) -> None:
+    """Write ``RUN/config.json``: the clip and the sha256 of its bytes, the plan's (``plan`` = (absolute path,
+    sha256) of the ``--plan`` trajectory, else null), the whole configuration, the physics versions and the
+    env's sizes (:func:`env_meta`)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     meta = {
         "clip": clip,
         "clip_sha256": clip_sha256,
+        "plan": None if plan is None else plan[0],
+        "plan_sha256": None if plan is None else plan[1],
         "config": config_to_dict(cfg),
         **physics_versions(),
         "env": env_meta(env),

@@ -17,8 +17,8 @@ end and on SIGINT / SIGTERM (:class:`~contrack.train.checkpointing.Checkpointer`
 A checkpoint (:meth:`Trainer.state_dict`) holds everything needed to continue exactly: networks and
 normalisers, optimiser and learning rate, lambda and its buffers, the reset library, the in-flight
 episodes (env physics states, frames, returns so far, observations), the env's own state (curriculum,
-RNG), the reset histogram, the evaluation curve, the guidance gain and the RNGs; and the clip (absolute
-path, sha256 of its bytes).
+RNG), the reset histogram, the evaluation curve, the guidance gain and the RNGs; and the clip and the plan
+when there is one (absolute path, sha256 of its bytes).
 """
 
 from __future__ import annotations
@@ -54,6 +54,7 @@ from contrack.train.guidance import GuidanceGainDecay
 from contrack.train.interrupt import Abandoned, StopSignals, TrainingInterrupted
 from contrack.train.logger import RunLogger
 from contrack.train.networks import build_policy
+from contrack.train.plan import Plan, load_plan, run_plan
 from contrack.train.ppo import PPO
 from contrack.train.reset_library import ResetLibrary
 from contrack.train.rollout_storage import CHANNELS, RolloutStorage
@@ -72,6 +73,9 @@ class Trainer:
         env: an already built training env (default: :func:`contrack.train.envs.make_env`).
         eval_fn: ``policy_fn -> metrics dict`` for periodic evaluation (default: from frame 0 on an
             evaluation env of the same clip).
+        plan: a trajectory file of the clip whose joint targets are the base of the residual
+            (:mod:`contrack.train.plan`, ``--plan``), or an already loaded :class:`~contrack.train.plan.Plan`;
+            recorded as an absolute path with the sha256 of its bytes.
     """
 
     def __init__(
@@ -81,8 +85,10 @@ class Trainer:
         run_dir: str | Path | None = None,
         env: TrackingEnvAPI | None = None,
         eval_fn: EvalFn | None = None,
+        plan: str | Path | Plan | None = None,
     ):
         self.clip, self.clip_sha256 = clip_identity(clip)
+        self.plan = plan if isinstance(plan, Plan) or plan is None else load_plan(plan, self.clip)
         self.cfg = cfg.validate()
         self.run_dir = Path(run_dir) if run_dir is not None else None
         seed, p = cfg.run.seed, cfg.ppo
@@ -91,7 +97,7 @@ class Trainer:
         random.seed(seed)
         np.random.seed(seed % 2**32)
         torch.manual_seed(seed)
-        self.env = env if env is not None else make_env(self.clip, cfg.env, cfg.env.num_envs, seed)
+        self.env = env if env is not None else make_env(self.clip, cfg.env, cfg.env.num_envs, seed, plan=self.plan)
         e = self.env
         self.policy = build_policy(cfg, e.obs_dim, e.critic_obs_dim, e.action_dim)
         self.generator = torch.Generator().manual_seed(seed)
@@ -101,7 +107,7 @@ class Trainer:
         )
         self.dual = DualController(cfg.dual)
         self.library = ResetLibrary(e.reference_states(), e.num_envs, cfg.reset, np.random.default_rng(seed + 1))
-        self.evaluator = PeriodicEvaluator(self.clip, self.cfg, eval_fn)
+        self.evaluator = PeriodicEvaluator(self.clip, self.cfg, eval_fn, self.plan)
         alpha = cfg.dual.alpha if cfg.dual.mode == "adaptive" else None
         self.checkpointer = Checkpointer(self.run_dir, cfg.run, alpha) if self.run_dir is not None else None
         self.update = 0
@@ -167,7 +173,8 @@ class Trainer:
         logger = None
         if self.run_dir is not None:
             remove_temporaries(self.run_dir)
-            write_run_config(self.run_dir, self.clip, self.clip_sha256, self.cfg, self.env)
+            plan = None if self.plan is None else (self.plan.path, self.plan.sha256)
+            write_run_config(self.run_dir, self.clip, self.clip_sha256, self.cfg, self.env, plan)
             logger = RunLogger(self.run_dir, start_update=self.update)
         rows: list[dict[str, float]] = []
         with StopSignals(enabled=self.run_dir is not None) as stop:
@@ -236,6 +243,8 @@ class Trainer:
             "format": CHECKPOINT_FORMAT,
             "clip": self.clip,
             "clip_sha256": self.clip_sha256,
+            "plan": None if self.plan is None else self.plan.path,
+            "plan_sha256": None if self.plan is None else self.plan.sha256,
             "config": config_to_dict(self.cfg),
             "finished": self.finished,
             "update": self.update,
@@ -297,7 +306,9 @@ class Trainer:
         """
         path = checkpoint_path(run_dir)
         state = load_checkpoint(path)
-        trainer = cls(state["clip"], resume_config(run_dir, state, overrides), run_dir, env=env, eval_fn=eval_fn)
+        plan = run_plan(run_dir, state.get("plan"), state.get("plan_sha256"), state["clip"])
+        cfg = resume_config(run_dir, state, overrides)
+        trainer = cls(state["clip"], cfg, run_dir, env=env, eval_fn=eval_fn, plan=plan)
         try:
             trainer.load_state_dict(state)
         except (KeyError, IndexError, TypeError, ValueError, RuntimeError, AttributeError) as exc:
