@@ -4,7 +4,8 @@
 velocity-limit handling, the human-to-robot mapping and the arm base placement. The whole-clip smoothing
 program (:mod:`contrack.retarget.smooth`) has its own :class:`SmoothConfig`. :class:`RetargetSettings` is
 the ``retarget`` command's configuration tree: every field of both, ``--set tip_cost=2`` /
-``--set smooth.acceleration_cost=1e-4`` (:mod:`contrack.core.config_tree`). Units: m, rad, s.
+``--set smooth.acceleration_cost=1e-4`` (:mod:`contrack.core.config_tree`); ``refine`` starts from
+:func:`refine_settings`. Units: m, rad, s.
 
 Cost convention (both backends): a task's weighted residual is ``cost * error``, so a position cost of
 1 per metre and an orientation cost of ``c`` per radian make 1 rad of palm rotation weigh as much as
@@ -24,6 +25,7 @@ from typing import Any, Literal
 
 Solver = Literal["mink", "placo"]
 SOLVERS: tuple[str, ...] = ("mink", "placo")
+ContactMode = Literal["point", "surface"]
 
 
 @dataclass(frozen=True)
@@ -44,24 +46,47 @@ class RetargetConfig:
         damping: Levenberg-Marquardt damping of every QP step (added to the Hessian diagonal). It
             slows steps, never biases the converged solution.
 
-    Iterations (per frame; a frame stops at the first iteration that meets every tolerance, or when
-    the step becomes smaller than ``step_tolerance``):
+    Iterations (per frame; a frame stops at the first iteration that meets every tolerance, when the
+    step becomes smaller than ``step_tolerance``, or when the objective stops decreasing):
         max_iterations: iteration cap per frame after the first.
         first_frame_iterations: cap for frame 0, solved without velocity limits from the best seed.
         seed_iterations: cap for each of the frame-0 seeds (:data:`contrack.retarget.ik.ARM_SEEDS`).
         max_step: largest joint change per iteration (rad), a trust region that keeps Gauss-Newton
             steps from far targets stable.
         tip_tolerance, palm_position_tolerance (m), palm_orientation_tolerance (rad): convergence.
-        step_tolerance: stop when no joint moved more than this (rad) in an iteration (a target
+        step_tolerance: converged when no joint moved more than this (rad) in an iteration (a target
             outside the reachable set, a joint against a limit).
-        stall_ratio: from the third step on, stop when the worst error (relative to its tolerance)
-            shrank by less than this factor in one step (a joint speed limit holds a target back).
+        objective_tolerance: converged when, from the second step on, the frame's objective fell by
+            less than this fraction in one step (a stationary point). A step that raises the objective
+            is undone and the trust region shrunk (:meth:`contrack.retarget.ik.FrameRetargeter._iterate`).
+        objective_floor: converged when the objective is below this (weighted residuals squared).
 
     Limits:
         velocity_limit_scale: joint speeds stay within ``scale x`` the URDF velocity limits between
             consecutive frames (0 disables the velocity limit).
         limit_gain: mink ``ConfigurationLimit`` gain: the fraction of the remaining distance to a joint
             limit one iteration may use.
+
+    Objects (``object_aware``; the per-frame mink IK and the ``--smooth`` program, see
+    :mod:`contrack.retarget.object_terms`):
+        object_aware: keep the hand collision primitives out of the objects' convex hulls and pull the
+            link groups the contact annotation names to their contact points (``--no-object``: off).
+        object_clearance: smallest allowed distance (m) between a hand primitive and a hull (negative:
+            that much penetration is allowed).
+        detection_distance: hand-hull pairs closer than this (m) enter the clearance limit.
+        clearance_gain: a pair may close at most this fraction of its gap above the clearance per step.
+        penetration_cost: weight (1/m) of the push out of a penetrating pair (much larger than the
+            tracking costs, so tracking cannot hold a primitive inside).
+        contact_cost: weight (1/m) of the pull of a link group toward its annotated contact point.
+        contact_tolerance: dead band (m) of that pull: no pull once the link's surface is this close.
+        contact_mode: ``"point"`` (toward the annotated point; retargeting human data) or ``"surface"``
+            (toward the nearest surface of the annotated object, for links within the detection
+            distance; ``refine``).
+        contact_threshold: link groups within this distance (m) of an object count as in contact
+            (diagnostics; the 5 mm of the contact annotation).
+
+    Reference motion (``refine``):
+        reference_arm_cost, reference_hand_cost: pull (1/rad) of every step toward the given motion.
 
     Human to robot:
         hand_scale: robot / human hand size; ``None`` estimates it per subject
@@ -93,7 +118,21 @@ class RetargetConfig:
     palm_position_tolerance: float = 1e-5
     palm_orientation_tolerance: float = 1e-4
     step_tolerance: float = 1e-7
-    stall_ratio: float = 0.9
+    objective_tolerance: float = 0.01
+    objective_floor: float = 1e-14
+
+    object_aware: bool = True
+    object_clearance: float = 0.0
+    detection_distance: float = 0.02
+    clearance_gain: float = 0.85
+    penetration_cost: float = 20.0
+    contact_cost: float = 2.0
+    contact_tolerance: float = 0.002
+    contact_mode: ContactMode = "point"
+    contact_threshold: float = 0.005
+
+    reference_arm_cost: float = 0.05
+    reference_hand_cost: float = 0.02
 
     velocity_limit_scale: float = 1.0
     limit_gain: float = 0.95
@@ -119,11 +158,23 @@ class RetargetConfig:
             "hand_posture_cost",
             "damping",
             "velocity_limit_scale",
+            "detection_distance",
+            "penetration_cost",
+            "contact_cost",
+            "contact_tolerance",
+            "contact_threshold",
+            "reference_arm_cost",
+            "reference_hand_cost",
+            "objective_tolerance",
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
+        if self.contact_mode not in ("point", "surface"):
+            raise ValueError(f"contact_mode must be 'point' or 'surface' (got {self.contact_mode!r})")
         if self.max_iterations < 1 or self.first_frame_iterations < 1:
             raise ValueError("max_iterations and first_frame_iterations must be >= 1")
+        if not 0 < self.clearance_gain <= 1:
+            raise ValueError(f"clearance_gain must be in (0, 1] (got {self.clearance_gain})")
         if not 0 < self.limit_gain <= 1:
             raise ValueError(f"limit_gain must be in (0, 1] (got {self.limit_gain})")
         if self.hand_scale is not None and not self.hand_scale > 0:
@@ -148,6 +199,8 @@ class SmoothConfig:
         acceleration_cost: weight of the joint acceleration (per rad/s^2): an acceleration of
             ``1 / acceleration_cost`` rad/s^2 costs as much as 1 m of tracking error at cost 1. The
             default makes 10 rad/s^2 weigh like 0.2 mm.
+        reference_velocity_cost: weight (per rad/s) of a joint velocity differing from the given
+            motion's (``refine`` only): 1 rad/s costs like 5 mm of tracking error at cost 1.
         max_iterations: IPOPT iteration cap.
         tolerance: IPOPT convergence tolerance (``tol``, on the mm^2-scaled objective).
         acceptable_tolerance: IPOPT ``acceptable_tol``: it stops there once three iterations in a row
@@ -161,6 +214,7 @@ class SmoothConfig:
     """
 
     acceleration_cost: float = 2e-5
+    reference_velocity_cost: float = 0.005
     max_iterations: int = 200
     tolerance: float = 1e-5
     acceptable_tolerance: float = 1e-3
@@ -180,8 +234,9 @@ class SmoothConfig:
 
 @dataclass(frozen=True)
 class RetargetSettings(RetargetConfig):
-    """The ``retarget`` command's configuration tree: the per-frame IK settings at the top (``tip_cost``) and
-    the whole-clip program's under ``smooth`` (used with ``--smooth``, or when one of them is set)."""
+    """The ``retarget`` and ``refine`` commands' configuration tree: the per-frame IK settings at the top
+    (``tip_cost``) and the whole-clip program's under ``smooth`` (used with ``--smooth``, or when one of them
+    is set)."""
 
     smooth: SmoothConfig = field(default_factory=SmoothConfig)
 
@@ -189,3 +244,10 @@ class RetargetSettings(RetargetConfig):
         """The :class:`RetargetConfig` and :class:`SmoothConfig` these settings hold."""
         ik = RetargetConfig(**{f.name: getattr(self, f.name) for f in dataclasses.fields(RetargetConfig)})
         return ik, self.smooth
+
+
+def refine_settings() -> RetargetSettings:
+    """The settings ``refine`` starts from: the retarget defaults with the annotated link groups pulled to the
+    nearest surface of their object (``contact_mode = "surface"``), since a clip without human data has no
+    contact points of its own."""
+    return RetargetSettings(contact_mode="surface")
