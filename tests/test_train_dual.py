@@ -89,3 +89,52 @@ def test_state_roundtrip():
         b.lam == a.lam and list(b.episode_returns) == list(a.episode_returns) and list(b.j_history) == list(a.j_history)
     )
     assert b.episode_returns.maxlen == 100 and b.j_history.maxlen == 20
+
+
+def _j_stars(cfg: DualConfig, js: list[float]) -> tuple[list[float], list[float]]:
+    """(J*, lambda) after each update of a controller fed 100 episodes of return ``j`` per update."""
+    dual, stars, lams = DualController(cfg), [], []
+    for j in js:
+        dual.add_episodes(np.full(100, j))
+        stars.append(dual.step()["J_star"])
+        lams.append(dual.lam)
+    return stars, lams
+
+
+# a task return that peaks at 10 and erodes: 10 for 1 update, then 6 for 30 updates
+ERODING = [4.0, 10.0] + [6.0] * 30
+
+
+def test_running_max_j_star_keeps_the_best_of_all_updates():
+    stars, lams = _j_stars(DualConfig(j_star="running_max", j_star_decay=1.0), ERODING)
+    assert stars == [4.0, 10.0] + [10.0] * 30  # J* = max over all updates (Algorithm 1's running maximum)
+    # ratio 1, 1, then 0.6 for 30 updates: lambda = 0.05 (2 (0.9 - 1) + 30 (0.9 - 0.6)) = 0.44
+    assert lams[-1] == pytest.approx(0.05 * (2 * -0.1 + 30 * (0.9 - 0.6)), abs=1e-6)
+
+
+def test_decayed_running_max_forgets_slowly():
+    stars, _ = _j_stars(DualConfig(j_star="running_max", j_star_decay=0.9), ERODING)
+    # J* <- max(J, 0.9 J*): 4, 10, 9, 8.1, 7.29, 6.561, then 6 = J from there on
+    np.testing.assert_allclose(stars[:7], [4.0, 10.0, 9.0, 8.1, 7.29, 6.561, 6.0], rtol=0, atol=1e-12)
+    assert stars[7:] == [6.0] * 25
+
+
+def test_window_j_star_forgets_after_20_updates():
+    stars, lams = _j_stars(DualConfig(), ERODING)  # the release rule: max of the last 20 updates
+    assert stars[:21] == [4.0] + [10.0] * 20  # the 10 of update 2 is in the window of updates 2..21
+    assert stars[21:] == [6.0] * 11  # then the eroded return is its own best: ratio 1, weight moves to style
+    # lambda: 0.05 (2 (-0.1) + 19 (0.9 - 0.6) + 11 (-0.1)): less task weight than the running maximum's 0.44
+    assert lams[-1] == pytest.approx(0.05 * (-0.2 + 19 * 0.3 - 1.1), abs=1e-6)
+
+
+def test_running_max_state_roundtrip():
+    cfg = DualConfig(j_star="running_max", j_star_decay=0.99)
+    a = DualController(cfg)
+    for j in (3.0, 8.0, 5.0):
+        a.add_episodes(np.full(100, j))
+        a.step()
+    b = DualController(cfg)
+    b.load_state_dict(a.state_dict())
+    a.add_episodes(np.full(100, 2.0))
+    b.add_episodes(np.full(100, 2.0))
+    assert a.step() == b.step() and b.j_star == pytest.approx(8.0 * 0.99**2)

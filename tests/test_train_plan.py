@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import json
 
+import h5py
 import numpy as np
 import pytest
 import torch
 
+from contrack.cli.main import main
 from contrack.core.errors import UserError
 from contrack.datasets.clip import write_clip
 from contrack.datasets.toy import make_toy_clip
@@ -135,3 +137,37 @@ def test_plan_of_another_length_is_refused(clip_and_plan, tmp_path):
     path = write_trajectory(short, tmp_path / "short.h5")
     with pytest.raises(UserError, match="q_target"):
         make_env(str(clip_path), TrainConfig().env, 1, seed=0, plan=load_plan(path, clip_path))
+
+
+def _bad_plans(traj: Trajectory, clip_path, folder):
+    """(name, file, expected words) of plans ``contrack train --plan`` must refuse in one line."""
+    q = traj.q_target
+    other_clip = write_clip(make_toy_clip(seconds=1.0, box_half=0.03), folder / "other_clip.h5")
+    cases = {
+        "clip": (Trajectory(q, 60.0, str(other_clip), "x", traj.is_rhand, traj.base_translation), "clip"),
+        "frames": (Trajectory(q[:-3], 60.0, traj.clip, "x", traj.is_rhand, traj.base_translation), "q_target"),
+        "hands": (
+            Trajectory(np.concatenate([q, q], axis=1), 60.0, traj.clip, "x", np.array([1, 0]), traj.base_translation),
+            "q_target",
+        ),
+    }
+    out = [(name, write_trajectory(t, folder / f"bad_{name}.h5"), word) for name, (t, word) in cases.items()]
+    joints = folder / "bad_joints.h5"  # 18 joints per hand instead of 19: refused when read
+    joints.write_bytes(out[0][1].read_bytes())
+    with h5py.File(joints, "r+") as f:
+        data = f["q_target"][()]
+        del f["q_target"]
+        f["q_target"] = data[:, :, :18]
+    return [*out, ("joints", joints, "q_target")]
+
+
+def test_bad_plan_files_are_one_line_and_exit_1(clip_and_plan, tmp_path, capsys):
+    clip_path, _, traj = clip_and_plan
+    for name, path, word in _bad_plans(traj, clip_path, tmp_path):
+        out = tmp_path / f"run_{name}"
+        rc = main(["train", str(clip_path), "--plan", str(path), "--envs", "2", "--updates", "1", "--out", str(out)])
+        err = capsys.readouterr().err
+        lines = err.strip().splitlines()
+        assert rc == 1 and len(lines) == 1 and "Traceback" not in err, (name, err)
+        assert str(path) in lines[0] and word in lines[0], (name, lines[0])
+        assert not (out / "checkpoints").exists()  # nothing half-written

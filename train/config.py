@@ -93,6 +93,12 @@ class PPOConfig:
     learning_rate: float = _f(5e-4, "Adam learning rate (initial value under the adaptive schedule)")
     schedule: str = _f("adaptive", "learning-rate schedule", choices=("adaptive", "fixed"))
     desired_kl: float = _f(0.01, "adaptive schedule: target KL (lr /1.5 above 2x, x1.5 below 1/2)")
+    kl_reduction: str = _f(
+        "sum",
+        "adaptive schedule: the KL compared with --desired-kl, summed over the action dimensions (release) "
+        "or their mean (per-dimension KL: the target no longer shrinks per dimension as the hands add joints)",
+        choices=("sum", "mean"),
+    )
     lr_factor: float = _f(1.5, "adaptive schedule: multiplicative step")
     lr_min: float = _f(1e-5, "adaptive schedule: lower bound")
     lr_max: float = _f(1e-2, "adaptive schedule: upper bound")

@@ -88,6 +88,6 @@ class DualController:
 
     def load_state_dict(self, state: dict) -> None:
         self.lam = float(state["lambda"])
-        self.j_star = float(state["j_star"])
+        self.j_star = float(state.get("j_star", math.nan))  # absent in checkpoints from before the option
         self.episode_returns = deque(state["episode_returns"], maxlen=self.cfg.episode_window)
         self.j_history = deque(state["j_history"], maxlen=self.cfg.update_window)

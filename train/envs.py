@@ -8,7 +8,8 @@ simulator's :class:`contrack.sim.config.EnvConfig`, built by :func:`contrack.sim
 
 The threshold curriculum (``termination.curriculum``) is on for training only (evaluation envs keep the
 fixed 0.10 m / 1.00 rad). With a plan (``--plan``) the env is wrapped so that the residual is added to the
-plan's joint targets (:class:`contrack.train.plan.PlanEnv`). Both kinds satisfy :class:`contrack.sim.api.TrackingEnvAPI`, all the trainer uses.
+plan's joint targets (:class:`contrack.train.plan.PlanEnv`). Both kinds satisfy
+:class:`contrack.sim.api.TrackingEnvAPI`, all the trainer uses.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """PPO update with a mixed multi-channel advantage and the adaptive-KL learning rate (docs/training.md#ppo-settings).
 
 Per minibatch: the KL between the rollout-time Gaussian and the current one sets the learning rate
-(``KL > 2 * desired`` -> ``lr / 1.5`` (floor 1e-5), ``KL < desired / 2`` -> ``lr * 1.5`` (cap 1e-2)),
-then one Adam step on
+(``KL > 2 * desired`` -> ``lr / 1.5`` (floor 1e-5), ``KL < desired / 2`` -> ``lr * 1.5`` (cap 1e-2); the KL
+summed over the action dimensions, or their mean with ``kl_reduction="mean"``), then one Adam step on
 
     loss = clipped surrogate(A_mix) + c_v * mean_heads(clipped value loss) - c_e * entropy
 
@@ -13,6 +13,8 @@ runner's.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import torch
 
@@ -35,10 +37,13 @@ class PPO:
         self.generator = generator
         self.learning_rate = float(cfg.learning_rate)
         if cfg.critic_learning_rate > 0.0:
-            critic = [*policy.critic_trunk.parameters(), *policy.value_heads.parameters()]
+            critic: list[torch.nn.Parameter] = [*policy.critic_trunk.parameters(), *policy.value_heads.parameters()]
             ids = {id(p) for p in critic}
             actor = [p for p in policy.parameters() if id(p) not in ids]
-            groups = [{"params": actor}, {"params": critic, "lr": float(cfg.critic_learning_rate)}]
+            groups: list[dict[str, Any]] = [
+                {"params": actor},
+                {"params": critic, "lr": float(cfg.critic_learning_rate)},
+            ]
             self.optimizer = torch.optim.Adam(groups, lr=self.learning_rate)
         else:
             self.optimizer = torch.optim.Adam(policy.parameters(), lr=self.learning_rate)
@@ -73,6 +78,8 @@ class PPO:
 
                 with torch.no_grad():
                     kl = gaussian_kl(mb["means"], mb["stds"], dist.mean, dist.stddev).mean().item()
+                    if c.kl_reduction == "mean":
+                        kl /= dist.mean.shape[-1]
                 if c.schedule == "adaptive":
                     self._adapt_lr(kl)
 
