@@ -15,15 +15,21 @@ from contrack.core.versions import physics_versions
 
 
 def _report(args: argparse.Namespace) -> int:
-    from contrack.experiments.report import Budget, build_report
+    from contrack.experiments.report import Budget, build_report, check_methods, write_scatter
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     if not methods:
         raise UserError(
             "--methods: give at least one method (replay, spider, contrack, maniptrans, dexmachina, or a variant)"
         )
+    check_methods(methods)
+    perturbed = _perturbed_eval() if args.perturb else None
+    if args.minutes is not None and args.minutes <= 0:
+        raise UserError(f"--minutes: {args.minutes:g}, expected a positive number of minutes")
+    updates = args.updates if args.updates is not None else (UNCAPPED if args.minutes else 200)
     budget = Budget(
-        updates=args.updates,
+        updates=updates,
+        minutes=args.minutes or 0.0,
         envs=args.envs,
         seed=args.seed,
         spider_samples=args.spider_samples,
@@ -31,7 +37,7 @@ def _report(args: argparse.Namespace) -> int:
         train_overrides={("ppo", "init_std"): args.init_std} if args.init_std is not None else {},
     )
     results = check_output(args.results, args.clips, flag="--results", kind="folder")
-    for name in ("report.json", "report.md"):
+    for name in ("report.json", "report.md", "scatter.png"):
         check_output(results / name, args.clips, flag="--results")
     from contrack.train.interrupt import TrainingInterrupted
 
@@ -44,6 +50,7 @@ def _report(args: argparse.Namespace) -> int:
             args.run_missing,
             log=lambda s: print(s, file=sys.stderr),
             overwrite=args.overwrite,
+            perturbed=perturbed,
         )
     except TrainingInterrupted as exc:
         again = "run the same contrack bench report command again (the interrupted run continues)"
@@ -51,12 +58,35 @@ def _report(args: argparse.Namespace) -> int:
     payload = {**report.as_json(), **physics_versions()}
     write_text_atomic(results / "report.json", json.dumps(payload, indent=2) + "\n")
     write_text_atomic(results / "report.md", report.markdown() + "\n")
+    if report.rows:
+        write_scatter(report.rows, results / "scatter.png")
     if args.json:
         print(json.dumps(payload))
     else:
         print(report.markdown())
-        print(f"wrote {results / 'report.md'} and report.json", file=sys.stderr)
+        print(f"wrote {results / 'report.md'}, report.json and scatter.png", file=sys.stderr)
     return 0
+
+
+UNCAPPED = 10**9
+"""``--updates`` of a run under ``--minutes`` when none is given: the clock stops it."""
+
+
+def _perturbed_eval():
+    """The perturbed evaluation the report calls (``--perturb``), or one line saying this build has none."""
+    import importlib
+
+    try:
+        module = importlib.import_module("contrack.evaluation.perturbation")
+    except ImportError:
+        module = None
+    fn = getattr(module, "perturbed_metrics", None)
+    if fn is None:
+        raise UserError(
+            "--perturb: this build has no perturbed evaluation for the report "
+            "(contrack.evaluation.perturbation.perturbed_metrics(kind, path)); run the report without --perturb"
+        )
+    return fn
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -68,7 +98,8 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
         "report",
         help="the paper's main table (mean +- std over clips) from runs on disk, or run now with a budget",
         description="Rows: methods; columns: progress, object position / rotation error, finger error, contact F1, "
-        "contact point error (mean +- std over clips). Results are read from --results (replay/<clip>.json, "
+        "contact point error (mean +- std over clips), then a per-clip table with the minutes each result used, "
+        "and RESULTS/scatter.png (progress against contact F1). Results are read from --results (replay/<clip>.json, "
         "<method>/<clip>/ run folders, spider/<clip>.traj.h5); with --run-missing the missing ones are computed "
         "with the budget flags and stored there.",
     )
@@ -76,12 +107,30 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--methods",
         default="replay,spider,contrack",
-        help="comma-separated: replay, spider, contrack, "
-        "maniptrans, dexmachina, or an ablation variant (default: replay,spider,contrack)",
+        help="comma-separated: replay, spider, spider-contact, contrack, contrack-plan (ConTrack trained on "
+        "spider's trajectory, --plan), maniptrans, dexmachina, or an ablation variant "
+        "(default: replay,spider,contrack)",
+    )
+    p.add_argument(
+        "--minutes",
+        type=POSITIVE_FLOAT,
+        default=None,
+        help="wall-clock budget of every trained method per clip (--max-minutes; --updates then only caps it); "
+        "the minutes each result used are recorded",
+    )
+    p.add_argument(
+        "--perturb",
+        action="store_true",
+        help="also evaluate every run and trajectory under perturbed physics (rows <method>+perturb)",
     )
     p.add_argument("--results", default="bench_results", help="results folder (default: bench_results)")
     p.add_argument("--run-missing", action="store_true", help="compute results that are not on disk (budget below)")
-    p.add_argument("--updates", type=int, default=200, help="training updates per missing run (default 200)")
+    p.add_argument(
+        "--updates",
+        type=int,
+        default=None,
+        help="training updates per missing run (default 200; with --minutes: no cap but the clock)",
+    )
     p.add_argument("--envs", type=int, default=64, help="training envs per missing run (default 64)")
     p.add_argument(
         "--init-std",

@@ -3,14 +3,20 @@ over clips), orchestrating the trainer, the sampling baseline and the reference 
 
 Each (method, clip) result comes from disk when it is there, else it is computed now when the caller
 allows it (``run_missing``) with the given budget, and stored, so a report can be built up over several
-calls. Layout of the results folder::
+calls. Methods are named in :data:`METHODS` (replay, spider, spider-contact, contrack, contrack-plan,
+maniptrans, dexmachina) or are ablation variants of ConTrack. With a time budget (``Budget.minutes``)
+every trained method trains for the same wall-clock minutes; the minutes each result used are recorded
+(the sampler's too, and for ``contrack-plan`` those of the plan it was trained on). Layout of the results
+folder::
 
     RESULTS/replay/<clip>.json                  reference replay metrics (cheap: always computed)
-    RESULTS/<method>/<clip>/                    a training run folder (contrack, maniptrans, dexmachina,
-                                                or an ablation variant): its eval.json (evaluated if absent);
-                                                an unfinished run (interrupted) counts as missing, and
-                                                ``run_missing`` continues it (``overwrite``: starts it again)
-    RESULTS/spider/<clip>.traj.h5               a sampling-baseline trajectory (+ <clip>.json metrics)
+    RESULTS/<method>/<clip>/                    a training run folder (contrack, contrack-plan, maniptrans,
+                                                dexmachina, or an ablation variant): its eval.json (evaluated
+                                                if absent); an unfinished run (interrupted) counts as
+                                                missing, and ``run_missing`` continues it (``overwrite``:
+                                                starts it again); contrack-plan trains on spider's trajectory
+    RESULTS/spider/<clip>.traj.h5               a sampling-baseline trajectory (+ <clip>.json metrics and
+                                                its wall time); spider-contact likewise in its own folder
 
 A result that is neither on disk nor computed is reported as missing, plainly, and left out of the means.
 """
@@ -19,37 +25,91 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from contrack.baselines.config import SpiderConfig
+from contrack.baselines.config import SpiderConfig, WindowGuidanceSchedule
 from contrack.baselines.spider import run_spider
-from contrack.core.atomic import write_text_atomic
+from contrack.core.atomic import atomic_path, write_text_atomic
 from contrack.core.errors import UserError
 from contrack.evaluation.replay import replay_clip
 from contrack.evaluation.tables import aggregate, markdown_table
 from contrack.evaluation.trajectory_eval import evaluate_trajectory
 from contrack.train.checkpointing import checkpoint_path, load_checkpoint
-from contrack.train.config import preset_config, with_overrides
+from contrack.train.config import TrainConfig, preset_config, with_overrides
 from contrack.train.evaluate_run import evaluate_run, train_run
 from contrack.train.variants import variant_overrides
 
-TRAINED_METHODS = ("contrack", "maniptrans", "dexmachina")
-"""Methods trained with ``contrack train`` (``--preset``); ablation variant names are accepted too."""
-LABELS = {
-    "replay": "Reference replay",
-    "contrack": "ConTrack (ours)",
-    "maniptrans": "ManipTrans-like",
-    "dexmachina": "DexMachina-like",
-    "spider": "SPIDER-like",
+
+@dataclass(frozen=True)
+class Method:
+    """How the report gets one method's result on a clip.
+
+    ``kind``: ``replay`` (the reference replay), ``sampling`` (the SPIDER-like sampler, trajectory in
+    ``RESULTS/<name>/<clip>.traj.h5``; ``guidance`` its guidance mode) or ``trained`` (``contrack train``
+    with ``preset`` and ``overrides``, run folder ``RESULTS/<name>/<clip>/``; ``plan``: on the trajectory of
+    the sampling method of that name, ``--plan``).
+    """
+
+    kind: str
+    label: str
+    preset: str = "contrack"
+    overrides: dict[tuple[str, ...], Any] = field(default_factory=dict)
+    guidance: str = "object"
+    plan: str | None = None
+
+
+METHODS: dict[str, Method] = {
+    "replay": Method("replay", "Reference replay"),
+    "spider": Method("sampling", "SPIDER-like"),
+    "spider-contact": Method("sampling", "SPIDER-like (contact guidance)", guidance="contact"),
+    "contrack": Method("trained", "ConTrack (ours)"),
+    "contrack-plan": Method("trained", "ConTrack on the SPIDER-like plan", plan="spider"),
+    "maniptrans": Method("trained", "ManipTrans-like", preset="maniptrans"),
+    "dexmachina": Method("trained", "DexMachina-like", preset="dexmachina"),
 }
+"""The report's methods by name; add an entry to add a method. Any other name is a ConTrack ablation
+variant (:mod:`contrack.train.variants`)."""
+TRAINED_METHODS = tuple(name for name, m in METHODS.items() if m.kind == "trained" and m.plan is None)
+LABELS = {name: m.label for name, m in METHODS.items()}
+
+
+def method_spec(name: str) -> Method:
+    """The :class:`Method` of a name: a :data:`METHODS` entry or an ablation variant (refused when unknown)."""
+    if name in METHODS:
+        return METHODS[name]
+    return Method("trained", name, overrides=variant_overrides(name))
+
+
+def guidance_modes() -> tuple[str, ...]:
+    """The sampler's guidance modes in this build (``object`` = the virtual object controller)."""
+    names = {f.name: f for f in dataclasses.fields(WindowGuidanceSchedule)}
+    return tuple(names["mode"].metadata.get("choices", ("object",))) if "mode" in names else ("object",)
+
+
+def check_methods(names: list[str]) -> list[Method]:
+    """The methods of ``names``; one line for a name that is unknown or needs what this build lacks."""
+    specs = [method_spec(n) for n in names]
+    for name, spec in zip(names, specs):
+        if spec.kind == "sampling" and spec.guidance not in guidance_modes():
+            raise UserError(
+                f"--methods {name}: this build's sampler has no {spec.guidance} guidance "
+                f"(contrack spider --guidance {spec.guidance}; modes here: {', '.join(guidance_modes())})"
+            )
+    return specs
 
 
 @dataclass
 class Budget:
-    """What a missing result may cost when it is computed now."""
+    """What a missing result may cost when it is computed now.
+
+    ``minutes`` > 0: every trained method gets that wall-clock budget (``--max-minutes``; ``updates`` is
+    then only a cap); the sampler runs its ``spider_samples`` x ``spider_iterations`` and its minutes are
+    recorded beside the others'.
+    """
 
     updates: int = 200
     envs: int = 64
@@ -57,19 +117,34 @@ class Budget:
     spider_samples: int = 128
     spider_iterations: int = 16
     train_overrides: dict[tuple[str, ...], Any] = field(default_factory=dict)  # e.g. {("ppo", "init_std"): 0.5}
+    minutes: float = 0.0
+
+
+PerturbedEval = Callable[[str, Path], dict[str, Any]]
+"""``(kind, path) -> metrics`` of a perturbed evaluation: kind ``run`` (a run folder) or ``trajectory``."""
 
 
 @dataclass
 class Report:
-    rows: list[dict[str, Any]]  # {"method", "clip", "metrics", "source"}
+    rows: list[dict[str, Any]]  # {"method", "clip", "metrics", "source", "minutes", "plan_minutes"}
     missing: list[tuple[str, str]]  # (method, clip)
     table: dict[str, dict[str, float]]
+    minutes: float = 0.0  # the budget of the trained methods (0 = update counts)
 
     def as_json(self) -> dict[str, Any]:
         return {
             "methods": self.table,
+            "budget_minutes": self.minutes,
             "per_clip": [
-                {"method": r["method"], "clip": r["clip"], "source": r["source"], **r["metrics"]} for r in self.rows
+                {
+                    **r["metrics"],
+                    "method": r["method"],
+                    "clip": r["clip"],
+                    "source": r["source"],
+                    "minutes": r["minutes"],
+                    "plan_minutes": r.get("plan_minutes"),
+                }
+                for r in self.rows
             ],
             "missing": [{"method": m, "clip": c} for m, c in self.missing],
         }
@@ -77,13 +152,69 @@ class Report:
     def markdown(self) -> str:
         methods = list(self.table)
         lines = markdown_table("Main comparison", methods, self.table, LABELS, what="clips")
+        if self.minutes > 0:
+            lines += [f"Budget: {self.minutes:g} min of training per trained method and clip.", ""]
         if self.missing:
             lines += [
                 "Missing (not on disk, not computed; left out of the means): "
                 + ", ".join(f"{m} on {c}" for m, c in self.missing),
                 "",
             ]
-        return "\n".join(lines)
+        return "\n".join(lines + per_clip_table(self.rows))
+
+
+def _fmt(v: Any, digits: int = 3) -> str:
+    return "n/a" if v is None or not math.isfinite(float(v)) else f"{float(v):.{digits}f}"
+
+
+def per_clip_table(rows: list[dict[str, Any]]) -> list[str]:
+    """The per-clip table: one line per (method, clip) with its minutes used and where it came from."""
+    lines = [
+        "## Per clip",
+        "",
+        "| Method | Clip | Progress | Contact F1 | Obj pos (m) | Minutes | Plan minutes | Source |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        m = r["metrics"]
+        lines.append(
+            f"| {LABELS.get(r['method'], r['method'])} | {r['clip']} | {_fmt(m.get('progress'))} "
+            f"| {_fmt(m.get('contact_f1'))} | {_fmt(m.get('obj_pos_err_m'), 4)} | {_fmt(r['minutes'], 2)} "
+            f"| {_fmt(r.get('plan_minutes'), 2)} | {r['source']} |"
+        )
+    return [*lines, ""]
+
+
+def write_scatter(rows: list[dict[str, Any]], out: Path) -> Path:
+    """A PNG of progress against contact F1, one point per (method, clip), one colour per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.0, 4.5), dpi=120)
+    drawn = 0
+    for method in dict.fromkeys(r["method"] for r in rows):
+        pts = [(r["metrics"].get("contact_f1"), r["metrics"].get("progress")) for r in rows if r["method"] == method]
+        pts = [(float(f1), float(p)) for f1, p in pts if f1 is not None and p is not None]
+        if pts:
+            f1s, progress = zip(*pts)
+            ax.scatter(f1s, progress, label=LABELS.get(method, method), s=36, alpha=0.8)
+            drawn += 1
+    ax.set_xlabel("contact F1")
+    ax.set_ylabel("progress")
+    ax.set_xlim(-0.02, 1.02)
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    if drawn:
+        ax.legend(fontsize=8, loc="lower right")
+    else:
+        ax.set_title("no result with a defined contact F1", fontsize=9)
+    fig.tight_layout()
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return out
 
 
 def _read_json(path: Path) -> dict[str, Any] | None:
@@ -99,6 +230,27 @@ def _replay(clip: Path, out: Path) -> dict[str, Any]:
     return metrics
 
 
+def _run_minutes(run: Path) -> float | None:
+    path = checkpoint_path(run)
+    return float(load_checkpoint(path)["wall_s"]) / 60.0 if path.is_file() else None
+
+
+def _train_config(spec: Method, budget: Budget) -> TrainConfig:
+    cfg = with_overrides(preset_config({("run", "preset"): spec.preset}), spec.overrides)
+    timed: dict[tuple[str, ...], Any] = {("run", "max_minutes"): budget.minutes} if budget.minutes > 0 else {}
+    return with_overrides(
+        cfg,
+        {
+            ("run", "updates"): budget.updates,
+            ("env", "num_envs"): budget.envs,
+            ("run", "seed"): budget.seed,
+            ("run", "progress_bar"): False,
+            **timed,
+            **budget.train_overrides,
+        },
+    ).validate()
+
+
 def _trained(
     method: str,
     clip: Path,
@@ -107,6 +259,7 @@ def _trained(
     run_missing: bool,
     log: Callable[[str], None],
     overwrite: bool = False,
+    plan: Path | None = None,
 ) -> tuple[dict | None, str]:
     if checkpoint_path(run).is_file():
         state = load_checkpoint(checkpoint_path(run))
@@ -120,27 +273,15 @@ def _trained(
         )
     if not run_missing:
         return None, "missing"
-    if method in TRAINED_METHODS:
-        cfg = preset_config({("run", "preset"): method})
-    else:  # an ablation variant of ConTrack, by name
-        cfg = with_overrides(preset_config({}), variant_overrides(method))
-    cfg = with_overrides(
-        cfg,
-        {
-            ("run", "updates"): budget.updates,
-            ("env", "num_envs"): budget.envs,
-            ("run", "seed"): budget.seed,
-            ("run", "progress_bar"): False,
-            **budget.train_overrides,
-        },
-    )
-    log(f"report: training {method} on {clip.stem} ({budget.updates} updates, {budget.envs} envs)")
-    train_run(str(clip), cfg.validate(), run, overwrite=overwrite)
+    cfg = _train_config(method_spec(method), budget)
+    what = f"{budget.minutes:g} min" if budget.minutes > 0 else f"{budget.updates} updates"
+    log(f"report: training {method} on {clip.stem} ({what}, {budget.envs} envs{', on a plan' if plan else ''})")
+    train_run(str(clip), cfg, run, overwrite=overwrite, plan=plan)
     return evaluate_run(run), "computed now"
 
 
 def _spider(
-    clip: Path, traj: Path, budget: Budget, run_missing: bool, log: Callable[[str], None]
+    clip: Path, traj: Path, budget: Budget, run_missing: bool, log: Callable[[str], None], guidance: str = "object"
 ) -> tuple[dict | None, str]:
     metrics_path = traj.with_suffix("").with_suffix(".json")
     if traj.is_file():
@@ -152,17 +293,27 @@ def _spider(
     if not run_missing:
         return None, "missing"
     log(
-        f"report: sampling spider on {clip.stem} "
+        f"report: sampling spider ({guidance} guidance) on {clip.stem} "
         f"({budget.spider_samples} samples x {budget.spider_iterations} iterations)"
     )
     base = SpiderConfig()
     sampling = dataclasses.replace(
         base.sampling, num_samples=budget.spider_samples, max_iterations=budget.spider_iterations
     )
-    cfg = dataclasses.replace(base, sampling=sampling, seed=budget.seed)
+    extra: dict[str, Any] = {}
+    if guidance != "object":  # check_methods made sure the mode exists in this build
+        mode: dict[str, Any] = {"mode": guidance}
+        extra["guidance"] = dataclasses.replace(base.guidance, **mode)
+    cfg = dataclasses.replace(base, sampling=sampling, seed=budget.seed, **extra)
     result = run_spider(clip, cfg, out=traj, progress=False)
-    write_text_atomic(metrics_path, json.dumps(result.metrics, indent=2) + "\n")
+    write_text_atomic(metrics_path, json.dumps({**result.metrics, "wall_s": result.wall_s}, indent=2) + "\n")
     return result.metrics, "computed now"
+
+
+def _spider_minutes(traj: Path) -> float | None:
+    cached = _read_json(traj.with_suffix("").with_suffix(".json"))
+    wall = None if cached is None else cached.get("wall_s")
+    return None if wall is None else float(wall) / 60.0
 
 
 def build_report(
@@ -173,32 +324,51 @@ def build_report(
     run_missing: bool = False,
     log: Callable[[str], None] = lambda s: None,
     overwrite: bool = False,
+    perturbed: PerturbedEval | None = None,
 ) -> Report:
     """Collect (or compute) every (method, clip) result and aggregate mean +- std over clips per method.
 
-    ``overwrite``: unfinished runs are trained again from scratch instead of continued.
+    ``overwrite``: unfinished runs are trained again from scratch instead of continued. ``perturbed``: also
+    evaluate every run and trajectory with it, as the rows ``<method>+perturb``.
     """
     budget = budget or Budget()
+    specs = check_methods(methods)
     for clip in clips:
         if not clip.is_file():
             raise UserError(f"{clip}: clip file not found (expected an .h5 clip)")
     rows: list[dict[str, Any]] = []
     missing: list[tuple[str, str]] = []
     metrics: dict[str, Any] | None
-    for method in methods:
+    for method, spec in zip(methods, specs):
         for clip in clips:
             name = clip.stem
-            if method == "replay":
+            minutes: float | None = None
+            plan_minutes: float | None = None
+            artifact: tuple[str, Path] | None = None
+            if spec.kind == "replay":
                 metrics, source = _replay(clip, results_dir / "replay" / f"{name}.json"), "computed (replay)"
-            elif method.startswith("spider"):
-                metrics, source = _spider(clip, results_dir / "spider" / f"{name}.traj.h5", budget, run_missing, log)
+            elif spec.kind == "sampling":
+                traj = results_dir / method / f"{name}.traj.h5"
+                metrics, source = _spider(clip, traj, budget, run_missing, log, spec.guidance)
+                minutes, artifact = _spider_minutes(traj), ("trajectory", traj)
             else:
-                metrics, source = _trained(
-                    method, clip, results_dir / method / name, budget, run_missing, log, overwrite
-                )
+                plan = None
+                if spec.plan is not None:
+                    plan = results_dir / spec.plan / f"{name}.traj.h5"
+                    plan_metrics, _ = _spider(clip, plan, budget, run_missing, log, METHODS[spec.plan].guidance)
+                    if plan_metrics is None:
+                        missing.append((method, name))
+                        continue
+                    plan_minutes = _spider_minutes(plan)
+                run = results_dir / method / name
+                metrics, source = _trained(method, clip, run, budget, run_missing, log, overwrite, plan)
+                minutes, artifact = _run_minutes(run), ("run", run)
             if metrics is None:
                 missing.append((method, name))
                 continue
-            rows.append({"method": method, "clip": name, "metrics": metrics, "source": source})
+            row = {"method": method, "clip": name, "metrics": metrics, "source": source, "minutes": minutes}
+            rows.append({**row, "plan_minutes": plan_minutes})
+            if perturbed is not None and artifact is not None:
+                rows.append({**rows[-1], "method": f"{method}+perturb", "metrics": perturbed(*artifact)})
     table = aggregate(rows, key="method") if rows else {}
-    return Report(rows, missing, table)
+    return Report(rows, missing, table, budget.minutes)

@@ -40,3 +40,63 @@ def test_report_builds_computes_and_reuses(tmp_path, capsys):
 def test_report_rejects_missing_clip(tmp_path, capsys):
     assert main(["bench", "report", str(tmp_path / "nope.h5"), "--results", str(tmp_path / "r")]) == 1
     assert "clip file not found" in capsys.readouterr().err
+
+
+def _one_line(capsys) -> str:
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+@pytest.mark.slow
+def test_budgeted_report_times_every_method_and_trains_on_the_plan(tmp_path, capsys):
+    clip = str(write_clip(make_toy_clip(seconds=1.0), tmp_path / "toy.h5"))
+    results = tmp_path / "results"
+    argv = ["bench", "report", clip, "--methods", "replay,spider,contrack,contrack-plan", "--results", str(results)]
+    budget = ["--run-missing", "--minutes", "0.02", "--envs", "4", "--spider-samples", "8", "--spider-iterations", "2"]
+    assert main([*argv, *budget, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["missing"] == [] and out["budget_minutes"] == 0.02
+    rows = {r["method"]: r for r in out["per_clip"]}
+    assert set(rows) == {"replay", "spider", "contrack", "contrack-plan"}
+    for method in ("contrack", "contrack-plan"):  # the clock stopped them: 1.2 s plus one update and the checkpoint
+        assert 0.02 <= rows[method]["minutes"] < 0.2, rows[method]
+        assert (
+            json.loads((results / method / "toy" / "config.json").read_text())["config"]["run"]["max_minutes"] == 0.02
+        )
+    assert rows["spider"]["minutes"] > 0 and rows["contrack-plan"]["plan_minutes"] == rows["spider"]["minutes"]
+    meta = json.loads((results / "contrack-plan" / "toy" / "config.json").read_text())
+    assert meta["plan"] == str((results / "spider" / "toy.traj.h5").resolve())
+    assert json.loads((results / "contrack" / "toy" / "config.json").read_text())["plan"] is None
+    md = (results / "report.md").read_text()
+    assert "## Per clip" in md and "| ConTrack on the SPIDER-like plan | toy |" in md and "Budget: 0.02 min" in md
+    assert (results / "scatter.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_report_refuses_a_sampler_mode_this_build_lacks(tmp_path, capsys, monkeypatch):
+    from contrack.experiments import report
+
+    clip = str(write_clip(make_toy_clip(seconds=1.0), tmp_path / "toy.h5"))
+    monkeypatch.setitem(report.METHODS, "spider-magic", report.Method("sampling", "x", guidance="magic"))
+    base = ["bench", "report", clip, "--results", str(tmp_path / "r")]
+    assert main([*base, "--methods", "replay,spider-magic"]) == 1
+    assert "spider-magic" in _one_line(capsys)
+    if "contact" not in report.guidance_modes():  # until the faithful SPIDER mode is merged
+        assert main([*base, "--methods", "spider-contact"]) == 1
+        assert "no contact guidance" in _one_line(capsys)
+    assert main([*base, "--methods", "nonsense-method"]) == 1
+    assert "nonsense-method" in _one_line(capsys)
+    assert not (tmp_path / "r" / "report.md").exists()
+
+
+def test_report_perturb_hook_says_when_absent(tmp_path, capsys):
+    import importlib.util
+
+    clip = str(write_clip(make_toy_clip(seconds=1.0), tmp_path / "toy.h5"))
+    spec = importlib.util.find_spec("contrack.evaluation.perturbation")
+    module = None if spec is None else importlib.import_module("contrack.evaluation.perturbation")
+    if getattr(module, "perturbed_metrics", None) is not None:
+        pytest.skip("this build has the perturbed evaluation")
+    assert main(["bench", "report", clip, "--methods", "replay", "--results", str(tmp_path / "r"), "--perturb"]) == 1
+    assert "--perturb: this build has no perturbed evaluation" in _one_line(capsys)
