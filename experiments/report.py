@@ -154,6 +154,11 @@ class Report:
         lines = markdown_table("Main comparison", methods, self.table, LABELS, what="clips")
         if self.minutes > 0:
             lines += [f"Budget: {self.minutes:g} min of training per trained method and clip.", ""]
+        lines += [
+            "Minutes: a run's training time (log.csv wall_s: rollouts and updates, evaluations and checkpoints "
+            "excluded), the sampler's wall time; plan minutes: the sampler's time for the plan a run trained on.",
+            "",
+        ]
         if self.missing:
             lines += [
                 "Missing (not on disk, not computed; left out of the means): "
