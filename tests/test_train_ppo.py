@@ -11,6 +11,7 @@ from contrack.train.networks import ActorCritic
 from contrack.train.normalizer import RunningNormalizer
 from contrack.train.ppo import PPO, gaussian_kl
 from contrack.train.rollout_storage import (
+    RolloutStorage,
     bootstrap_timeouts,
     channel_rewards,
     gae,
@@ -134,3 +135,63 @@ def test_running_normalizer_matches_numpy():
     np.testing.assert_allclose(norm.var.numpy(), allx.var(0))
     x = rng.normal(size=(2, 3))
     np.testing.assert_allclose(norm(torch.as_tensor(x)).numpy(), (x - allx.mean(0)) / (allx.std(0) + 0.01), rtol=1e-5)
+
+
+# ---- recipe options (docs/training.md#ppo-settings) ------------------------------------------------------
+
+
+def _filled_storage(policy: ActorCritic, steps: int = 4, envs: int = 8, seed: int = 0) -> RolloutStorage:
+    """A rollout of ``policy`` on random observations with random rewards, advantages computed."""
+    g = torch.Generator().manual_seed(seed)
+    storage = RolloutStorage(steps, envs, 3, 3, policy.action_dim, 2)
+    for _ in range(steps):
+        obs = torch.randn(envs, 3, generator=g)
+        sample = policy.act(obs, obs, g)
+        storage.add(obs, obs, sample, torch.randn(envs, 2, generator=g), torch.zeros(envs, dtype=torch.bool))
+    storage.compute_advantages(torch.zeros(envs, 2), 0.99, 0.95)
+    return storage
+
+
+def _ppo_run(**cfg) -> dict[str, float]:
+    torch.manual_seed(0)
+    policy = ActorCritic(3, 3, 5, actor_hidden=(8,), critic_hidden=(8,))
+    storage = _filled_storage(policy)
+    ppo = PPO(policy, PPOConfig(num_epochs=1, num_minibatches=2, **cfg), torch.Generator().manual_seed(1))
+    return ppo.update(storage, 0.5)
+
+
+def test_kl_reduction_mean_is_the_sum_over_the_action_dims():
+    # minibatch 1: KL 0 for both (lr unchanged, the same step); minibatch 2: the same KL, summed or averaged
+    total, mean = _ppo_run(kl_reduction="sum"), _ppo_run(kl_reduction="mean")
+    assert total["kl"] > 0 and total["kl"] == pytest.approx(5 * mean["kl"], rel=1e-6)
+
+
+def test_log_std_starts_at_the_init_std_and_steps_multiplicatively():
+    policy = ActorCritic(3, 3, 4, init_std=0.5, std_type="log")
+    torch.testing.assert_close(policy.std.detach(), torch.full((4,), float(np.log(0.5))))
+    torch.testing.assert_close(policy.action_std().detach(), torch.full((4,), 0.5))
+    with torch.no_grad():
+        policy.std.add_(np.log(2.0))
+    torch.testing.assert_close(policy.action_std().detach(), torch.full((4,), 1.0))
+
+
+def test_init_output_scale_shrinks_the_first_policy_toward_zero():
+    torch.manual_seed(0)
+    ref = ActorCritic(3, 3, 4)
+    torch.manual_seed(0)
+    small = ActorCritic(3, 3, 4, init_output_scale=0.01)
+    torch.testing.assert_close(small.actor[-1].weight, 0.01 * ref.actor[-1].weight)
+    obs = torch.randn(16, 3)
+    assert small.action_mean(obs).abs().max() < 0.02 * max(ref.action_mean(obs).abs().max().item(), 1.0)
+
+
+def test_critic_learning_rate_stays_outside_the_schedule():
+    policy = ActorCritic(3, 3, 2, actor_hidden=(8,), critic_hidden=(8,))
+    ppo = PPO(policy, PPOConfig(critic_learning_rate=1e-3), torch.Generator().manual_seed(0))
+    actor_group, critic_group = ppo.optimizer.param_groups
+    n_critic = sum(1 for _ in policy.critic_trunk.parameters()) + sum(1 for _ in policy.value_heads.parameters())
+    assert len(critic_group["params"]) == n_critic
+    assert len(actor_group["params"]) + n_critic == len(list(policy.parameters()))
+    for _ in range(40):
+        ppo._adapt_lr(1.0)
+    assert actor_group["lr"] == 1e-5 and critic_group["lr"] == 1e-3
