@@ -36,7 +36,7 @@ class DualController:
         self.lam = float(cfg.lambda_init)
         self.episode_returns: deque[float] = deque(maxlen=cfg.episode_window)
         self.j_history: deque[float] = deque(maxlen=cfg.update_window)
-        self.j_star = float("nan")  # the running maximum (j_star = "running_max"); nan until J exists
+        self.j_star: float | None = None  # the running maximum (j_star = "running_max"); None until J exists
         self.last: dict[str, float] = {}
 
     @property
@@ -74,8 +74,7 @@ class DualController:
         """J* after the estimate ``j`` of this update (the window's max, or the decayed running maximum)."""
         if self.cfg.j_star == "window":
             return max(self.j_history)
-        decayed = self.cfg.j_star_decay * self.j_star
-        self.j_star = j if math.isnan(self.j_star) else max(j, decayed)
+        self.j_star = j if self.j_star is None else max(j, self.cfg.j_star_decay * self.j_star)
         return self.j_star
 
     def state_dict(self) -> dict:
@@ -88,6 +87,7 @@ class DualController:
 
     def load_state_dict(self, state: dict) -> None:
         self.lam = float(state["lambda"])
-        self.j_star = float(state.get("j_star", math.nan))  # absent in checkpoints from before the option
+        stored = state.get("j_star")  # absent in checkpoints from before the option
+        self.j_star = None if stored is None else float(stored)
         self.episode_returns = deque(state["episode_returns"], maxlen=self.cfg.episode_window)
         self.j_history = deque(state["j_history"], maxlen=self.cfg.update_window)
