@@ -7,11 +7,14 @@ import json
 import sys
 from pathlib import Path
 
+from contrack.cli.train_cmd import perturbation_from_args
+from contrack.core import config_tree
 from contrack.core.argtypes import POSITIVE_FLOAT
 from contrack.core.atomic import write_text_atomic
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output
 from contrack.core.versions import physics_versions
+from contrack.evaluation.perturbation_config import EvalTree
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -23,7 +26,6 @@ def _report(args: argparse.Namespace) -> int:
             "--methods: give at least one method (replay, spider, contrack, maniptrans, dexmachina, or a variant)"
         )
     check_methods(methods)
-    perturbed = _perturbed_eval() if args.perturb else None
     if args.minutes is not None and args.minutes <= 0:
         raise UserError(f"--minutes: {args.minutes:g}, expected a positive number of minutes")
     updates = args.updates if args.updates is not None else (UNCAPPED if args.minutes else 200)
@@ -50,7 +52,7 @@ def _report(args: argparse.Namespace) -> int:
             args.run_missing,
             log=lambda s: print(s, file=sys.stderr),
             overwrite=args.overwrite,
-            perturbed=perturbed,
+            perturb=perturbation_from_args(args, {"perturb_episodes": ("perturb", "episodes")}),
         )
     except TrainingInterrupted as exc:
         again = "run the same contrack bench report command again (the interrupted run continues)"
@@ -70,23 +72,6 @@ def _report(args: argparse.Namespace) -> int:
 
 UNCAPPED = 10**9
 """``--updates`` of a run under ``--minutes`` when none is given: the clock stops it."""
-
-
-def _perturbed_eval():
-    """The perturbed evaluation the report calls (``--perturb``), or one line saying this build has none."""
-    import importlib
-
-    try:
-        module = importlib.import_module("contrack.evaluation.perturbation")
-    except ImportError:
-        module = None
-    fn = getattr(module, "perturbed_metrics", None)
-    if fn is None:
-        raise UserError(
-            "--perturb: this build has no perturbed evaluation for the report "
-            "(contrack.evaluation.perturbation.perturbed_metrics(kind, path)); run the report without --perturb"
-        )
-    return fn
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -121,7 +106,11 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--perturb",
         action="store_true",
-        help="also evaluate every run and trajectory under perturbed physics (rows <method>+perturb)",
+        help="also a perturbed table: every result found evaluated in seeded perturbed episodes "
+        "(docs/evaluation.md#perturbed-evaluation; the seed is --set perturb.seed=S)",
+    )
+    p.add_argument(
+        "--perturb-episodes", type=int, default=None, metavar="N", help="with --perturb: episodes per result (8)"
     )
     p.add_argument("--results", default="bench_results", help="results folder (default: bench_results)")
     p.add_argument("--run-missing", action="store_true", help="compute results that are not on disk (budget below)")
@@ -152,4 +141,5 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    config_tree.add_arguments(p, EvalTree, {}, set_help="with --perturb, e.g. --set perturb.seed=1")
     p.set_defaults(func=_report)

@@ -19,6 +19,14 @@ folder::
                                                 its wall time); spider-contact likewise in its own folder
 
 A result that is neither on disk nor computed is reported as missing, plainly, and left out of the means.
+
+With a :class:`~contrack.evaluation.perturbation_config.PerturbationConfig` (``--perturb``) every result
+found also gets its perturbed evaluation (docs/evaluation.md#perturbed-evaluation: the same seeded
+episodes for policies, trajectories and the replay), a second table of the same columns; they are stored
+next to the nominal ones (``RESULTS/replay/<clip>.perturbed.json``, ``RESULTS/spider/<clip>.perturbed.json``
+(spider-contact likewise),
+``RUN/eval_perturbed.json``) and reused while their recorded perturbation settings are the same. A run trained on a plan
+(contrack-plan) has no perturbed evaluation yet: it is left out of that table, plainly.
 """
 
 from __future__ import annotations
@@ -35,6 +43,8 @@ from contrack.baselines.config import SpiderConfig, WindowGuidanceSchedule
 from contrack.baselines.spider import run_spider
 from contrack.core.atomic import atomic_path, write_text_atomic
 from contrack.core.errors import UserError
+from contrack.evaluation.perturbation import evaluate_replay_perturbed, evaluate_trajectory_perturbed
+from contrack.evaluation.perturbation_config import PerturbationConfig
 from contrack.evaluation.replay import replay_clip
 from contrack.evaluation.tables import aggregate, markdown_table
 from contrack.evaluation.trajectory_eval import evaluate_trajectory
@@ -120,19 +130,18 @@ class Budget:
     minutes: float = 0.0
 
 
-PerturbedEval = Callable[[str, Path], dict[str, Any]]
-"""``(kind, path) -> metrics`` of a perturbed evaluation: kind ``run`` (a run folder) or ``trajectory``."""
-
-
 @dataclass
 class Report:
     rows: list[dict[str, Any]]  # {"method", "clip", "metrics", "source", "minutes", "plan_minutes"}
     missing: list[tuple[str, str]]  # (method, clip)
     table: dict[str, dict[str, float]]
     minutes: float = 0.0  # the budget of the trained methods (0 = update counts)
+    perturbation: PerturbationConfig | None = None
+    perturbed_rows: list[dict[str, Any]] = field(default_factory=list)  # as ``rows``, perturbed metrics
+    perturbed_table: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def as_json(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "methods": self.table,
             "budget_minutes": self.minutes,
             "per_clip": [
@@ -148,6 +157,16 @@ class Report:
             ],
             "missing": [{"method": m, "clip": c} for m, c in self.missing],
         }
+        if self.perturbation is not None:
+            out["perturbed"] = {
+                "perturbation": dataclasses.asdict(self.perturbation),
+                "methods": self.perturbed_table,
+                "per_clip": [
+                    {**r["metrics"], "method": r["method"], "clip": r["clip"], "source": r["source"]}
+                    for r in self.perturbed_rows
+                ],
+            }
+        return out
 
     def markdown(self) -> str:
         methods = list(self.table)
@@ -159,6 +178,17 @@ class Report:
             "excluded), the sampler's wall time; plan minutes: the sampler's time for the plan a run trained on.",
             "",
         ]
+        if self.perturbation is not None and self.perturbed_table:
+            p = self.perturbation
+            lines += markdown_table(
+                f"Perturbed ({p.episodes} episodes per clip, seed {p.seed}: mass / friction ±{p.mass_scale:g} / "
+                f"±{p.friction_scale:g}, kp / kd ±{p.kp_scale:g} / ±{p.kd_scale:g}, {p.action_delay_steps} step "
+                f"action delay, object pose noise {1000 * p.object_pos_noise_m:g} mm / {p.object_yaw_noise_deg:g} deg)",
+                list(self.perturbed_table),
+                self.perturbed_table,
+                LABELS,
+                what="clips; each run the mean over its episodes",
+            )
         if self.missing:
             lines += [
                 "Missing (not on disk, not computed; left out of the means): "
@@ -329,12 +359,12 @@ def build_report(
     run_missing: bool = False,
     log: Callable[[str], None] = lambda s: None,
     overwrite: bool = False,
-    perturbed: PerturbedEval | None = None,
+    perturb: PerturbationConfig | None = None,
 ) -> Report:
     """Collect (or compute) every (method, clip) result and aggregate mean +- std over clips per method.
 
-    ``overwrite``: unfinished runs are trained again from scratch instead of continued. ``perturbed``: also
-    evaluate every run and trajectory with it, as the rows ``<method>+perturb``.
+    ``overwrite``: unfinished runs are trained again from scratch instead of continued. ``perturb``: also the
+    perturbed evaluation of every result found (module docstring).
     """
     budget = budget or Budget()
     specs = check_methods(methods)
@@ -343,19 +373,19 @@ def build_report(
             raise UserError(f"{clip}: clip file not found (expected an .h5 clip)")
     rows: list[dict[str, Any]] = []
     missing: list[tuple[str, str]] = []
+    perturbed: list[dict[str, Any]] = []
     metrics: dict[str, Any] | None
     for method, spec in zip(methods, specs):
         for clip in clips:
             name = clip.stem
             minutes: float | None = None
             plan_minutes: float | None = None
-            artifact: tuple[str, Path] | None = None
             if spec.kind == "replay":
                 metrics, source = _replay(clip, results_dir / "replay" / f"{name}.json"), "computed (replay)"
             elif spec.kind == "sampling":
                 traj = results_dir / method / f"{name}.traj.h5"
                 metrics, source = _spider(clip, traj, budget, run_missing, log, spec.guidance)
-                minutes, artifact = _spider_minutes(traj), ("trajectory", traj)
+                minutes = _spider_minutes(traj)
             else:
                 plan = None
                 if spec.plan is not None:
@@ -367,13 +397,48 @@ def build_report(
                     plan_minutes = _spider_minutes(plan)
                 run = results_dir / method / name
                 metrics, source = _trained(method, clip, run, budget, run_missing, log, overwrite, plan)
-                minutes, artifact = _run_minutes(run), ("run", run)
+                minutes = _run_minutes(run)
             if metrics is None:
                 missing.append((method, name))
                 continue
             row = {"method": method, "clip": name, "metrics": metrics, "source": source, "minutes": minutes}
             rows.append({**row, "plan_minutes": plan_minutes})
-            if perturbed is not None and artifact is not None:
-                rows.append({**rows[-1], "method": f"{method}+perturb", "metrics": perturbed(*artifact)})
+            if perturb is not None and spec.plan is not None:
+                log(f"report: {method} on {name} has no perturbed evaluation yet (a run on a plan): left out")
+            elif perturb is not None:
+                p_metrics, p_source = _perturbed(method, spec, clip, results_dir, perturb, log)
+                perturbed.append({"method": method, "clip": name, "metrics": p_metrics, "source": p_source})
     table = aggregate(rows, key="method") if rows else {}
-    return Report(rows, missing, table, budget.minutes)
+    p_table = aggregate(perturbed, key="method") if perturbed else {}
+    return Report(rows, missing, table, budget.minutes, perturb, perturbed, p_table)
+
+
+def _perturbed(
+    method: str,
+    spec: Method,
+    clip: Path,
+    results_dir: Path,
+    config: PerturbationConfig,
+    log: Callable[[str], None],
+) -> tuple[dict[str, Any], str]:
+    """The perturbed metrics of a result that exists (module docstring): from disk when recorded with the
+    same settings, else evaluated now and stored."""
+    name = clip.stem
+    if spec.kind == "replay":
+        path = results_dir / "replay" / f"{name}.perturbed.json"
+    elif spec.kind == "sampling":
+        path = results_dir / method / f"{name}.perturbed.json"
+    else:
+        path = results_dir / method / name / "eval_perturbed.json"
+    cached = _read_json(path)
+    if cached is not None and cached.get("perturbation") == dataclasses.asdict(config):
+        return cached, "disk"
+    log(f"report: perturbed evaluation of {method} on {name} ({config.episodes} episodes, seed {config.seed})")
+    if spec.kind == "replay":
+        metrics = evaluate_replay_perturbed(clip, config)
+    elif spec.kind == "sampling":
+        metrics = evaluate_trajectory_perturbed(results_dir / method / f"{name}.traj.h5", config)
+    else:
+        return evaluate_run(results_dir / method / name, perturb=config), "computed now"  # writes its file
+    write_text_atomic(path, json.dumps(metrics, indent=2) + "\n")
+    return metrics, "computed now"
