@@ -60,8 +60,9 @@ def test_budgeted_report_times_every_method_and_trains_on_the_plan(tmp_path, cap
     assert out["missing"] == [] and out["budget_minutes"] == 0.02
     rows = {r["method"]: r for r in out["per_clip"]}
     assert set(rows) == {"replay", "spider", "contrack", "contrack-plan"}
-    for method in ("contrack", "contrack-plan"):  # the clock stopped them: 1.2 s plus one update and the checkpoint
-        assert 0.02 <= rows[method]["minutes"] < 0.2, rows[method]
+    for method in ("contrack", "contrack-plan"):  # the clock stopped them, not --updates
+        # minutes = the training loop's time (rollouts + updates), a little under the 1.2 s clock it ran by
+        assert 0.01 <= rows[method]["minutes"] < 0.2, rows[method]
         assert (
             json.loads((results / method / "toy" / "config.json").read_text())["config"]["run"]["max_minutes"] == 0.02
         )
