@@ -1,15 +1,19 @@
 """PPO update with a mixed multi-channel advantage and the adaptive-KL learning rate (docs/training.md#ppo-settings).
 
 Per minibatch: the KL between the rollout-time Gaussian and the current one sets the learning rate
-(``KL > 2 * desired`` -> ``lr / 1.5`` (floor 1e-5), ``KL < desired / 2`` -> ``lr * 1.5`` (cap 1e-2)),
-then one Adam step on
+(``KL > 2 * desired`` -> ``lr / 1.5`` (floor 1e-5), ``KL < desired / 2`` -> ``lr * 1.5`` (cap 1e-2); the KL
+summed over the action dimensions, or their mean with ``kl_reduction="mean"``), then one Adam step on
 
     loss = clipped surrogate(A_mix) + c_v * mean_heads(clipped value loss) - c_e * entropy
 
-with a global gradient-norm clip. The rollout itself (acting, rewards, bootstrapping) is the runner's.
+with a global gradient-norm clip. With ``critic_learning_rate > 0`` the critic (trunk and value heads) is
+its own Adam parameter group with that fixed rate and the schedule moves the actor's only. The rollout
+itself (acting, rewards, bootstrapping) is the runner's.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import torch
 
@@ -36,13 +40,27 @@ class PPO:
         self.generator = generator
         self.learning_rate = float(cfg.learning_rate)
         self._params = list(policy.parameters())
-        # Adam over one flat buffer: the per-element arithmetic of Adam over the tensors, few kernel calls
-        self.optimizer = FlatAdam(self._params, lr=self.learning_rate)
+        self.optimizer: FlatAdam | torch.optim.Adam
+        if cfg.critic_learning_rate > 0.0:  # two parameter groups: the critic's rate stays fixed
+            critic: list[torch.nn.Parameter] = [*policy.critic_trunk.parameters(), *policy.value_heads.parameters()]
+            ids = {id(p) for p in critic}
+            actor = [p for p in self._params if id(p) not in ids]
+            groups: list[dict[str, Any]] = [
+                {"params": actor},
+                {"params": critic, "lr": float(cfg.critic_learning_rate)},
+            ]
+            self.optimizer = torch.optim.Adam(groups, lr=self.learning_rate)
+        else:
+            # Adam over one flat buffer: the per-element arithmetic of Adam over the tensors, few kernel calls
+            self.optimizer = FlatAdam(self._params, lr=self.learning_rate)
 
     def _set_lr(self, lr: float) -> None:
+        """The scheduled learning rate: every parameter's, or the actor's when the critic has its own."""
         self.learning_rate = lr
-        for group in self.optimizer.param_groups:
-            group["lr"] = lr
+        self.optimizer.param_groups[0]["lr"] = lr
+        if self.cfg.critic_learning_rate <= 0.0:
+            for group in self.optimizer.param_groups[1:]:
+                group["lr"] = lr
 
     def _adapt_lr(self, kl: float) -> None:
         c = self.cfg
@@ -81,6 +99,8 @@ class PPO:
 
             with torch.no_grad():
                 kl = gaussian_kl(mb["means"], mb["stds"], dist.mean, dist.stddev).mean().item()
+                if c.kl_reduction == "mean":
+                    kl /= dist.mean.shape[-1]
             if c.schedule == "adaptive":
                 self._adapt_lr(kl)
 
