@@ -32,7 +32,7 @@ def _runs_report(args: argparse.Namespace, runs: str) -> int:
 
 def _report(args: argparse.Namespace) -> int:
     from contrack.experiments.dataset_runs import is_runs_folder
-    from contrack.experiments.report import Budget, build_report
+    from contrack.experiments.report import Budget, build_report, check_methods, write_scatter
 
     if len(args.clips) == 1 and is_runs_folder(args.clips[0]):
         return _runs_report(args, args.clips[0])
@@ -42,8 +42,13 @@ def _report(args: argparse.Namespace) -> int:
         raise UserError(
             "--methods: give at least one method (replay, spider, contrack, maniptrans, dexmachina, or a variant)"
         )
+    check_methods(methods)
+    if args.minutes is not None and args.minutes <= 0:
+        raise UserError(f"--minutes: {args.minutes:g}, expected a positive number of minutes")
+    updates = args.updates if args.updates is not None else (UNCAPPED if args.minutes else 200)
     budget = Budget(
-        updates=args.updates,
+        updates=updates,
+        minutes=args.minutes or 0.0,
         envs=args.envs,
         seed=args.seed,
         spider_samples=args.spider_samples,
@@ -54,7 +59,7 @@ def _report(args: argparse.Namespace) -> int:
         },
     )
     results = check_output(args.results, args.clips, flag="--results", kind="folder")
-    for name in ("report.json", "report.md"):
+    for name in ("report.json", "report.md", "scatter.png"):
         check_output(results / name, args.clips, flag="--results")
     from contrack.train.interrupt import TrainingInterrupted
 
@@ -75,12 +80,18 @@ def _report(args: argparse.Namespace) -> int:
     payload = {**report.as_json(), **physics_versions()}
     write_text_atomic(results / "report.json", json.dumps(payload, indent=2) + "\n")
     write_text_atomic(results / "report.md", report.markdown() + "\n")
+    if report.rows:
+        write_scatter(report.rows, results / "scatter.png")
     if args.json:
         print(json.dumps(payload))
     else:
         print(report.markdown())
-        print(f"wrote {results / 'report.md'} and report.json", file=sys.stderr)
+        print(f"wrote {results / 'report.md'}, report.json and scatter.png", file=sys.stderr)
     return 0
+
+
+UNCAPPED = 10**9
+"""``--updates`` of a run under ``--minutes`` when none is given: the clock stops it."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -92,7 +103,8 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
         "report",
         help="the paper's main table (mean +- std over clips) from runs on disk, or run now with a budget",
         description="Rows: methods; columns: progress, object position / rotation error, finger error, contact F1, "
-        "contact point error (mean +- std over clips). Results are read from --results (replay/<clip>.json, "
+        "contact point error (mean +- std over clips), then a per-clip table with the minutes each result used, "
+        "and RESULTS/scatter.png (progress against contact F1). Results are read from --results (replay/<clip>.json, "
         "<method>/<clip>/ run folders, spider/<clip>.traj.h5); with --run-missing the missing ones are computed "
         "with the budget flags and stored there.",
     )
@@ -105,12 +117,34 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--methods",
         default="replay,spider,contrack",
-        help="comma-separated: replay, spider, contrack, "
-        "maniptrans, dexmachina, or an ablation variant (default: replay,spider,contrack)",
+        help="comma-separated: replay, spider, spider-contact, contrack, contrack-plan (ConTrack trained on "
+        "spider's trajectory, --plan), maniptrans, dexmachina, or an ablation variant "
+        "(default: replay,spider,contrack)",
+    )
+    p.add_argument(
+        "--minutes",
+        type=POSITIVE_FLOAT,
+        default=None,
+        help="wall-clock budget of every trained method per clip (--max-minutes; --updates then only caps it); "
+        "the minutes each result used are recorded",
+    )
+    p.add_argument(
+        "--perturb",
+        action="store_true",
+        help="also a perturbed table: every result found evaluated in seeded perturbed episodes "
+        "(docs/evaluation.md#perturbed-evaluation; the seed is --set perturb.seed=S)",
+    )
+    p.add_argument(
+        "--perturb-episodes", type=int, default=None, metavar="N", help="with --perturb: episodes per result (8)"
     )
     p.add_argument("--results", default="bench_results", help="results folder (default: bench_results)")
     p.add_argument("--run-missing", action="store_true", help="compute results that are not on disk (budget below)")
-    p.add_argument("--updates", type=int, default=200, help="training updates per missing run (default 200)")
+    p.add_argument(
+        "--updates",
+        type=int,
+        default=None,
+        help="training updates per missing run (default 200; with --minutes: no cap but the clock)",
+    )
     p.add_argument("--envs", type=int, default=64, help="training envs per missing run (default 64)")
     p.add_argument(
         "--init-std",
@@ -137,15 +171,6 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
         help="learner device of missing training runs (default cpu)",
     )
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument(
-        "--perturb",
-        action="store_true",
-        help="also a perturbed table: every result found evaluated in seeded perturbed episodes "
-        "(docs/evaluation.md#perturbed-evaluation; the seed is --set perturb.seed=S)",
-    )
-    p.add_argument(
-        "--perturb-episodes", type=int, default=None, metavar="N", help="with --perturb: episodes per result (8)"
-    )
-    config_tree.add_arguments(p, EvalTree, {}, set_help="with --perturb, e.g. --set perturb.seed=1")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    config_tree.add_arguments(p, EvalTree, {}, set_help="with --perturb, e.g. --set perturb.seed=1")
     p.set_defaults(func=_report)

@@ -178,12 +178,16 @@ def runs_report(runs_dir: str | Path) -> Report:
     rows, missing = [], []
     for key in sorted(read_runs(out)):
         path = out / key
-        if not checkpoint_path(path).is_file() or not load_checkpoint(checkpoint_path(path))["finished"]:
+        state = load_checkpoint(checkpoint_path(path)) if checkpoint_path(path).is_file() else None
+        if state is None or not state["finished"]:
             missing.append(("?", key))
             continue
         eval_file = path / "eval.json"
         metrics = json.loads(eval_file.read_text()) if eval_file.is_file() else evaluate_run(path)
-        rows.append({"method": metrics["method"], "clip": key, "metrics": metrics, "source": "disk"})
+        minutes = float(state["wall_s"]) / 60.0
+        rows.append(
+            {"method": metrics["method"], "clip": key, "metrics": metrics, "source": "disk", "minutes": minutes}
+        )
     table = aggregate(rows, key="method") if rows else {}
     return Report(rows, missing, table)
 
