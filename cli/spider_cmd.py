@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 from contrack.baselines.config import AGGREGATES, COMMIT_RULES, GUIDANCE_MODES, SpiderConfig, with_arm_scale
-from contrack.cli.sim_cmd import format_value
+from contrack.cli.sim_cmd import add_physics_argument, format_value, physics_env_config
 from contrack.core import config_tree
 from contrack.core.argtypes import NON_NEGATIVE_FLOAT, POSITIVE_FLOAT
 from contrack.core.config_tree import Flag
@@ -91,7 +91,7 @@ def _spider(args: argparse.Namespace) -> int:
         f"{cfg.robust.groups} physics group(s), arm offsets <= {cfg.arm_max_offset:g} rad, seed {cfg.seed}",
         file=sys.stderr,
     )
-    result = run_spider(clip, cfg, out=out, progress=not args.no_progress)
+    result = run_spider(clip, cfg, out=out, progress=not args.no_progress, env_config=physics_env_config(args.physics))
     if args.json:
         payload = dict(result.metrics)
         payload.update(
@@ -139,6 +139,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(default 0.15 / 0.03; 0.01 = ConTrack's arm residual range, docs/baselines.md#arm-authority)",
     )
     config_tree.add_arguments(p, SpiderConfig, SPIDER_FLAGS, set_help="e.g. --set sampling.temperature=0.2")
+    add_physics_argument(p)
     p.add_argument("--json", action="store_true", help="print one JSON object (the trajectory's metrics + replay)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_spider)

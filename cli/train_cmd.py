@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from contrack.cli.batch_args import add_parallel_arguments, parallel_from_args, report_counts
+from contrack.cli.sim_cmd import add_physics_argument, physics_env_config
 from contrack.core import config_tree
 from contrack.core.errors import UserError
 from contrack.core.outputs import check_output, print_result
@@ -191,21 +192,27 @@ def _eval(args: argparse.Namespace) -> int:
         if perturb is not None:
             from contrack.evaluation.perturbation import evaluate_trajectory_perturbed
 
-            metrics = evaluate_trajectory_perturbed(args.run, perturb)
+            metrics = evaluate_trajectory_perturbed(args.run, perturb)  # C physics (per-env parameters)
         else:
             if args.episodes not in (None, 1):
                 raise UserError(
                     f"--episodes {args.episodes}: a trajectory replays deterministically "
                     "(one episode; several with --perturb)"
                 )
-            metrics = evaluate_trajectory(args.run)
+            metrics = evaluate_trajectory(args.run, env_config=physics_env_config(args.physics))
         print(json.dumps(metrics) if args.json else format_trajectory_metrics(metrics))
         return 0
     from contrack.train.evaluate_run import evaluate_run, format_metrics
 
     episodes = 1 if args.episodes is None else args.episodes
     metrics = evaluate_run(
-        args.run, episodes, checkpoint=args.checkpoint, clip=args.clip, perturb=perturb, device=args.device
+        args.run,
+        episodes,
+        checkpoint=args.checkpoint,
+        clip=args.clip,
+        perturb=perturb,
+        device=args.device,
+        physics=args.physics,
     )
     print(json.dumps(metrics) if args.json else format_metrics(metrics))
     return 0
@@ -301,6 +308,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a run's last checkpoint, or the best periodic evaluation's (training with --eval-every)",
     )
     p.add_argument("--clip", default=None, metavar="CLIP", help=CLIP_HELP + "; eval.json is then not written")
+    add_physics_argument(p, default=None, note="; a run's eval.json is then not written unless it is the run's own")
     p.add_argument(
         "--device",
         choices=DEVICE_CHOICES,
@@ -352,9 +360,12 @@ def _bench_train(args: argparse.Namespace) -> int:
 
     overrides = given_overrides(args)
     updates = int(overrides.pop(("run", "updates"), 3))
-    if PHYSICS_PATH not in overrides:  # --physics of this command (a build whose config names it has its own flag)
-        overrides.update(physics_overrides(args.bench_physics))
-    check_clip(args.clip, preset_config(overrides).env)
+    physics = getattr(args, "bench_physics", None)  # a build without the train flag --physics adds its own
+    if PHYSICS_PATH not in overrides and physics is not None:
+        overrides.update(physics_overrides(physics))
+    env_settings = preset_config(overrides).env
+    env_settings.check()  # bad env settings (e.g. --physics) in one line before anything runs
+    check_clip(args.clip, env_settings)
     print(f"bench train: {updates} timed updates after {args.warmup} warm-up ...", file=sys.stderr)
     print_result(bench_train(args.clip, overrides, updates=updates, warmup=args.warmup), args.json)
     return 0

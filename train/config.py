@@ -37,7 +37,7 @@ from typing import Any
 from contrack.core import config_tree
 from contrack.core.config_tree import Flag
 from contrack.core.errors import UserError
-from contrack.sim.config import EnvSettings
+from contrack.sim.config import PHYSICS_FLAG, PHYSICS_PATH, EnvSettings
 
 SCALING_NOTE = (
     "CPU defaults: 64 envs x 16 steps = 1024 transitions per update, 4 minibatches of 256. "
@@ -309,6 +309,10 @@ class TrainConfig:
             (0.0 < self.dual.j_star_decay <= 1.0, "--j-star-decay must be in (0, 1]"),
             (self.env.toy_frames >= 3, "--toy-frames must be >= 3"),
             (
+                self.env.kind != "toy" or self.env.sim.physics == "mujoco",
+                "--physics warp: the toy env has no MuJoCo physics (expected --env mujoco)",
+            ),
+            (
                 self.guidance.gain_init >= 0.0 and 0.0 < self.guidance.decay <= 1.0,
                 "--gain-init must be >= 0, --decay in (0, 1]",
             ),
@@ -322,6 +326,7 @@ class TrainConfig:
 
 
 ENV_FLAGS: dict[config_tree.Path, Flag] = {
+    PHYSICS_PATH: PHYSICS_FLAG,
     ("env", "sim", "nthread"): Flag(
         "env-threads", "physics threads (0 = the cores this process may use: affinity mask, cgroup quota)"
     ),

@@ -13,6 +13,7 @@ unless another clip is named explicitly (``--clip``), and that clip must fit the
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Callable
@@ -153,6 +154,7 @@ def evaluate_run(
     clip: str | Path | None = None,
     perturb: PerturbationConfig | None = None,
     device: str = "cpu",
+    physics: str | None = None,
 ) -> dict[str, Any]:
     """Evaluation metrics of a run's policy from frame 0; written to ``RUN/eval.json`` (``eval_best.json``)
     when ``write``.
@@ -162,10 +164,18 @@ def evaluate_run(
     ``episodes``; ``episodes`` is then ignored), written to ``RUN/eval_perturbed.json``
     (``eval_perturbed_best.json``) with the perturbation settings and draws. ``device`` runs the policy
     there (``--device``).
+    ``physics`` (``--physics``) replaces the run's physics backend (``env.sim.physics``); the result is then
+    written only when it is the run's own.
     """
     if episodes < 1:
         raise UserError("--episodes must be >= 1")
     policy, cfg, info = load_policy(run_dir, checkpoint, clip, device)
+    own_physics = physics is None or physics == cfg.env.sim.physics
+    if physics is not None and not own_physics:
+        if perturb is not None and physics != "mujoco":
+            raise UserError("--perturb --physics warp: per-env physics parameters need the C backend (mujoco)")
+        sim = dataclasses.replace(cfg.env.sim, physics=physics)
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, sim=sim))
     name = Path(info["clip"]).stem
     extra: dict[str, Any] = {}
     if perturb is None:
@@ -196,7 +206,8 @@ def evaluate_run(
     )
     out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
     out.update(extra)
-    if write and clip is None:
+    out["physics"] = cfg.env.sim.physics
+    if write and clip is None and own_physics:
         stem = "eval" if perturb is None else "eval_perturbed"
         name = f"{stem}.json" if checkpoint == "last" else f"{stem}_{checkpoint}.json"
         write_text_atomic(Path(run_dir) / name, json.dumps(out, indent=2) + "\n")
