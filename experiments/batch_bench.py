@@ -5,7 +5,9 @@ contacts) into a fresh dataset folder three times, the same work each time: ``--
 baseline, the tasks in this process), ``--workers W`` (W spawned processes, W = 2 by default) and a
 local Ray with W CPUs (``--ray``). Reported: wall seconds of each, the speed-up of W workers over one,
 the ratio Ray / W workers, and the machine's load (``os.getloadavg``) before and after, since a shared
-machine makes every figure noisy.
+machine makes every figure noisy. The local Ray is started before its batch is timed (``ray_start_s``,
+reported apart): on a cluster started with ``ray start`` a batch never pays it, so ``ray_over_workers``
+compares the batches alone and ``ray_over_workers_with_start`` adds the start.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from typing import Any
 from contrack.core.cores import usable_cores
 from contrack.datasets.dataset_index import read_index
 from contrack.datasets.synth_grab import write_grab
-from contrack.experiments.batch import Parallel
+from contrack.experiments.batch import Parallel, start_ray, threads_per_worker
 from contrack.experiments.dataset_stages import RetargetJob, contacts_dataset, retarget_dataset
 from contrack.retarget.config import RetargetSettings
 
@@ -67,7 +69,12 @@ def bench_batch(
         if ray:
             modes.append((f"ray_local_{workers}", Parallel(workers=workers, ray="", progress=False)))
         results = {}
+        ray_start_s = 0.0
         for name, parallel in modes:
+            if parallel.ray is not None:
+                t0 = time.perf_counter()
+                start_ray("", workers * threads_per_worker(workers))
+                ray_start_s = time.perf_counter() - t0
             log(f"bench batch: {name} ...")
             results[name] = _one(tmp / "grab", tmp / name, frames, parallel)
             log(f"bench batch: {name}: {results[name]['seconds']:.1f} s")
@@ -85,8 +92,14 @@ def bench_batch(
             "loadavg_after": list(os.getloadavg()),
         }
         if ray:
-            ratio = results[f"ray_local_{workers}"]["seconds"] / par
-            record |= {"ray_over_workers": ratio, "meets_ray_target": abs(ratio - 1.0) <= 0.15}
+            ray_s = results[f"ray_local_{workers}"]["seconds"]
+            ratio = ray_s / par
+            record |= {
+                "ray_start_s": ray_start_s,
+                "ray_over_workers": ratio,
+                "ray_over_workers_with_start": (ray_s + ray_start_s) / par,
+                "meets_ray_target": abs(ratio - 1.0) <= 0.15,
+            }
         return record
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -27,6 +27,7 @@ from _synth_data import scratch
 from contrack.cli.main import main
 from contrack.datasets.clip import read_clip
 from contrack.datasets.dataset_index import read_index
+from contrack.experiments.batch_bench import bench_batch
 
 FRAMES = "76:96"
 BAD = "clips/s1_cubesmall_pass_2.h5"
@@ -240,3 +241,15 @@ def test_train_eval_and_report_over_a_dataset(dataset: tuple[Path, float], capsy
     assert list(report["methods"]) == ["contrack"] and len(report["per_clip"]) == 2 and not report["missing"]
     mean = sum(r["progress"] for r in rows) / 2
     assert abs(report["methods"]["contrack"]["progress"] - mean) < 1e-9
+
+
+def test_bench_batch_times_the_same_work_three_ways(local_ray) -> None:
+    """``bench batch``: every configuration finishes every clip, the ratios are those of the seconds, and
+    the local Ray's start is timed apart from its batch."""
+    rec = bench_batch(sequences=2, frames=(0, 20), workers=2, ray=True)
+    assert [rec[f"{m}_ok"] for m in ("workers_1", "workers_2", "ray_local_2")] == [2, 2, 2]
+    assert rec["speedup_workers_over_1"] == pytest.approx(rec["workers_1_seconds"] / rec["workers_2_seconds"])
+    assert rec["ray_over_workers"] == pytest.approx(rec["ray_local_2_seconds"] / rec["workers_2_seconds"])
+    with_start = (rec["ray_local_2_seconds"] + rec["ray_start_s"]) / rec["workers_2_seconds"]
+    assert rec["ray_over_workers_with_start"] == pytest.approx(with_start)
+    assert rec["ray_start_s"] >= 0.0 and rec["meets_ray_target"] == (abs(rec["ray_over_workers"] - 1) <= 0.15)
