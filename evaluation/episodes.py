@@ -131,8 +131,12 @@ def run_episodes(
         max_steps: at most this many steps (default ``T - start_frame``, and the rows of ``q_target``).
         trace: also keep the first recorded env's states and joint targets (:class:`Trace`).
         action_delay: each command reaches the robot this many steps late (the perturbed evaluation's action
-            delay): step ``k`` applies the policy's action of step ``k - d`` (its targets row ``k - d``), and
-            the first ``d`` steps hold the reference (zero residual, ``q_ref`` of their frames).
+            delay): step ``k`` applies the whole joint target of step ``k - d``, for a policy its base there
+            plus its residual (``q_ref[f - d] + a[k - d] * scale``; ``q_ref`` is a plan's targets on a plan),
+            for a trajectory its row ``k - d``; the first ``d`` steps, before any command arrives, apply
+            their own feed-forward part (a policy's base with a zero residual, a trajectory's row ``k``).
+            Policies and trajectories are thus delayed alike: a zero residual on a plan is the plan's
+            trajectory, step for step. Every env is recorded then (no ``env_ids``).
 
     The rows come from each step's ``info`` (the keys :data:`contrack.sim.api.EPISODE_INFO`).
     """
@@ -166,19 +170,25 @@ def run_episodes(
         delay = int(action_delay)
         if delay < 0:
             raise ValueError(f"run_episodes: action_delay {action_delay} (expected >= 0)")
-        pending = [np.zeros((n, env.action_dim), dtype=np.float32)] * delay  # commands on their way
+        if delay and len(ids) != n:
+            raise ValueError("run_episodes: action_delay needs every env recorded (env_ids None)")
+        pending: list[np.ndarray] = []  # whole joint targets on their way to the robot
         for k in range(max(limit, 0)):
             if not alive.any():
                 break
+            f_now = min(start_frame + k, env.num_frames - 1)
             if q is None:
                 assert policy_fn is not None  # exactly one of the two, checked above
                 actions = np.clip(np.asarray(policy_fn(obs), dtype=np.float32), -1.0, 1.0)
                 if delay:
-                    pending.append(actions)
-                    actions = pending.pop(0)
-                res = env.step(actions)
+                    a = np.nan_to_num(actions.astype(np.float64), nan=0.0)
+                    pending.append(env.q_ref[f_now] + a * env.action_scale)
+                    held = pending.pop(0) if k >= delay else np.tile(env.q_ref[f_now], (n, 1))
+                    res = env.step_targets(held)
+                else:
+                    res = env.step(actions)
             else:
-                row = q[k - delay] if k >= delay else env.q_ref[min(start_frame + k, env.num_frames - 1)]
+                row = q[k - delay] if k >= delay else q[k]
                 res = env.step_targets(np.tile(row, (n, 1)))
             info = res.info
             rows["frame"].append(res.frame.copy())
@@ -193,7 +203,9 @@ def run_episodes(
             rows["alive"].append(alive.copy())
             if trace and alive[i0[0]]:
                 f = int(res.frame[i0[0]])
-                if q is None:  # the residual on top of the reference, as the env applied it
+                if q is None and delay:  # the delayed target, as the env applied it
+                    tr_targets.append(held[i0[0]].copy())
+                elif q is None:  # the residual on top of the reference, as the env applied it
                     tr_targets.append(env.q_ref[f] + actions[i0[0]] * env.action_scale)
                 else:
                     tr_targets.append(row)

@@ -14,17 +14,20 @@ trajectory was optimised in, so an open-loop plan that only works there scores l
 * **observation noise**: zero-mean Gaussian noise on the actor's pose (std 0.005: rad, m and quaternion
   components) and velocity parts (std 0.05), :class:`contrack.sim.config.ObsConfig`'s ``qpos_noise_std`` /
   ``qvel_noise_std`` (they replace the run's own values);
-* **action delay**: every command reaches the robot one step (1/60 s) late, the first step holding the
-  reference (:func:`contrack.evaluation.episodes.run_episodes`'s ``action_delay``).
+* **action delay**: every command, the whole joint target, reaches the robot one step (1/60 s) late: a
+  policy's feed-forward base (the reference, or a run's plan) with its residual, a trajectory's row; the
+  first step applies its own feed-forward part (:func:`contrack.evaluation.episodes.run_episodes`'s
+  ``action_delay``).
 
 Closed-loop policies and open-loop trajectories get the same physics and initial-state draws and the same
-delay (a trajectory's targets shift by one step); observation noise does not touch a trajectory, which
-observes nothing. Episode ``i``'s physics and pose draws come from ``default_rng([seed, i])``, so they do not
-depend on the number of episodes; the observation noise comes from the env's RNG, reseeded with ``seed`` at
-the start of every evaluation, so the same seed gives the same numbers whatever the env ran before. The
-metrics are the usual ones, mean and std over the episodes (:func:`contrack.evaluation.metrics.aggregate`),
-plus the configuration (``perturbation``) and every episode's draw (``perturbations``). A configuration
-whose half-ranges, noises, delay and offsets are all zero reproduces the nominal evaluation exactly.
+delay (a trajectory's targets and a policy's targets shift by one step alike); observation noise does not
+touch a trajectory, which observes nothing. Episode ``i``'s physics and pose draws come from
+``default_rng([seed, i])``, so they do not depend on the number of episodes; the observation noise comes from
+the env's RNG, reseeded with ``seed`` at the start of every evaluation, so the same seed gives the same
+numbers whatever the env ran before. The metrics are the usual ones, mean and std over the episodes
+(:func:`contrack.evaluation.metrics.aggregate`), plus the configuration (``perturbation``) and every episode's
+draw (``perturbations``). A configuration whose half-ranges, noises, delay and offsets are all zero reproduces
+the nominal evaluation exactly.
 """
 
 from __future__ import annotations

@@ -25,8 +25,8 @@ found also gets its perturbed evaluation (docs/evaluation.md#perturbed-evaluatio
 episodes for policies, trajectories and the replay), a second table of the same columns; they are stored
 next to the nominal ones (``RESULTS/replay/<clip>.perturbed.json``, ``RESULTS/spider/<clip>.perturbed.json``
 (spider-contact likewise),
-``RUN/eval_perturbed.json``) and reused while their recorded perturbation settings are the same. A run trained on a plan
-(contrack-plan) has no perturbed evaluation yet: it is left out of that table, plainly.
+``RUN/eval_perturbed.json``) and reused while their recorded perturbation settings are the same. A run trained on
+a plan (contrack-plan) is evaluated on its plan, whose targets are delayed with its residual.
 """
 
 from __future__ import annotations
@@ -403,9 +403,7 @@ def build_report(
                 continue
             row = {"method": method, "clip": name, "metrics": metrics, "source": source, "minutes": minutes}
             rows.append({**row, "plan_minutes": plan_minutes})
-            if perturb is not None and spec.plan is not None:
-                log(f"report: {method} on {name} has no perturbed evaluation yet (a run on a plan): left out")
-            elif perturb is not None:
+            if perturb is not None:
                 p_metrics, p_source = _perturbed(method, spec, clip, results_dir, perturb, log)
                 perturbed.append({"method": method, "clip": name, "metrics": p_metrics, "source": p_source})
     table = aggregate(rows, key="method") if rows else {}

@@ -97,12 +97,13 @@ def test_action_delay_shifts_commands_by_one_step(env):
     assert t is not None
     f = t.frames
     np.testing.assert_allclose(t.q_target[0], env.q_ref[f[0]])  # step 0: nothing has arrived yet (the reference)
-    for k in range(1, 4):  # step k applies the action chosen at step k - 1
-        np.testing.assert_allclose(t.q_target[k], env.q_ref[f[k]] + seen[k - 1] * env.action_scale, rtol=1e-6)
+    for k in range(1, 4):  # step k applies the whole target of step k - 1: its base and its residual
+        np.testing.assert_allclose(t.q_target[k], env.q_ref[f[k - 1]] + seen[k - 1] * env.action_scale, rtol=1e-6)
+    assert not np.allclose(env.q_ref[f[1]], env.q_ref[f[0]])  # the base moves, so its delay is seen
     q = env.q_ref[:6] + 0.02
     run_ol = run_episodes(env, q_target=q, max_steps=4, trace=True, action_delay=1)
     assert run_ol.trace is not None
-    np.testing.assert_array_equal(run_ol.trace.q_target[0], env.q_ref[0])
+    np.testing.assert_array_equal(run_ol.trace.q_target[0], q[0])  # nothing has arrived: its own first row
     np.testing.assert_array_equal(np.stack(run_ol.trace.q_target[1:]), q[:3])
 
 

@@ -73,6 +73,10 @@ def test_budgeted_report_times_every_method_and_trains_on_the_plan(tmp_path, cap
     md = (results / "report.md").read_text()
     assert "## Per clip" in md and "| ConTrack on the SPIDER-like plan | toy |" in md and "Budget: 0.02 min" in md
     assert (results / "scatter.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main([*argv, "--perturb", "--perturb-episodes", "2", "--json"]) == 0  # every method, the plan run too
+    perturbed = json.loads(capsys.readouterr().out)["perturbed"]
+    assert set(perturbed["methods"]) == {"replay", "spider", "contrack", "contrack-plan"}
+    assert (results / "contrack-plan" / "toy" / "eval_perturbed.json").is_file()
 
 
 def test_report_refuses_a_sampler_mode_this_build_lacks(tmp_path, capsys, monkeypatch):

@@ -17,6 +17,7 @@ from contrack.datasets.clip import write_clip
 from contrack.datasets.toy import make_toy_clip
 from contrack.datasets.trajectory import Trajectory, write_trajectory
 from contrack.evaluation.episodes import run_episodes
+from contrack.evaluation.perturbation import PerturbationConfig, evaluate_trajectory_perturbed
 from contrack.evaluation.trajectory_eval import evaluate_trajectory, resimulate
 from contrack.robot.spec import N_ARM
 from contrack.sim.factory import make_replay_env
@@ -116,6 +117,12 @@ def test_trained_run_records_and_uses_the_plan(clip_and_plan, tmp_path):
     assert want is not None
     np.testing.assert_array_equal(rollout.recording.states, want.states)
     assert evaluate_run(run)["progress"] == evaluate_trajectory(plan_path)["progress"]
+    # perturbed: the zero residual on its plan, delayed with it, is the plan's own perturbed evaluation
+    perturb = PerturbationConfig(episodes=3, seed=7)
+    got, traj_p = evaluate_run(run, perturb=perturb), evaluate_trajectory_perturbed(plan_path, perturb)
+    for key in ("progress", "progress_std", "obj_pos_err_m", "contact_f1"):
+        assert got[key] == traj_p[key], key
+    assert got["perturbations"] == traj_p["perturbations"] and (run / "eval_perturbed.json").is_file()
     assert Trainer.resume(run).plan is not None
     # the plan is an input of the run: changing it afterwards is refused
     _, _, info = load_policy(run)

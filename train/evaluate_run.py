@@ -36,7 +36,7 @@ from contrack.train.device import resolve_device
 from contrack.train.envs import make_env, sim_env_config
 from contrack.train.evaluator import EVAL_SEED_OFFSET
 from contrack.train.networks import ActorCritic, build_policy
-from contrack.train.plan import run_plan
+from contrack.train.plan import plan_env, run_plan
 from contrack.train.run_folder import (
     check_env_fits,
     clear_run,
@@ -188,11 +188,9 @@ def evaluate_run(
             raise UserError(
                 f"{run_dir}: --perturb needs a MuJoCo run (the {cfg.env.kind} env has no physics to perturb)"
             )
-        if info["plan"] is not None:
-            raise UserError(f"{run_dir}: --perturb of a run trained on a plan (--plan) is not supported yet")
         episodes = perturb.episodes
         ecfg = perturb.env_config(sim_env_config(cfg.env, episodes, perturb.seed, evaluation=True))
-        env = make_sim_env(info["clip"], ecfg, evaluation=True)
+        env = plan_env(make_sim_env(info["clip"], ecfg, evaluation=True), info["plan"])
         check_fits(run_dir, info, env)
         assert isinstance(env, PerturbableEnvAPI)  # the MuJoCo env
         metrics = evaluate_perturbed(env, perturb, policy_fn=policy.policy_fn(), clip=name, method=method_name(cfg))

@@ -34,6 +34,7 @@ from contrack.evaluation.metrics import first_break
 from contrack.sim.api import StepResult, TrackingEnvAPI
 from contrack.sim.env import TrackingEnv
 from contrack.sim.factory import make_replay_env
+from contrack.sim.physics import ModelParams
 from contrack.train.run_folder import file_sha256
 
 
@@ -225,6 +226,20 @@ class PlanEnv:
 
     def close(self) -> None:
         self.inner.close()
+
+    # per-env physics and displaced starts (PerturbableEnvAPI, the perturbed evaluation): the wrapped env's
+    def set_physics_params(self, env_ids: np.ndarray, params: ModelParams) -> None:
+        self.inner.set_physics_params(env_ids, params)
+
+    @property
+    def physics_params(self) -> ModelParams:
+        return self.inner.physics_params
+
+    def reseed(self, seed: int) -> None:
+        self.inner.reseed(seed)
+
+    def displace_objects(self, states: np.ndarray, translation: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        return self.inner.displace_objects(states, translation, yaw)
 
     # virtual object guidance (GuidedEnvAPI): the wrapped env's
     def set_virtual_gain(self, gains: np.ndarray | float, damping: np.ndarray | float | None = None) -> None:
