@@ -51,6 +51,7 @@ from contrack.evaluation.trajectory_eval import evaluate_trajectory
 from contrack.train.checkpointing import checkpoint_path, load_checkpoint
 from contrack.train.config import TrainConfig, preset_config, with_overrides
 from contrack.train.evaluate_run import evaluate_run, train_run
+from contrack.train.run_folder import config_differences
 from contrack.train.variants import variant_overrides
 
 
@@ -72,12 +73,17 @@ class Method:
     plan: str | None = None
 
 
+PLAN_RECIPE: dict[tuple[str, ...], Any] = {("ppo", "init_output_scale"): 0.01, ("dual", "j_star"): "running_max"}
+"""The recipe of ConTrack on a plan (docs/training.md#training-on-a-plan): the residual starts near zero, so
+training starts from the plan's own result, and J* is the running maximum, so the task weight does not drain
+to style while the task return stays near its early best."""
+
 METHODS: dict[str, Method] = {
     "replay": Method("replay", "Reference replay"),
     "spider": Method("sampling", "SPIDER-like"),
     "spider-contact": Method("sampling", "SPIDER-like (contact guidance)", guidance="contact"),
     "contrack": Method("trained", "ConTrack (ours)"),
-    "contrack-plan": Method("trained", "ConTrack on the SPIDER-like plan", plan="spider"),
+    "contrack-plan": Method("trained", "ConTrack on the SPIDER-like plan", overrides=dict(PLAN_RECIPE), plan="spider"),
     "maniptrans": Method("trained", "ManipTrans-like", preset="maniptrans"),
     "dexmachina": Method("trained", "DexMachina-like", preset="dexmachina"),
 }
@@ -296,9 +302,18 @@ def _trained(
     overwrite: bool = False,
     plan: Path | None = None,
 ) -> tuple[dict | None, str]:
+    cfg = _train_config(method_spec(method), budget)
+    retrain = False
     if checkpoint_path(run).is_file():
         state = load_checkpoint(checkpoint_path(run))
-        if state["finished"]:
+        diffs = config_differences(state["config"], cfg)
+        retrain = bool(diffs) and run_missing and overwrite
+        if diffs and not retrain:
+            log(
+                f"report: {run} was trained with other settings than this report's ({'; '.join(diffs)}): "
+                "reported as it is (--run-missing --overwrite trains it again)"
+            )
+        if state["finished"] and not retrain:
             if (run / "eval.json").is_file():
                 return _read_json(run / "eval.json"), "disk"
             return evaluate_run(run), "disk (evaluated now)"
@@ -308,7 +323,6 @@ def _trained(
         )
     if not run_missing:
         return None, "missing"
-    cfg = _train_config(method_spec(method), budget)
     what = f"{budget.minutes:g} min" if budget.minutes > 0 else f"{budget.updates} updates"
     log(f"report: training {method} on {clip.stem} ({what}, {budget.envs} envs{', on a plan' if plan else ''})")
     train_run(str(clip), cfg, run, overwrite=overwrite, plan=plan)

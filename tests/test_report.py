@@ -73,6 +73,15 @@ def test_budgeted_report_times_every_method_and_trains_on_the_plan(tmp_path, cap
     md = (results / "report.md").read_text()
     assert "## Per clip" in md and "| ConTrack on the SPIDER-like plan | toy |" in md and "Budget: 0.02 min" in md
     assert (results / "scatter.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # a finished run with other settings than the report's is reported as it is, and named; --overwrite retrains it
+    assert main([*argv, "--methods", "contrack", "--envs", "2", "--json"]) == 0
+    captured = capsys.readouterr()
+    assert "other settings" in captured.err and "--envs" in captured.err
+    assert json.loads(captured.out)["per_clip"][0]["source"] == "disk"
+    retrain = [*argv, "--methods", "contrack", "--run-missing", "--overwrite", "--minutes", "0.02", "--envs", "2"]
+    assert main([*retrain, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["per_clip"][0]["source"] == "computed now"
+    assert json.loads((results / "contrack" / "toy" / "config.json").read_text())["config"]["env"]["num_envs"] == 2
     assert main([*argv, "--perturb", "--perturb-episodes", "2", "--json"]) == 0  # every method, the plan run too
     perturbed = json.loads(capsys.readouterr().out)["perturbed"]
     assert set(perturbed["methods"]) == {"replay", "spider", "contrack", "contrack-plan"}
