@@ -317,10 +317,13 @@ def _trained(
             if (run / "eval.json").is_file():
                 return _read_json(run / "eval.json"), "disk"
             return evaluate_run(run), "disk (evaluated now)"
-        log(
-            f"report: {run} is unfinished (update {state['update']} of {state['config']['run']['updates']})"
-            + ("" if run_missing else ": left out (--run-missing continues it)")
-        )
+        if retrain:
+            log(f"report: {run} was trained with other settings ({'; '.join(diffs)}): training it again (--overwrite)")
+        else:
+            log(
+                f"report: {run} is unfinished (update {state['update']} of {state['config']['run']['updates']})"
+                + ("" if run_missing else ": left out (--run-missing continues it)")
+            )
     if not run_missing:
         return None, "missing"
     what = f"{budget.minutes:g} min" if budget.minutes > 0 else f"{budget.updates} updates"

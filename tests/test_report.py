@@ -80,7 +80,8 @@ def test_budgeted_report_times_every_method_and_trains_on_the_plan(tmp_path, cap
     assert json.loads(captured.out)["per_clip"][0]["source"] == "disk"
     retrain = [*argv, "--methods", "contrack", "--run-missing", "--overwrite", "--minutes", "0.02", "--envs", "2"]
     assert main([*retrain, "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["per_clip"][0]["source"] == "computed now"
+    captured = capsys.readouterr()
+    assert "training it again" in captured.err and json.loads(captured.out)["per_clip"][0]["source"] == "computed now"
     assert json.loads((results / "contrack" / "toy" / "config.json").read_text())["config"]["env"]["num_envs"] == 2
     assert main([*argv, "--perturb", "--perturb-episodes", "2", "--json"]) == 0  # every method, the plan run too
     perturbed = json.loads(capsys.readouterr().out)["perturbed"]
