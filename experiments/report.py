@@ -308,7 +308,7 @@ def _trained(
         state = load_checkpoint(checkpoint_path(run))
         diffs = config_differences(state["config"], cfg)
         retrain = bool(diffs) and run_missing and overwrite
-        if diffs and not retrain:
+        if diffs and not retrain and state["finished"]:
             log(
                 f"report: {run} was trained with other settings than this report's ({'; '.join(diffs)}): "
                 "reported as it is (--run-missing --overwrite trains it again)"
