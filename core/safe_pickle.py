@@ -45,6 +45,7 @@ import pickletools
 import tokenize
 import zipfile
 import zlib
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any, cast
 
@@ -272,19 +273,34 @@ def refusal(path: str | Path, what: str) -> UserError:
     return UserError(f"{path}: pickle refers to {what}, which a data file must not contain")
 
 
-def check_pickle(data: bytes, path: str | Path, expected: str = "a data pickle", field: str = "file") -> None:
-    """Refuse ``data`` (UserError) when it names anything outside the allowlist or is not a pickle."""
+def first_unlisted(data: bytes, allowed: Callable[[str, str], bool]) -> str | None:
+    """The first thing the pickle ``data`` refers to that ``allowed(module, name)`` rejects (``module.name``,
+    or a description such as "a global named at load time"), or None; found by :func:`pickle_globals`,
+    nothing executed. ValueError / EOFError / UnicodeDecodeError for data that is not a whole pickle.
+
+    The one scan behind every pickle this project reads: data files (:func:`check_pickle`, with
+    :data:`ALLOWED_GLOBALS`) and training checkpoints (their own allowlist, ``train/checkpoint.py``).
+    """
     try:
         refs = pickle_globals(data)
     except _Refused as exc:
-        raise refusal(path, exc.what) from None
-    except (ValueError, EOFError, UnicodeDecodeError) as exc:
-        what = describe_content(data[:64])
-        problem = "truncated or corrupted pickle" if what == "a pickle" else f"{what}, not a pickle"
-        raise field_error(path, field, f"{problem} ({exception_line(exc)})", expected) from None
+        return exc.what
     for module, name in refs:
-        if resolve_global(module, name) is None:
-            raise refusal(path, f"{module}.{name}")
+        if not allowed(module, name):
+            return f"{module}.{name}"
+    return None
+
+
+def check_pickle(data: bytes, path: str | Path, expected: str = "a data pickle", field: str = "file") -> None:
+    """Refuse ``data`` (UserError) when it names anything outside the allowlist or is not a pickle."""
+    try:
+        what = first_unlisted(data, lambda module, name: resolve_global(module, name) is not None)
+    except (ValueError, EOFError, UnicodeDecodeError) as exc:
+        kind = describe_content(data[:64])
+        problem = "truncated or corrupted pickle" if kind == "a pickle" else f"{kind}, not a pickle"
+        raise field_error(path, field, f"{problem} ({exception_line(exc)})", expected) from None
+    if what is not None:
+        raise refusal(path, what)
 
 
 def loads(data: bytes, path: str | Path, expected: str = "a data pickle", field: str = "file") -> Any:
@@ -439,6 +455,7 @@ __all__ = [
     "SparseStandIn",
     "check_pickle",
     "describe_content",
+    "first_unlisted",
     "load_npy",
     "load_npz",
     "load_pickle",

@@ -52,6 +52,8 @@ def build_arctic(folder: Path, seed: int = 0) -> dict:
             "shape": sh.hand.betas,
             "fitting_err": np.zeros(scene.n_frames),
         }
+    # writing only: ARCTIC stores its MANO parameters as a pickled object array, so the real layout needs
+    # pickling here; every reader goes through contrack.core.safe_pickle (numpy data only, nothing executed)
     np.save(raw / f"{seq}.mano.npy", np.array(hands, dtype=object), allow_pickle=True)
 
     bottom, top = scene.parts

@@ -204,7 +204,9 @@ def build_grab(
         seq_file = folder / "grab" / f"{scene.name}.npz"
         seq_file.parent.mkdir(parents=True, exist_ok=True)
         npz = _sequence_npz(scene, states, labels=labels)
-        np.savez_compressed(seq_file, allow_pickle=True, **npz)  # GRAB entries are pickles
+        # writing only: GRAB's .npz entries are pickled object arrays, so the real layout needs pickling here;
+        # every reader goes through contrack.core.safe_pickle (numpy data only, nothing executed)
+        np.savez_compressed(seq_file, allow_pickle=True, **npz)
         summary = {**summary0, **scene.info}
         arr = {k.replace(scene0.name, scene.name, 1): v for k, v in arrays0.items()}
         summary["sequence"] = f"grab/{scene.name}.npz"

@@ -12,9 +12,11 @@ import shutil
 import sys
 import types
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from _synth_data import arctic_dir, grab_dir
 
 from contrack.cli.main import main
@@ -23,6 +25,8 @@ from contrack.core.safe_pickle import load_npy, load_npz, loads, pickle_globals
 from contrack.datasets.grab import load_grab_npz
 from contrack.human.mano import load_mano, mano_forward
 from contrack.human.synthetic_mano import generate_mano_dicts, synthetic_mano, write_mano_model
+from contrack.train import checkpoint
+from contrack.train.checkpoint import checkpoint_global_allowed
 
 SEQ = "s1/cubesmall_pass_1"
 ARCTIC_RAW = "data/arctic_data/data/raw_seqs/s01"
@@ -293,3 +297,32 @@ def test_hdf5_clip_check_is_not_fooled_by_a_zip(tmp_path, capsys):
     np.savez(tmp_path / "x.npz", a=np.zeros(3))
     rc, err = _cli(capsys, "replay", tmp_path / "x.npz")
     assert rc == 1 and "not an HDF5 file" in _one_error_line(err)
+
+
+@pytest.mark.parametrize("form", ["torch.save", "bare pickle"])
+def test_malicious_checkpoint_refused_before_torch_reads_it(tmp_path, monkeypatch, form):
+    """A checkpoint's pickles are scanned against their own allowlist before ``torch.load`` sees the file: the
+    refusal does not depend on torch's weights-only unpickler (replaced here by one that would run anything)."""
+    marker, path = tmp_path / "ran", tmp_path / "last.pt"
+    evil = {"format": checkpoint.CHECKPOINT_FORMAT, "x": _Payload(marker)}
+    if form == "torch.save":
+        torch.save(evil, path)
+    else:
+        path.write_bytes(pickle.dumps(evil, protocol=2))
+    monkeypatch.setattr(checkpoint.torch, "load", lambda f, **kw: pickle.loads(Path(f).read_bytes()))
+    with pytest.raises(UserError, match=r"checkpoint refers to posix\.system, which a checkpoint must not contain"):
+        checkpoint.read_checkpoint(path)
+    assert not marker.exists()
+
+
+def test_checkpoint_allowlist_holds_what_torch_save_writes_and_nothing_that_runs_code():
+    for module, name in [
+        ("torch._utils", "_rebuild_tensor_v2"),
+        ("torch", "FloatStorage"),
+        ("torch", "uint32"),
+        ("torch.storage", "UntypedStorage"),
+        ("collections", "OrderedDict"),
+    ]:
+        assert checkpoint_global_allowed(module, name), (module, name)
+    for module, name in [("posix", "system"), ("torch", "load"), ("builtins", "eval"), ("torch._utils", "x")]:
+        assert not checkpoint_global_allowed(module, name), (module, name)

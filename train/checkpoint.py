@@ -5,11 +5,13 @@ and None. Numpy arrays in the trainer's state are written as tensors of the same
 one-key dict ``{NDARRAY_KEY: tensor}`` and come back as numpy arrays; numpy scalars become Python
 numbers. Nothing else is allowed in (a programming error raises ``TypeError`` on save).
 
-Reading uses ``torch.load(weights_only=True)``: the unpickler resolves only torch's default allowlist
-(tensor rebuild functions, ``OrderedDict``, ``torch.Size`` and the like), which is all our checkpoints
-need, so no extra safe globals are registered. A file that refers to anything else (``os.system``, a
-numpy function, a class) is refused before any of it runs; a truncated or foreign file is reported in one
-line as well (:class:`~contrack.core.errors.UserError`).
+Reading is two restricted steps. First every pickle in the file (``*/data.pkl`` of torch's zip format)
+is scanned without running it (:func:`contrack.core.safe_pickle.first_unlisted`) against
+:func:`checkpoint_global_allowed`: tensor rebuild functions, torch's storage classes and dtypes,
+``OrderedDict`` and ``torch.Size``, which is all our checkpoints refer to. A file that refers to anything
+else (``os.system``, a numpy function, a class), or that is not a zip archive, is refused there. Only then
+``torch.load(weights_only=True)`` reads it, whose unpickler resolves torch's own allowlist again. A
+truncated or foreign file is reported in one line (:class:`~contrack.core.errors.UserError`).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import torch
 
 from contrack.core.atomic import atomic_path
 from contrack.core.errors import UserError
+from contrack.core.safe_pickle import first_unlisted
 
 CHECKPOINT_FORMAT = "contrack-train-checkpoint/3"
 """Version 3: the config holds the whole env configuration (:class:`contrack.train.config.TrainEnvConfig`).
@@ -81,30 +84,78 @@ def save_checkpoint(state: dict[str, Any], path: str | Path) -> Path:
     return Path(path)
 
 
+_REBUILD = {"_rebuild_tensor", "_rebuild_tensor_v2", "_rebuild_tensor_v3"}
+_STORAGES = {
+    f"{kind}Storage"
+    for kind in ("Byte", "Char", "Short", "Int", "Long", "Half", "Float", "Double", "Bool", "BFloat16")
+    + ("ComplexFloat", "ComplexDouble")
+}
+
+
+def checkpoint_global_allowed(module: str, name: str) -> bool:
+    """Whether a checkpoint's pickle may refer to ``module.name``: what ``torch.save`` writes for a tree of
+    dicts, lists and tensors (and nothing that runs code of the file's choosing)."""
+    if module == "torch":
+        return name in _STORAGES or name == "Size" or isinstance(getattr(torch, name, None), torch.dtype)
+    return (
+        (module == "torch._utils" and name in _REBUILD)
+        or (module == "torch.storage" and name == "UntypedStorage")
+        or (module == "collections" and name == "OrderedDict")
+    )
+
+
+def _scan(path: Path) -> None:
+    """Refuse (UserError) a checkpoint whose pickles refer to anything :func:`checkpoint_global_allowed` rejects."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            pickles = [(n, archive.read(n)) for n in archive.namelist() if n.endswith(".pkl")]
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError, RuntimeError) as exc:
+        try:  # a bare pickle (not torch's zip format): name what it refers to when it refers to something
+            what = first_unlisted(path.read_bytes(), checkpoint_global_allowed)
+        except (ValueError, EOFError, UnicodeDecodeError, OSError):
+            what = None
+        if what is not None:
+            raise _refused(path, what) from None
+        raise _unreadable(path, _reason(exc)) from None
+    if not pickles:
+        raise _unreadable(path, "no data.pkl")
+    for name, data in pickles:
+        try:
+            what = first_unlisted(data, checkpoint_global_allowed)
+        except (ValueError, EOFError, UnicodeDecodeError) as exc:
+            raise _unreadable(path, f"{name}: {_reason(exc)}") from None
+        if what is not None:
+            raise _refused(path, what)
+
+
+def _refused(path: Path, what: str) -> UserError:
+    return UserError(
+        f"{path}: checkpoint refers to {what}, which a checkpoint must not contain (refused before any of it ran)"
+    )
+
+
+def _unreadable(path: Path, reason: str) -> UserError:
+    return UserError(f"{path}: unreadable checkpoint: truncated, or not a file contrack wrote ({reason})")
+
+
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
     """Read a checkpoint written by :func:`save_checkpoint`; refuse anything else in one line
     (:func:`contrack.train.checkpointing.load_checkpoint` also checks it is a whole training checkpoint)."""
     path = Path(path)
     if not path.is_file():
         raise UserError(f"{path}: no checkpoint (train first, or check the run folder)")
+    _scan(path)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # torch warns about pickle protocols of foreign files
             state = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as exc:
+    except pickle.UnpicklingError as exc:  # torch's own allowlist, the second restriction
         found = re.search(r"GLOBAL ([\w.]+)", str(exc))
         if found:
-            raise UserError(
-                f"{path}: checkpoint refers to {found.group(1)}, which a checkpoint must not contain "
-                "(refused before any of it ran)"
-            ) from None
-        raise UserError(
-            f"{path}: unreadable checkpoint: truncated, or not a file contrack wrote ({_reason(exc)})"
-        ) from None
+            raise _refused(path, found.group(1)) from None
+        raise _unreadable(path, _reason(exc)) from None
     except (RuntimeError, EOFError, OSError, ValueError, KeyError, TypeError, IndexError, zipfile.BadZipFile) as exc:
-        raise UserError(
-            f"{path}: unreadable checkpoint: truncated, or not a file contrack wrote ({_reason(exc)})"
-        ) from None
+        raise _unreadable(path, _reason(exc)) from None
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         found = state.get("format") if isinstance(state, dict) else None
         what = f"format {found!r}" if isinstance(found, str) else "no format"
