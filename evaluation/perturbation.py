@@ -51,6 +51,11 @@ from contrack.sim.env import TrackingEnv
 from contrack.sim.factory import make_env
 from contrack.sim.physics import ModelParams
 
+PROTOCOL = 2
+"""Version of the perturbed protocol, recorded with every result (``protocol``) so a stored result of another
+version is evaluated again rather than reused: 2 delays a policy's whole joint target, as a trajectory's
+(1 delayed only a policy's residual)."""
+
 
 @dataclass(frozen=True)
 class PerturbationDraws:
@@ -123,6 +128,7 @@ def evaluate_perturbed(
     return {
         **run.metrics(clip=clip, method=method),
         "unstable": run.unstable,
+        "protocol": PROTOCOL,
         "perturbation": dataclasses.asdict(config),
         "perturbations": draws.as_json(),
     }
@@ -172,6 +178,7 @@ def evaluate_replay_perturbed(clip: str | Path, config: PerturbationConfig, nthr
 
 
 __all__ = [
+    "PROTOCOL",
     "EvalTree",
     "PerturbationConfig",
     "PerturbationDraws",

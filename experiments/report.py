@@ -24,9 +24,9 @@ With a :class:`~contrack.evaluation.perturbation_config.PerturbationConfig` (``-
 found also gets its perturbed evaluation (docs/evaluation.md#perturbed-evaluation: the same seeded
 episodes for policies, trajectories and the replay), a second table of the same columns; they are stored
 next to the nominal ones (``RESULTS/replay/<clip>.perturbed.json``, ``RESULTS/spider/<clip>.perturbed.json``
-(spider-contact likewise),
-``RUN/eval_perturbed.json``) and reused while their recorded perturbation settings are the same. A run trained on
-a plan (contrack-plan) is evaluated on its plan, whose targets are delayed with its residual.
+(spider-contact likewise), ``RUN/eval_perturbed.json``) and reused while their recorded perturbation
+settings and protocol version are the same. A run trained on a plan (contrack-plan) is evaluated on its
+plan, whose targets are delayed with its residual.
 """
 
 from __future__ import annotations
@@ -43,6 +43,7 @@ from contrack.baselines.config import SpiderConfig, WindowGuidanceSchedule
 from contrack.baselines.spider import run_spider
 from contrack.core.atomic import atomic_path, write_text_atomic
 from contrack.core.errors import UserError
+from contrack.evaluation.perturbation import PROTOCOL as PERTURBED_PROTOCOL
 from contrack.evaluation.perturbation import evaluate_replay_perturbed, evaluate_trajectory_perturbed
 from contrack.evaluation.perturbation_config import PerturbationConfig
 from contrack.evaluation.replay import replay_clip
@@ -303,22 +304,20 @@ def _trained(
     plan: Path | None = None,
 ) -> tuple[dict | None, str]:
     cfg = _train_config(method_spec(method), budget)
-    retrain = False
     if checkpoint_path(run).is_file():
         state = load_checkpoint(checkpoint_path(run))
-        diffs = config_differences(state["config"], cfg)
-        retrain = bool(diffs) and run_missing and overwrite
-        if diffs and not retrain and state["finished"]:
-            log(
-                f"report: {run} was trained with other settings than this report's ({'; '.join(diffs)}): "
-                "reported as it is (--run-missing --overwrite trains it again)"
-            )
-        if state["finished"] and not retrain:
+        diffs = "; ".join(config_differences(state["config"], cfg))
+        if diffs and run_missing and overwrite:
+            log(f"report: {run} was trained with other settings ({diffs}): training it again (--overwrite)")
+        elif state["finished"]:
+            if diffs:
+                log(
+                    f"report: {run} was trained with other settings than this report's ({diffs}): "
+                    "reported as it is (--run-missing --overwrite trains it again)"
+                )
             if (run / "eval.json").is_file():
                 return _read_json(run / "eval.json"), "disk"
             return evaluate_run(run), "disk (evaluated now)"
-        if retrain:
-            log(f"report: {run} was trained with other settings ({'; '.join(diffs)}): training it again (--overwrite)")
         else:
             log(
                 f"report: {run} is unfinished (update {state['update']} of {state['config']['run']['updates']})"
@@ -446,7 +445,8 @@ def _perturbed(
     else:
         path = results_dir / method / name / "eval_perturbed.json"
     cached = _read_json(path)
-    if cached is not None and cached.get("perturbation") == dataclasses.asdict(config):
+    same_protocol = cached is not None and cached.get("protocol") == PERTURBED_PROTOCOL
+    if cached is not None and same_protocol and cached.get("perturbation") == dataclasses.asdict(config):
         return cached, "disk"
     log(f"report: perturbed evaluation of {method} on {name} ({config.episodes} episodes, seed {config.seed})")
     if spec.kind == "replay":

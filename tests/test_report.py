@@ -123,6 +123,13 @@ def test_report_perturbed_columns(tmp_path, capsys):
     assert main([*base, "--perturb", "--perturb-episodes", "2"]) == 0  # reused from disk
     again = json.loads(capsys.readouterr().out)["perturbed"]
     assert all(r["source"] == "disk" for r in again["per_clip"]) and again["methods"] == p["methods"]
+    stored = results / "spider" / "toy.perturbed.json"  # a result of another protocol version is evaluated again
+    old = json.loads(stored.read_text())
+    stored.write_text(json.dumps({**old, "protocol": 1}))
+    assert main([*base, "--perturb", "--perturb-episodes", "2"]) == 0
+    redone = {r["method"]: r["source"] for r in json.loads(capsys.readouterr().out)["perturbed"]["per_clip"]}
+    assert redone == {"replay": "disk", "spider": "computed now"}
+    assert json.loads(stored.read_text())["protocol"] == 2
     assert main([*base, "--perturb", "--perturb-episodes", "2", "--set", "perturb.seed=1"]) == 0  # new settings
     other = json.loads(capsys.readouterr().out)["perturbed"]
     assert all(r["source"] == "computed now" for r in other["per_clip"])

@@ -194,7 +194,7 @@ def evaluate_run(
         check_fits(run_dir, info, env)
         assert isinstance(env, PerturbableEnvAPI)  # the MuJoCo env
         metrics = evaluate_perturbed(env, perturb, policy_fn=policy.policy_fn(), clip=name, method=method_name(cfg))
-        extra = {k: metrics[k] for k in ("unstable", "perturbation", "perturbations")}
+        extra = {k: metrics[k] for k in ("unstable", "protocol", "perturbation", "perturbations")}
     out: dict[str, Any] = {"clip": name, "method": method_name(cfg), "episodes": episodes}
     for suffix in ("", "_std", "_n"):
         for key in METRIC_KEYS:
