@@ -21,9 +21,12 @@ import typing
 # Headless rendering: MuJoCo picks its GL backend when it is first imported. EGL (Mesa) works without a
 # display; set MUJOCO_GL=osmesa (or glfw on a desktop) to choose another.
 os.environ.setdefault("MUJOCO_GL", "egl")
-# OpenMP threads (torch's intra-op pool: the PPO epochs use every usable core) sleep rather than spin while
-# waiting: on a machine shared with other work, spinning threads stall each other (read when torch loads).
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# OpenMP threads (torch's intra-op pool: the PPO epochs use every usable core) spin only briefly before they
+# sleep (GNU OpenMP's GOMP_SPINCOUNT, read when torch loads): between the many small kernels of a minibatch
+# step they stay awake (a sleeping pool made two threads barely faster than one), and during physics and on
+# a machine shared with other work they do not steal cores. Either variable set by the user wins.
+if "OMP_WAIT_POLICY" not in os.environ:
+    os.environ.setdefault("GOMP_SPINCOUNT", "10000")
 
 from contrack import __version__
 from contrack.core.errors import Interrupted, UserError

@@ -62,14 +62,15 @@ def _write_runs(folder: Path, runs: dict[str, dict[str, Any]]) -> None:
 
 
 def run_config(base: TrainConfig, seed: int, threads: int) -> TrainConfig:
-    """``base`` for one seed, with the worker's thread budget for torch and no progress bar.
+    """``base`` for one seed, with the worker's thread budget for torch (acting and the PPO epochs) and no
+    progress bar.
 
     The physics runs on one thread per task (``env.sim.nthread=1``): the parallelism is the tasks', and a run
     keeps the same settings whatever ``--workers`` the batch that continues it has (the thread count of the
     physics is part of a run's settings; torch's is a run option).
     """
     overrides: dict[tuple[str, ...], Any] = {("run", "seed"): seed, ("run", "progress_bar"): False}
-    overrides |= {("env", "sim", "nthread"): 1, ("run", "torch_threads"): threads}
+    overrides |= {("env", "sim", "nthread"): 1, ("run", "torch_threads"): threads, ("run", "learner_threads"): threads}
     return with_overrides(base, overrides).validate()
 
 

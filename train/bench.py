@@ -3,7 +3,8 @@
 Protocol (:func:`bench_train`): a :class:`~contrack.train.runner.Trainer` without a run folder on the clip
 (every train setting applies: ``--device``, ``--envs``, ``--env-threads``, ``--set ...``; the physics
 backend is ``env.sim.physics`` where the build has more than one). ``warmup`` updates run untimed (first
-touches, allocator, thread pools), then ``updates`` updates are timed as a whole, split into
+touches, allocator, thread pools; then the updates the learner's thread probe needs,
+:mod:`~contrack.train.learner_threads`), then ``updates`` updates are timed as a whole, split into
 
 * ``physics``: the backend's stepping inside the env (the env's own timer);
 * ``rewards_obs``: rewards, terminations and observations (the env's timer);
@@ -88,6 +89,8 @@ def bench_train(
     assert isinstance(env, TrackingEnv)  # kind mujoco (checked above) builds the MuJoCo tracking env
     for _ in range(warmup):
         trainer.train_update()
+    while trainer.ppo.threads is not None and trainer.ppo.threads.probing():  # the learner's thread probe
+        trainer.train_update()
     env.timing.update(physics=0.0, rewards_obs=0.0, steps=0)
     t0 = time.perf_counter()
     rows = [trainer.train_update() for _ in range(updates)]
@@ -122,7 +125,7 @@ def bench_train(
         "physics": str(config_tree.get(cfg, PHYSICS_PATH)) if has_physics_setting() else "mujoco",
         "paper_budget_hours": round(PAPER_ENV_STEPS / rate / 3600.0, 2),
         "torch_threads": cfg.run.torch_threads,
-        "learner_threads": trainer.ppo.threads,
+        "learner_threads": trainer.ppo.threads.describe() if trainer.ppo.threads is not None else "device",
         "load_avg_1min": round(os.getloadavg()[0], 2),
         **physics_versions(),
     }

@@ -248,9 +248,10 @@ class RunConfig:
         "1 is fastest for these small networks on a busy 2-core CPU",
     )
     learner_threads: int = _f(
-        1,
-        "torch threads of the PPO epochs (0 = the cores this process may use: the physics threads are idle "
-        "then; worth it on a machine of your own, harmful on a busy shared one); acting keeps --torch-threads",
+        0,
+        "torch threads of the PPO epochs (0 = the faster of 1 and the cores this process may use, timed "
+        "while training: the physics threads are idle then; the numbers are the same bit for bit at any "
+        "count); acting keeps --torch-threads",
     )
     device: str = _f(
         "cpu",

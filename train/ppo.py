@@ -13,12 +13,14 @@ itself (acting, rewards, bootstrapping) is the runner's.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import torch
 
 from contrack.train.config import PPOConfig
 from contrack.train.flat_adam import FlatAdam
+from contrack.train.learner_threads import LearnerThreads
 from contrack.train.networks import ActorCritic
 from contrack.train.rollout_storage import CHANNELS, RolloutStorage, mix_advantages
 
@@ -30,12 +32,14 @@ def gaussian_kl(mu0: torch.Tensor, std0: torch.Tensor, mu1: torch.Tensor, std1: 
 
 class PPO:
     """The update step. ``policy`` is the :class:`ActorCritic`, already on its device (its parameters become
-    views of the optimiser's flat buffer); ``generator`` (CPU) draws minibatch orders; ``threads`` > 0 runs
-    the epochs on that many torch threads."""
+    views of the optimiser's flat buffer); ``generator`` (CPU) draws minibatch orders; ``threads`` chooses
+    the torch threads of the epochs (None: leave the process's setting, e.g. on a GPU)."""
 
-    def __init__(self, policy: ActorCritic, cfg: PPOConfig, generator: torch.Generator, threads: int = 0):
+    def __init__(
+        self, policy: ActorCritic, cfg: PPOConfig, generator: torch.Generator, threads: LearnerThreads | None = None
+    ):
         self.policy = policy
-        self.threads = int(threads)  # torch threads of the epochs (0: leave the process's setting)
+        self.threads = threads
         self.cfg = cfg
         self.generator = generator
         self.learning_rate = float(cfg.learning_rate)
@@ -77,10 +81,16 @@ class PPO:
         the same order as reading each one).
         """
         outer = torch.get_num_threads()
-        if self.threads > 0 and self.threads != outer:
-            torch.set_num_threads(self.threads)
+        if self.threads is not None and self.threads.needs_check():
+            self.threads.checked(self.same_numbers(storage, w_task, self.threads.candidates))
+        n = self.threads.next() if self.threads is not None else outer
+        if n != outer:
+            torch.set_num_threads(n)
         try:
+            t0 = time.perf_counter()
             kls, diagnostics = self._epochs(storage, w_task)
+            if self.threads is not None:
+                self.threads.record(n, time.perf_counter() - t0)
         finally:
             torch.set_num_threads(outer)
         return self._stats(storage, kls, diagnostics)
@@ -92,30 +102,9 @@ class PPO:
         kls: list[float] = []
         diagnostics: list[torch.Tensor] = []  # per minibatch: policy loss, value loss, entropy, clip fraction
         for mb in storage.minibatches(mixed, c.num_minibatches, self.generator, c.num_epochs):
-            dist = self.policy.distribution(mb["obs"])
-            log_prob = dist.log_prob(mb["actions"]).sum(-1)
-            entropy = dist.entropy().sum(-1).mean()
-            values = self.policy.values(mb["critic_obs"])
-
-            with torch.no_grad():
-                kl = gaussian_kl(mb["means"], mb["stds"], dist.mean, dist.stddev).mean().item()
-                if c.kl_reduction == "mean":
-                    kl /= dist.mean.shape[-1]
+            loss, (surrogate, value_loss, entropy, ratio), kl = self._loss(mb)
             if c.schedule == "adaptive":
                 self._adapt_lr(kl)
-
-            ratio = torch.exp(log_prob - mb["log_probs"])
-            adv = mb["advantages"]
-            surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - c.clip_param, 1.0 + c.clip_param)).mean()
-
-            returns = mb["returns"]
-            if c.clipped_value_loss:
-                clipped = mb["values"] + (values - mb["values"]).clamp(-c.clip_param, c.clip_param)
-                value_loss = torch.max((values - returns).square(), (clipped - returns).square()).mean()
-            else:
-                value_loss = (values - returns).square().mean()
-
-            loss = surrogate + c.value_loss_coef * value_loss - c.entropy_coef * entropy
             self.optimizer.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(self._params, c.max_grad_norm, foreach=True)
@@ -126,6 +115,56 @@ class PPO:
                 diagnostics.append(torch.stack([surrogate, value_loss, entropy, clip_frac]))
             kls.append(kl)
         return kls, diagnostics
+
+    def _loss(self, mb: dict[str, torch.Tensor]) -> tuple[torch.Tensor, tuple[torch.Tensor, ...], float]:
+        """One minibatch's loss, its parts (surrogate, value loss, entropy, ratio) and the KL (host float)."""
+        c = self.cfg
+        dist = self.policy.distribution(mb["obs"])
+        log_prob = dist.log_prob(mb["actions"]).sum(-1)
+        entropy = dist.entropy().sum(-1).mean()
+        values = self.policy.values(mb["critic_obs"])
+
+        with torch.no_grad():
+            kl = gaussian_kl(mb["means"], mb["stds"], dist.mean, dist.stddev).mean().item()
+            if c.kl_reduction == "mean":
+                kl /= dist.mean.shape[-1]
+
+        ratio = torch.exp(log_prob - mb["log_probs"])
+        adv = mb["advantages"]
+        surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - c.clip_param, 1.0 + c.clip_param)).mean()
+
+        returns = mb["returns"]
+        if c.clipped_value_loss:
+            clipped = mb["values"] + (values - mb["values"]).clamp(-c.clip_param, c.clip_param)
+            value_loss = torch.max((values - returns).square(), (clipped - returns).square()).mean()
+        else:
+            value_loss = (values - returns).square().mean()
+
+        loss = surrogate + c.value_loss_coef * value_loss - c.entropy_coef * entropy
+        return loss, (surrogate, value_loss, entropy, ratio), kl
+
+    def same_numbers(self, storage: RolloutStorage, w_task: float, counts: list[int]) -> bool:
+        """Whether one minibatch of ``storage`` gives the same gradients and clipped gradient norm, bit for
+        bit, on each of ``counts`` torch threads (the math library may split a product's sum differently at
+        another thread count for some shapes). Changes no parameter, learning rate or generator."""
+        c = self.cfg
+        mixed = mix_advantages(storage.advantages, w_task, c.advantage_mode)
+        mb = next(storage.minibatches(mixed, c.num_minibatches, torch.Generator().manual_seed(0), 1))
+        results: list[list[torch.Tensor]] = []
+        outer = torch.get_num_threads()
+        try:
+            for n in counts:
+                torch.set_num_threads(n)
+                loss = self._loss(mb)[0]
+                self.optimizer.zero_grad()
+                loss.backward()
+                norm = torch.nn.utils.clip_grad_norm_(self._params, c.max_grad_norm, foreach=True)
+                results.append([norm, *(p.grad.clone() for p in self._params if p.grad is not None)])
+        finally:
+            torch.set_num_threads(outer)
+            self.optimizer.zero_grad()
+        first = results[0]
+        return all(len(r) == len(first) and all(map(torch.equal, first, r)) for r in results[1:])
 
     def _stats(self, storage: RolloutStorage, kls: list[float], diagnostics: list[torch.Tensor]) -> dict[str, float]:
         """Mean diagnostics over the minibatch steps, the learning rate, the action std, explained variances."""

@@ -54,6 +54,7 @@ from contrack.train.envs import make_env
 from contrack.train.evaluator import EvalFn, PeriodicEvaluator
 from contrack.train.guidance import GuidanceGainDecay
 from contrack.train.interrupt import Abandoned, StopSignals, TrainingInterrupted
+from contrack.train.learner_threads import LearnerThreads
 from contrack.train.logger import RunLogger
 from contrack.train.networks import build_policy
 from contrack.train.plan import Plan, load_plan, run_plan
@@ -108,9 +109,9 @@ class Trainer:
         self.generator = torch.Generator().manual_seed(seed)
         on_cpu = self.device.type == "cpu"
         self.noise_generator = self.generator if on_cpu else torch.Generator(self.device).manual_seed(seed)
-        # the epochs' torch threads (0: every usable core, the physics threads are idle then); CPU learner only
-        learner_threads = cfg.run.learner_threads if cfg.run.learner_threads > 0 else usable_cores()
-        self.ppo = PPO(self.policy, p, self.generator, threads=learner_threads if on_cpu else 0)
+        # the epochs' torch threads (0: the faster of one and every usable core, timed); CPU learner only
+        threads = LearnerThreads(cfg.run.learner_threads, usable_cores()) if on_cpu else None
+        self.ppo = PPO(self.policy, p, self.generator, threads=threads)
         self.storage = RolloutStorage(
             p.steps_per_env,
             e.num_envs,
