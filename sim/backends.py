@@ -27,7 +27,7 @@ def _mujoco(model: mujoco.MjModel, num_envs: int, sim: SimConfig, object_bodies:
 
 
 def _warp(model: mujoco.MjModel, num_envs: int, sim: SimConfig, object_bodies: np.ndarray | None) -> PhysicsBackend:
-    return WarpBackend(model, num_envs, sim.decimation, sim.warp)
+    return WarpBackend(model, num_envs, sim.decimation, sim.warp, object_bodies=object_bodies)
 
 
 BACKENDS: dict[str, Callable[[mujoco.MjModel, int, SimConfig, np.ndarray | None], PhysicsBackend]] = {

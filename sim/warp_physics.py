@@ -13,9 +13,15 @@ semantics of the C backend, so the env above it is the same:
 * **A step** holds ``ctrl`` (and ``xfrc_applied``, zero when no wrench is given) for ``substeps`` physics
   steps of every world. Worlds not in ``env_ids`` are stepped too (one launch for all) and then restored,
   so they end where they were.
-* **Outputs** (:class:`~contrack.sim.physics.StepOutput`) are torch tensors on the device (views of Warp's
-  arrays through ``wp.to_torch``, no copy to the host): the env scores them there
-  (:mod:`contrack.sim.scoring`).
+* **Outputs** (:class:`~contrack.sim.physics.StepOutput`) are host numpy arrays: the step's states,
+  pre-step states, sensor values and divergence flags are packed on the device and copied to the host in
+  one transfer per env step, where the env scores them with the C path's code
+  (docs/warp_physics.md#what-differs).
+* **Per-env physics parameters** (:meth:`~WarpBackend.set_model_params`: object mass, friction, actuator
+  kp / kd scales) go into Warp's per-world model fields: each affected field becomes an ``(nworld, ...)``
+  array holding, per world, the values of the C backend's scaled model copy
+  (:func:`~contrack.sim.physics.scaled_model`, mass-dependent constants recomputed by ``mj_setConst``),
+  so both backends simulate the same models. All-nominal scales put back the shared one-world arrays.
 * **Divergence**: Warp keeps stepping a world that blew up; a world is ``diverged`` when a step set one of
   its overflow bits other than the solver's iteration limits (:data:`DIVERGENCE_BITS`: full contact or
   constraint buffers, bad ``qacc``) or its state is not finite. The overflow bits are cleared every step.
@@ -40,7 +46,7 @@ import numpy as np
 
 from contrack.core.errors import UserError
 from contrack.sim.config import WarpConfig
-from contrack.sim.physics import FULLPHYSICS, ModelParams, StepOutput
+from contrack.sim.physics import FULLPHYSICS, ModelParams, StepOutput, scaled_model
 
 DIVERGENCE_BITS = (
     "NEFC",
@@ -57,6 +63,21 @@ MuJoCo does not warn about either, nor ``CONTACT_MATCH``: a contact sensor ignor
 
 SENSOR_WORLDS = 16
 """Worlds of the second Data that evaluates :meth:`WarpBackend.sensors_at` (resets: a few states at a time)."""
+
+PARAM_FIELDS = (
+    "body_mass",
+    "body_inertia",
+    "geom_friction",
+    "actuator_gainprm",
+    "actuator_biasprm",
+    "body_subtreemass",
+    "body_invweight0",
+    "dof_invweight0",
+    "tendon_invweight0",
+    "actuator_acc0",
+)
+"""Model fields that per-env parameters change: the ones :func:`~contrack.sim.physics.scaled_model` scales and
+the mass-dependent constants its ``mj_setConst`` recomputes (all per-world fields of mujoco_warp's model)."""
 
 
 def import_warp() -> tuple[Any, Any]:
@@ -117,7 +138,14 @@ class WarpBackend:
     supports_xfrc = True
     nthread = 1  # one launch per step; the device parallelises over worlds
 
-    def __init__(self, model: mujoco.MjModel, num_envs: int, substeps: int = 2, config: WarpConfig | None = None):
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        num_envs: int,
+        substeps: int = 2,
+        config: WarpConfig | None = None,
+        object_bodies: np.ndarray | None = None,
+    ):
         wp, mjw = import_warp()
         import torch
 
@@ -125,6 +153,7 @@ class WarpBackend:
         cfg = config or WarpConfig()
         self.config = cfg
         self.model = model
+        self.object_bodies = np.zeros(0, dtype=np.int64) if object_bodies is None else np.asarray(object_bodies)
         self.num_envs = n = int(num_envs)
         self.substeps = int(substeps)
         if self.substeps < 1 or n < 1:
@@ -147,6 +176,9 @@ class WarpBackend:
             self._stage = wp.zeros((n, self.nstate), dtype=float)  # states to set
             self._mask = wp.zeros(n, dtype=bool)
         self._scratch: Any = None  # a smaller Data for sensors_at, made on first use
+        self._params = np.ones((n, len(ModelParams.FIELDS)))
+        self._shared = {f: getattr(self._m, f) for f in PARAM_FIELDS}  # the one-world arrays of put_model
+        self._copies: dict[tuple[float, ...], mujoco.MjModel] = {}
         t = wp.to_torch
         self.t_cur, self.t_prev, self.t_stage, self.t_mask = t(self._cur), t(self._prev), t(self._stage), t(self._mask)
         self.t_ctrl = t(self._d.ctrl)
@@ -257,18 +289,39 @@ class WarpBackend:
 
     @property
     def model_params(self) -> ModelParams:
-        """Every env at the nominal model: per-env parameters are not implemented on Warp."""
-        return ModelParams.nominal(self.num_envs)
+        return ModelParams(*self._params.T.copy())
 
     def set_model_params(self, env_ids: np.ndarray, params: ModelParams) -> None:
-        """Accepts only the nominal scales (all 1): per-env masses, friction and actuator gains are not
-        implemented on the Warp backend (docs/warp_physics.md#what-differs); anything else is refused in one
-        line (perturbed evaluation, the sampler's robustification groups: use ``--physics mujoco``)."""
-        if not np.all(params.table() == 1.0):
-            raise UserError(
-                "env.sim.physics=warp: per-env physics parameters (perturbed evaluation, spider robust groups) are "
-                "not implemented on the Warp backend (expected --physics mujoco)"
-            )
+        ids = np.asarray(env_ids, dtype=np.int64).reshape(-1)
+        table = params.table()
+        if len(table) != len(ids):
+            raise ValueError(f"set_model_params: {len(table)} parameter rows for {len(ids)} envs")
+        if self.object_bodies.size == 0 and (table[:, 0] != 1.0).any():
+            raise ValueError("set_model_params: this backend was built without object bodies (mass scale)")
+        self._params[ids] = table
+        keys = [tuple(float(x) for x in row) for row in self._params]
+        nominal = tuple(1.0 for _ in ModelParams.FIELDS)
+        for key in set(keys) - {nominal} - set(self._copies):
+            self._copies[key] = scaled_model(self.model, self.object_bodies, np.array(key))
+        self._copies = {k: m for k, m in self._copies.items() if k in set(keys)}  # drop unused copies
+        wp = self._wp
+        with self._on_device():
+            for name in PARAM_FIELDS:
+                shared = self._shared[name]
+                if all(k == nominal for k in keys):
+                    value = shared
+                else:
+                    models = [self.model if k == nominal else self._copies[k] for k in keys]
+                    rows = np.stack([np.asarray(getattr(m, name), dtype=np.float32) for m in models])
+                    value = wp.array(rows, dtype=shared.dtype, device=self.device)
+                    value._is_batched = True  # mujoco_warp's mark for a per-world field
+                setattr(self._m, name, value)
+        self._graph = None  # a captured graph holds the replaced arrays: capture again on the next step
+
+    @property
+    def num_model_copies(self) -> int:
+        """Modified model copies held (one per distinct non-nominal parameter set in use)."""
+        return len(self._copies)
 
     def step(self, ctrl: np.ndarray, env_ids: np.ndarray | None = None, xfrc: np.ndarray | None = None) -> StepOutput:
         torch = self._torch

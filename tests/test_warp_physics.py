@@ -142,15 +142,34 @@ def test_capture_restore_is_exact(pair):
             np.testing.assert_array_equal(a.terms[name], b.terms[name])
 
 
-def test_per_env_parameters_only_nominal(pair):
+def test_per_env_parameters_agree_with_c(pair):
+    """Per-env object mass, friction and kp / kd scales on Warp's per-world model fields simulate what the C
+    backend's scaled model copies simulate; nominal scales put back the shared fields exactly."""
     from contrack.sim.physics import ModelParams
 
-    w = pair["w"]
-    w.set_physics_params(np.arange(ENVS), ModelParams.nominal(ENVS))
-    assert np.all(w.physics_params.table() == 1.0)
-    scaled = ModelParams(np.full(ENVS, 1.2), np.ones(ENVS), np.ones(ENVS), np.ones(ENVS))
-    with pytest.raises(UserError, match="not implemented on the Warp backend"):
-        w.set_physics_params(np.arange(ENVS), scaled)
+    c, w = pair["c"], pair["w"]
+    scaled = ModelParams(
+        np.array([1.0, 1.3, 0.7, 1.0]),  # object mass
+        np.array([1.0, 0.7, 1.3, 1.0]),  # friction
+        np.array([1.0, 1.2, 0.8, 1.0]),  # kp
+        np.array([1.0, 0.8, 1.2, 1.0]),  # kd
+    )
+    results = {}
+    for name, env in (("c", c), ("w", w)):
+        env.set_physics_params(np.arange(ENVS), scaled)
+        assert np.array_equal(env.physics_params.table(), scaled.table())
+        results[name] = _run(env, pair["starts"], pair["actions"], pair["init"])[1]
+    model = c.model
+    q = slice(1, 1 + model.nq)
+    assert np.abs(results["c"][:, q] - results["w"][:, q]).max() < TOL_QPOS
+    # the scales matter: the scaled envs left the nominal trajectory, env 3 (nominal) did not
+    moved = np.abs(results["w"][:, q] - pair["w_final"][:, q]).max(axis=1)
+    assert moved[1] > 10 * TOL_QPOS and moved[2] > 10 * TOL_QPOS
+    assert moved[3] < TOL_QPOS
+    for env in (c, w):
+        env.set_physics_params(np.arange(ENVS), ModelParams.nominal(ENVS))
+    assert w.backend.num_model_copies == 0
+    np.testing.assert_array_equal(_run(w, pair["starts"], pair["actions"], pair["init"])[1], pair["w_final"])
 
 
 def test_subset_step_and_graph(pair):
@@ -232,5 +251,11 @@ def test_train_and_eval_on_warp(tmp_path, capsys):
     assert main(["eval", str(out), "--json", "--physics", "mujoco"]) == 0
     c_eval = json.loads(capsys.readouterr().out)
     assert c_eval["physics"] == "mujoco" and not (out / "eval.json").exists()  # not the run's own backend
+    # the perturbed evaluation on Warp: per-world masses, friction and gains; seeded, so it repeats exactly
+    perturbed = []
+    for _ in range(2):
+        assert main(["eval", str(out), "--json", "--perturb", "--episodes", "2", "--seed", "3"]) == 0
+        perturbed.append(json.loads(capsys.readouterr().out))
+    assert perturbed[0]["progress"] == perturbed[1]["progress"] and perturbed[0]["episodes"] == 2
     assert main(["train", "toy", "--out", str(tmp_path / "toy"), "--env", "toy", "--physics", "warp", *small]) == 1
     assert "toy env has no MuJoCo physics" in capsys.readouterr().err

@@ -172,8 +172,6 @@ def evaluate_run(
     policy, cfg, info = load_policy(run_dir, checkpoint, clip, device)
     own_physics = physics is None or physics == cfg.env.sim.physics
     if physics is not None and not own_physics:
-        if perturb is not None and physics != "mujoco":
-            raise UserError("--perturb --physics warp: per-env physics parameters need the C backend (mujoco)")
         sim = dataclasses.replace(cfg.env.sim, physics=physics)
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, sim=sim))
     name = Path(info["clip"]).stem
