@@ -38,7 +38,7 @@ def test_auto_probes_each_count_twice_then_keeps_the_faster_and_looks_again():
         n = threads.next()
         order.append(n)
         threads.record(n, seconds[n])
-    assert order == [2, 2, 1, 1, 2, 2, 2, 2, 2, 2]
+    assert order == [2, 2, 2, 1, 1, 1, 2, 2, 2, 2]  # a warm-up and two timed updates per count
     assert threads.best() == 2
     # update 10: the one count that is not the best is timed again
     assert threads.next() == 1

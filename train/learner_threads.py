@@ -13,8 +13,9 @@ weight gradient of a 6-wide output layer).
 chooses between one thread and every usable core. Before the first update the learner checks that the
 candidates give the same gradients bit for bit on one real minibatch (:meth:`PPO.same_numbers
 <contrack.train.ppo.PPO.same_numbers>`); where they do not, it stays on one thread, so a seed's numbers
-never depend on timing. Then it tries each count on two updates, keeps the faster by the median of its
-recent update times, and every ``reprobe_every`` updates tries the other count once again, so a machine that
+never depend on timing. Then it tries each count on three updates (the first of each is a warm-up and
+not counted: thread pools and per-thread buffers start), keeps the faster by the median of its recent
+update times, and every ``reprobe_every`` updates tries the other count once again, so a machine that
 becomes busy (or quiet) is followed.
 
 Example::
@@ -48,6 +49,7 @@ class LearnerThreads:
         self.candidates: list[int] = [setting] if setting > 0 else sorted({cores, 1}, reverse=True)
         self.reprobe_every = int(reprobe_every)
         self.used: dict[int, int] = dict.fromkeys(self.candidates, 0)
+        self._warm: set[int] = set()  # counts whose first (warm-up) update has run
         self._recent: dict[int, list[float]] = {c: [] for c in self.candidates}
         self._updates = 0
         self._same_numbers: bool | None = None  # the bit-for-bit check of the candidates (None: not yet)
@@ -69,7 +71,7 @@ class LearnerThreads:
         return len(self.candidates) == 1
 
     def probing(self) -> bool:
-        """Whether some candidate still has fewer than its two first timings."""
+        """Whether some candidate still has fewer than two counted timings."""
         return not self.fixed and any(len(self._recent[c]) < 2 for c in self.candidates)
 
     def best(self) -> int:
@@ -83,7 +85,7 @@ class LearnerThreads:
         """The count for the next update."""
         if self.fixed:
             return self.candidates[0]
-        if self.probing():  # two updates each (a count's first update may pay a warm-up)
+        if self.probing():  # a warm-up update and two timed ones per count
             return next(c for c in self.candidates if len(self._recent[c]) < 2)
         best = self.best()
         if self._updates % self.reprobe_every == 0:  # look again at the others, once each
@@ -97,6 +99,9 @@ class LearnerThreads:
         if threads not in self._recent:
             return
         self.used[threads] += 1
+        if threads not in self._warm:  # its first update: pools and buffers starting, not a timing
+            self._warm.add(threads)
+            return
         recent = self._recent[threads]
         recent.append(float(seconds))
         del recent[:-RECENT]
