@@ -43,6 +43,7 @@ import os
 import pickle
 import pickletools
 import tokenize
+import types
 import zipfile
 import zlib
 from collections.abc import Callable
@@ -291,6 +292,29 @@ def first_unlisted(data: bytes, allowed: Callable[[str, str], bool]) -> str | No
     return None
 
 
+class _AllowlistUnpickler(pickle.Unpickler):
+    """Resolves a global only where the subclass's ``allowed(module, name)`` accepts it."""
+
+    allowed: Callable[[str, str], bool] = staticmethod(lambda module, name: False)
+
+    def find_class(self, module: str, name: str) -> Any:
+        if not type(self).allowed(module, name):
+            raise pickle.UnpicklingError(f"GLOBAL {module}.{name} refused (not on the allowlist)")
+        return super().find_class(module, name)
+
+
+def restricted_pickle_module(allowed: Callable[[str, str], bool], name: str) -> types.ModuleType:
+    """A stand-in for the :mod:`pickle` module (``load`` and ``Unpickler``) whose unpickler resolves only
+    the globals ``allowed(module, name)`` accepts and refuses the rest with :class:`pickle.UnpicklingError`
+    (``GLOBAL module.name ...``). For loaders that take a ``pickle_module`` (``torch.load``), so the
+    unpickling itself is restricted to the same allowlist :func:`first_unlisted` scanned the file with."""
+    unpickler = type("Unpickler", (_AllowlistUnpickler,), {"allowed": staticmethod(allowed)})
+    module = types.ModuleType(name)
+    module.Unpickler = unpickler  # type: ignore[attr-defined]
+    module.load = lambda file, **kw: unpickler(file, **kw).load()  # type: ignore[attr-defined]
+    return module
+
+
 def check_pickle(data: bytes, path: str | Path, expected: str = "a data pickle", field: str = "file") -> None:
     """Refuse ``data`` (UserError) when it names anything outside the allowlist or is not a pickle."""
     try:
@@ -440,6 +464,34 @@ def load_npz(
         raise
     except _READ_ERRORS as exc:
         raise field_error(path, "file", f"cannot read ({exception_line(exc)})", expected) from None
+
+
+def _check_writable(value: np.ndarray, path: Path) -> None:
+    """Refuse (ValueError) an object array whose pickle :func:`loads` would refuse: a writer makes only
+    files this module reads back."""
+    if value.dtype.hasobject:
+        what = first_unlisted(pickle.dumps(value, protocol=3), lambda m, n: resolve_global(m, n) is not None)
+        if what is not None:
+            raise ValueError(f"{path}: an object array referring to {what} would not be readable data")
+
+
+def save_npy(path: str | Path, value: Any) -> None:
+    """Write ``value`` as a ``.npy`` file; an object array (e.g. ARCTIC's pickled dict layout) only when
+    its pickle refers to nothing but :data:`ALLOWED_GLOBALS` (checked before writing)."""
+    path = Path(path)
+    array = np.asanyarray(value)
+    _check_writable(array, path)
+    # a write: the pickle in it names only what the restricted reader (load_npy) resolves
+    np.save(path, array, allow_pickle=array.dtype.hasobject)
+
+
+def save_npz(path: str | Path, **arrays: Any) -> None:
+    """Write a compressed ``.npz``; object members (GRAB's 0-d dict arrays) as in :func:`save_npy`."""
+    path = Path(path)
+    values = {k: np.asanyarray(v) for k, v in arrays.items()}
+    for key, value in values.items():
+        _check_writable(value, path / key)
+    np.savez_compressed(path, allow_pickle=any(v.dtype.hasobject for v in values.values()), **values)
 
 
 def unwrap(value: Any) -> Any:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from contrack.core import safe_pickle
 from contrack.core.atomic import atomic_directory
 from contrack.datasets.meshio import save_mesh
 from contrack.datasets.synth_common import CONTACT_THRESHOLD
@@ -52,9 +53,9 @@ def build_arctic(folder: Path, seed: int = 0) -> dict:
             "shape": sh.hand.betas,
             "fitting_err": np.zeros(scene.n_frames),
         }
-    # writing only: ARCTIC stores its MANO parameters as a pickled object array, so the real layout needs
-    # pickling here; every reader goes through contrack.core.safe_pickle (numpy data only, nothing executed)
-    np.save(raw / f"{seq}.mano.npy", np.array(hands, dtype=object), allow_pickle=True)
+    # ARCTIC stores its MANO parameters as a pickled object array: written through safe_pickle, which checks
+    # the pickle names only what its restricted reader resolves
+    safe_pickle.save_npy(raw / f"{seq}.mano.npy", np.array(hands, dtype=object))
 
     bottom, top = scene.parts
     # Part frames are the box frame B; ARCTIC's canonical frame is B rotated: world = R_B R_BC c + t.

@@ -26,6 +26,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from contrack.core import safe_pickle
 from contrack.core.atomic import atomic_directory
 from contrack.datasets.meshio import save_mesh
 from contrack.datasets.synth_common import CONTACT_THRESHOLD, Box
@@ -204,9 +205,8 @@ def build_grab(
         seq_file = folder / "grab" / f"{scene.name}.npz"
         seq_file.parent.mkdir(parents=True, exist_ok=True)
         npz = _sequence_npz(scene, states, labels=labels)
-        # writing only: GRAB's .npz entries are pickled object arrays, so the real layout needs pickling here;
-        # every reader goes through contrack.core.safe_pickle (numpy data only, nothing executed)
-        np.savez_compressed(seq_file, allow_pickle=True, **npz)
+        # GRAB's .npz entries are pickled object arrays: written through safe_pickle (see synth_arctic)
+        safe_pickle.save_npz(seq_file, **npz)
         summary = {**summary0, **scene.info}
         arr = {k.replace(scene0.name, scene.name, 1): v for k, v in arrays0.items()}
         summary["sequence"] = f"grab/{scene.name}.npz"

@@ -130,6 +130,20 @@ def scaled_model(model: mujoco.MjModel, object_bodies: np.ndarray, scales: np.nd
     return m
 
 
+def checked_params(
+    env_ids: np.ndarray, params: ModelParams, object_bodies: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(ids, table)`` of a :meth:`PhysicsBackend.set_model_params` call: the env ids as int64 and the
+    (n, 4) scales; ValueError for a row count that is not the ids' or a mass scale without object bodies."""
+    ids = np.asarray(env_ids, dtype=np.int64).reshape(-1)
+    table = params.table()
+    if len(table) != len(ids):
+        raise ValueError(f"set_model_params: {len(table)} parameter rows for {len(ids)} envs")
+    if object_bodies.size == 0 and (table[:, 0] != 1.0).any():
+        raise ValueError("set_model_params: this backend was built without object bodies (mass scale)")
+    return ids, table
+
+
 @dataclass
 class StepOutput:
     """What one batched physics step produced for the stepped envs (``n`` rows).
@@ -259,12 +273,7 @@ class MujocoRolloutBackend:
         self.states[env_ids] = states
 
     def set_model_params(self, env_ids: np.ndarray, params: ModelParams) -> None:
-        ids = np.asarray(env_ids, dtype=np.int64).reshape(-1)
-        table = params.table()
-        if len(table) != len(ids):
-            raise ValueError(f"set_model_params: {len(table)} parameter rows for {len(ids)} envs")
-        if self.object_bodies.size == 0 and (table[:, 0] != 1.0).any():
-            raise ValueError("set_model_params: this backend was built without object bodies (mass scale)")
+        ids, table = checked_params(env_ids, params, self.object_bodies)
         self._params[ids] = table
         for i, row in zip(ids, table):
             key = tuple(float(x) for x in row)

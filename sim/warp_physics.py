@@ -46,7 +46,7 @@ import numpy as np
 
 from contrack.core.errors import UserError
 from contrack.sim.config import WarpConfig
-from contrack.sim.physics import FULLPHYSICS, ModelParams, StepOutput, scaled_model
+from contrack.sim.physics import FULLPHYSICS, ModelParams, StepOutput, checked_params, scaled_model
 
 DIVERGENCE_BITS = (
     "NEFC",
@@ -292,28 +292,23 @@ class WarpBackend:
         return ModelParams(*self._params.T.copy())
 
     def set_model_params(self, env_ids: np.ndarray, params: ModelParams) -> None:
-        ids = np.asarray(env_ids, dtype=np.int64).reshape(-1)
-        table = params.table()
-        if len(table) != len(ids):
-            raise ValueError(f"set_model_params: {len(table)} parameter rows for {len(ids)} envs")
-        if self.object_bodies.size == 0 and (table[:, 0] != 1.0).any():
-            raise ValueError("set_model_params: this backend was built without object bodies (mass scale)")
+        ids, table = checked_params(env_ids, params, self.object_bodies)
         self._params[ids] = table
         keys = [tuple(float(x) for x in row) for row in self._params]
+        used = set(keys)
         nominal = tuple(1.0 for _ in ModelParams.FIELDS)
-        for key in set(keys) - {nominal} - set(self._copies):
+        self._copies = {k: m for k, m in self._copies.items() if k in used}  # drop unused copies
+        for key in used - {nominal} - set(self._copies):
             self._copies[key] = scaled_model(self.model, self.object_bodies, np.array(key))
-        self._copies = {k: m for k, m in self._copies.items() if k in set(keys)}  # drop unused copies
-        wp = self._wp
+        models = None if used == {nominal} else [self._copies.get(k, self.model) for k in keys]
         with self._on_device():
             for name in PARAM_FIELDS:
                 shared = self._shared[name]
-                if all(k == nominal for k in keys):
+                if models is None:  # every world nominal: the shared one-world arrays again
                     value = shared
                 else:
-                    models = [self.model if k == nominal else self._copies[k] for k in keys]
                     rows = np.stack([np.asarray(getattr(m, name), dtype=np.float32) for m in models])
-                    value = wp.array(rows, dtype=shared.dtype, device=self.device)
+                    value = self._wp.array(rows, dtype=shared.dtype, device=self.device)
                     value._is_batched = True  # mujoco_warp's mark for a per-world field
                 setattr(self._m, name, value)
         self._graph = None  # a captured graph holds the replaced arrays: capture again on the next step

@@ -20,6 +20,7 @@ import torch
 from _synth_data import arctic_dir, grab_dir
 
 from contrack.cli.main import main
+from contrack.core import safe_pickle
 from contrack.core.errors import UserError
 from contrack.core.safe_pickle import load_npy, load_npz, loads, pickle_globals
 from contrack.datasets.grab import load_grab_npz
@@ -326,3 +327,46 @@ def test_checkpoint_allowlist_holds_what_torch_save_writes_and_nothing_that_runs
         assert checkpoint_global_allowed(module, name), (module, name)
     for module, name in [("posix", "system"), ("torch", "load"), ("builtins", "eval"), ("torch._utils", "x")]:
         assert not checkpoint_global_allowed(module, name), (module, name)
+
+
+def test_checkpoint_unpickler_refuses_on_its_own(tmp_path, monkeypatch):
+    """The second restriction holds without the first: with the scan switched off, torch's loader runs our
+    restricted unpickler, which refuses the payload before it runs."""
+    marker, path = tmp_path / "ran", tmp_path / "last.pt"
+    torch.save({"format": checkpoint.CHECKPOINT_FORMAT, "x": _Payload(marker)}, path)
+    monkeypatch.setattr(checkpoint, "_scan", lambda p: None)
+    with pytest.raises(UserError, match=r"checkpoint refers to posix\.system, which a checkpoint must not contain"):
+        checkpoint.read_checkpoint(path)
+    assert not marker.exists()
+    state = {"w": torch.arange(6.0).reshape(2, 3), "a": np.arange(4, dtype=np.int32), "n": 3}
+    saved = checkpoint.save_checkpoint({"format": checkpoint.CHECKPOINT_FORMAT, **state}, tmp_path / "ok.pt")
+    back = checkpoint.read_checkpoint(saved)  # what torch.save writes for our trees resolves
+    assert torch.equal(back["w"], state["w"]) and np.array_equal(back["a"], state["a"]) and back["n"] == 3
+
+
+def test_checkpoint_with_more_than_one_pickle_is_refused(tmp_path):
+    """torch.save writes one ROOT/data.pkl; an archive with others (TorchScript's constants.pkl) is not ours."""
+    path = tmp_path / "last.pt"
+    torch.save({"format": checkpoint.CHECKPOINT_FORMAT}, path)
+    with zipfile.ZipFile(path, "a") as archive:
+        archive.writestr("last/constants.pkl", pickle.dumps(("x",), protocol=2))
+    with pytest.raises(UserError, match=r"unreadable checkpoint.*expected one data\.pkl, found .*constants\.pkl"):
+        checkpoint.read_checkpoint(path)
+
+
+def test_writers_make_only_pickles_the_reader_accepts(tmp_path):
+    """``save_npy`` / ``save_npz`` (the synthetic GRAB / ARCTIC layouts) write object arrays the restricted
+    reader loads back, and refuse, writing nothing, one that names anything else."""
+    data = np.array({"pose": np.zeros((2, 3)), "name": "s01"}, dtype=object)
+    safe_pickle.save_npy(tmp_path / "a.npy", data)
+    back = safe_pickle.load_npy(tmp_path / "a.npy")
+    assert back.item()["name"] == "s01" and np.array_equal(back.item()["pose"], np.zeros((2, 3)))
+    safe_pickle.save_npz(tmp_path / "b.npz", meta=data, x=np.arange(3))
+    assert np.array_equal(safe_pickle.load_npz(tmp_path / "b.npz")["x"], np.arange(3))
+    evil = np.array({"x": _Payload(tmp_path / "ran")}, dtype=object)
+    with pytest.raises(ValueError, match=r"posix\.system would not be readable data"):
+        safe_pickle.save_npy(tmp_path / "c.npy", evil)
+    with pytest.raises(ValueError, match=r"posix\.system would not be readable data"):
+        safe_pickle.save_npz(tmp_path / "d.npz", meta=evil)
+    assert not (tmp_path / "c.npy").exists() and not (tmp_path / "d.npz").exists()
+    assert not (tmp_path / "ran").exists()

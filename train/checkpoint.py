@@ -1,16 +1,17 @@
-"""Checkpoint files: tensors and plain Python values only, read with torch's weights-only loader.
+"""Checkpoint files: tensors and plain Python values only, read through a restricted unpickler.
 
 A checkpoint is a tree of dicts, lists and tuples whose leaves are tensors, numbers, strings, booleans
 and None. Numpy arrays in the trainer's state are written as tensors of the same dtype wrapped in a
 one-key dict ``{NDARRAY_KEY: tensor}`` and come back as numpy arrays; numpy scalars become Python
 numbers. Nothing else is allowed in (a programming error raises ``TypeError`` on save).
 
-Reading is two restricted steps. First every pickle in the file (``*/data.pkl`` of torch's zip format)
-is scanned without running it (:func:`contrack.core.safe_pickle.first_unlisted`) against
-:func:`checkpoint_global_allowed`: tensor rebuild functions, torch's storage classes and dtypes,
-``OrderedDict`` and ``torch.Size``, which is all our checkpoints refer to. A file that refers to anything
-else (``os.system``, a numpy function, a class), or that is not a zip archive, is refused there. Only then
-``torch.load(weights_only=True)`` reads it, whose unpickler resolves torch's own allowlist again. A
+Reading is two restricted steps over one allowlist, :func:`checkpoint_global_allowed` (tensor rebuild
+functions, torch's storage classes and dtypes, ``OrderedDict`` and ``torch.Size``: all our checkpoints refer
+to). First the file must be torch's zip format with its one ``ROOT/data.pkl`` (no TorchScript members),
+and that pickle is scanned without running it (:func:`contrack.core.safe_pickle.first_unlisted`); a file
+that refers to anything else (``os.system``, a numpy function, a class) is refused there. Then torch's
+loader reads it with our restricted unpickler as its ``pickle_module``
+(:func:`contrack.core.safe_pickle.restricted_pickle_module`), which resolves only the same allowlist. A
 truncated or foreign file is reported in one line (:class:`~contrack.core.errors.UserError`).
 """
 
@@ -28,7 +29,7 @@ import torch
 
 from contrack.core.atomic import atomic_path
 from contrack.core.errors import UserError
-from contrack.core.safe_pickle import first_unlisted
+from contrack.core.safe_pickle import first_unlisted, restricted_pickle_module
 
 CHECKPOINT_FORMAT = "contrack-train-checkpoint/3"
 """Version 3: the config holds the whole env configuration (:class:`contrack.train.config.TrainEnvConfig`).
@@ -104,6 +105,11 @@ def checkpoint_global_allowed(module: str, name: str) -> bool:
     )
 
 
+_CHECKPOINT_PICKLE = restricted_pickle_module(checkpoint_global_allowed, "contrack_checkpoint_pickle")
+"""The unpickler torch's loader runs for our checkpoints: it resolves only :func:`checkpoint_global_allowed`
+(torch adds the tensor storages, which it reads from the archive by their record names)."""
+
+
 def _scan(path: Path) -> None:
     """Refuse (UserError) a checkpoint whose pickles refer to anything :func:`checkpoint_global_allowed` rejects."""
     try:
@@ -117,8 +123,10 @@ def _scan(path: Path) -> None:
         if what is not None:
             raise _refused(path, what) from None
         raise _unreadable(path, _reason(exc)) from None
-    if not pickles:
-        raise _unreadable(path, "no data.pkl")
+    if len(pickles) != 1 or not pickles[0][0].endswith("/data.pkl"):
+        # torch.save writes one ROOT/data.pkl; TorchScript archives (constants.pkl, code/) are not ours
+        found = ", ".join(n for n, _ in pickles) or "no data.pkl"
+        raise _unreadable(path, f"expected one data.pkl, found {found}")
     for name, data in pickles:
         try:
             what = first_unlisted(data, checkpoint_global_allowed)
@@ -148,8 +156,8 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # torch warns about pickle protocols of foreign files
-            state = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as exc:  # torch's own allowlist, the second restriction
+            state = torch.load(path, map_location="cpu", weights_only=False, pickle_module=_CHECKPOINT_PICKLE)
+    except pickle.UnpicklingError as exc:  # the same allowlist, now resolving: the second restriction
         found = re.search(r"GLOBAL ([\w.]+)", str(exc))
         if found:
             raise _refused(path, found.group(1)) from None
