@@ -203,6 +203,11 @@ def resolve_global(module: str, name: str) -> Any | None:
     return ALLOWED_GLOBALS.get((module, name))
 
 
+def data_global_allowed(module: str, name: str) -> bool:
+    """Whether a data file's pickle may refer to ``module.name`` (:func:`resolve_global` knows it)."""
+    return resolve_global(module, name) is not None
+
+
 # ---------------------------------------------------------------------------------------------------------
 # Scanning and loading
 
@@ -318,7 +323,7 @@ def restricted_pickle_module(allowed: Callable[[str, str], bool], name: str) -> 
 def check_pickle(data: bytes, path: str | Path, expected: str = "a data pickle", field: str = "file") -> None:
     """Refuse ``data`` (UserError) when it names anything outside the allowlist or is not a pickle."""
     try:
-        what = first_unlisted(data, lambda module, name: resolve_global(module, name) is not None)
+        what = first_unlisted(data, data_global_allowed)
     except (ValueError, EOFError, UnicodeDecodeError) as exc:
         kind = describe_content(data[:64])
         problem = "truncated or corrupted pickle" if kind == "a pickle" else f"{kind}, not a pickle"
@@ -470,7 +475,7 @@ def _check_writable(value: np.ndarray, path: Path) -> None:
     """Refuse (ValueError) an object array whose pickle :func:`loads` would refuse: a writer makes only
     files this module reads back."""
     if value.dtype.hasobject:
-        what = first_unlisted(pickle.dumps(value, protocol=3), lambda m, n: resolve_global(m, n) is not None)
+        what = first_unlisted(pickle.dumps(value, protocol=3), data_global_allowed)
         if what is not None:
             raise ValueError(f"{path}: an object array referring to {what} would not be readable data")
 

@@ -1,7 +1,7 @@
 """How many torch threads the CPU learner's PPO epochs use (docs/training.md#devices).
 
 The epochs are matrix products of 256-row minibatches. On an otherwise idle machine the physics threads
-are asleep during the update and two threads run it about 1.5-1.9x faster than one; on a machine whose
+are asleep during the update and two threads run it about 1.3-1.9x faster than one; on a machine whose
 cores are busy with other work (a second training, say) the same two threads wait on each other at every
 kernel and the update gets several times slower. So the count is best chosen from timings while training
 runs, which is only sound where the count cannot change a number. On this project's networks it does not
