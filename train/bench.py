@@ -117,7 +117,7 @@ def bench_train(
         "updates": updates,
         "warmup": warmup,
         "env_steps": env_steps,
-        "wall_s": round(wall, 4),
+        "wall_s": round(wall, 6),  # a short run lasts tens of ms: enough digits to recompute the rate
         "env_steps_per_s": round(rate, 1),
         "env_only_steps_per_s": round(env_steps / max(physics + rewards_obs, 1e-9), 1),
         "split": {k: {"s": round(v, 4), "share": round(v / wall, 4)} for k, v in seconds.items()},
