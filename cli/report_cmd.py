@@ -53,6 +53,8 @@ def _report(args: argparse.Namespace) -> int:
         seed=args.seed,
         spider_samples=args.spider_samples,
         spider_iterations=args.spider_iterations,
+        checkpoint=args.checkpoint,
+        eval_every=args.eval_every,
         train_overrides={
             ("run", "device"): args.device,
             **({("ppo", "init_std"): args.init_std} if args.init_std is not None else {}),
@@ -118,7 +120,8 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
         "--methods",
         default="replay,spider,contrack",
         help="comma-separated: replay, spider, spider-contact, contrack, contrack-plan (ConTrack trained on "
-        "spider's trajectory, --plan), maniptrans, dexmachina, or an ablation variant "
+        "spider-contact's trajectory, --plan), contrack-object-plan (on spider's), maniptrans, dexmachina, or an "
+        "ablation variant "
         "(default: replay,spider,contrack)",
     )
     p.add_argument(
@@ -169,6 +172,20 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
         choices=DEVICE_CHOICES,
         default="cpu",
         help="learner device of missing training runs (default cpu)",
+    )
+    p.add_argument(
+        "--checkpoint",
+        choices=("last", "best"),
+        default="last",
+        help="which checkpoint of every trained run is reported: last (default) or best (its best periodic "
+        "evaluation; missing runs then train with --eval-every)",
+    )
+    p.add_argument(
+        "--eval-every",
+        type=int,
+        default=50,
+        metavar="K",
+        help="with --checkpoint best: the periodic evaluation of missing runs, every K updates (default 50)",
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")

@@ -25,8 +25,12 @@ found also gets its perturbed evaluation (docs/evaluation.md#perturbed-evaluatio
 episodes for policies, trajectories and the replay), a second table of the same columns; they are stored
 next to the nominal ones (``RESULTS/replay/<clip>.perturbed.json``, ``RESULTS/spider/<clip>.perturbed.json``
 (spider-contact likewise), ``RUN/eval_perturbed.json``) and reused while their recorded perturbation
-settings and protocol version are the same. A run trained on a plan (contrack-plan) is evaluated on its
-plan, whose targets are delayed with its residual.
+settings and protocol version are the same. A run trained on a plan (contrack-plan: on spider-contact's
+trajectory, contrack-object-plan: on spider's) is evaluated on its plan, whose targets are delayed with its
+residual.
+
+``Budget.checkpoint`` (``--checkpoint best``) reports every trained run's best checkpoint instead of its last
+(:data:`CHECKPOINTS`); its metrics are stored as ``eval_best.json`` / ``eval_perturbed_best.json``.
 """
 
 from __future__ import annotations
@@ -84,7 +88,12 @@ METHODS: dict[str, Method] = {
     "spider": Method("sampling", "SPIDER-like"),
     "spider-contact": Method("sampling", "SPIDER-like (contact guidance)", guidance="contact"),
     "contrack": Method("trained", "ConTrack (ours)"),
-    "contrack-plan": Method("trained", "ConTrack on the SPIDER-like plan", overrides=dict(PLAN_RECIPE), plan="spider"),
+    "contrack-plan": Method(
+        "trained", "ConTrack on the SPIDER-like plan", overrides=dict(PLAN_RECIPE), plan="spider-contact"
+    ),
+    "contrack-object-plan": Method(
+        "trained", "ConTrack on the SPIDER-like plan (object guidance)", overrides=dict(PLAN_RECIPE), plan="spider"
+    ),
     "maniptrans": Method("trained", "ManipTrans-like", preset="maniptrans"),
     "dexmachina": Method("trained", "DexMachina-like", preset="dexmachina"),
 }
@@ -135,6 +144,20 @@ class Budget:
     spider_iterations: int = 16
     train_overrides: dict[tuple[str, ...], Any] = field(default_factory=dict)  # e.g. {("ppo", "init_std"): 0.5}
     minutes: float = 0.0
+    checkpoint: str = "last"
+    eval_every: int = 50
+
+    def __post_init__(self) -> None:
+        if self.checkpoint not in CHECKPOINTS:
+            raise UserError(f"--checkpoint: {self.checkpoint!r}, expected one of {', '.join(CHECKPOINTS)}")
+        if self.checkpoint == "best" and self.eval_every < 1:
+            raise UserError(f"--eval-every: {self.eval_every}, --checkpoint best needs periodic evaluations (>= 1)")
+
+
+CHECKPOINTS = ("last", "best")
+"""Which checkpoint of a trained run the report evaluates: ``last`` (the end of its budget) or ``best`` (its
+best periodic evaluation from frame 0, on progress then contact F1; every trained method then trains with
+``--eval-every``, whose evaluations are not counted in its minutes)."""
 
 
 @dataclass
@@ -143,6 +166,7 @@ class Report:
     missing: list[tuple[str, str]]  # (method, clip)
     table: dict[str, dict[str, float]]
     minutes: float = 0.0  # the budget of the trained methods (0 = update counts)
+    checkpoint: str = "last"  # which checkpoint of the trained runs is reported (CHECKPOINTS)
     perturbation: PerturbationConfig | None = None
     perturbed_rows: list[dict[str, Any]] = field(default_factory=list)  # as ``rows``, perturbed metrics
     perturbed_table: dict[str, dict[str, float]] = field(default_factory=dict)
@@ -151,6 +175,7 @@ class Report:
         out: dict[str, Any] = {
             "methods": self.table,
             "budget_minutes": self.minutes,
+            "checkpoint": self.checkpoint,
             "per_clip": [
                 {
                     **r["metrics"],
@@ -180,6 +205,12 @@ class Report:
         lines = markdown_table("Main comparison", methods, self.table, LABELS, what="clips")
         if self.minutes > 0:
             lines += [f"Budget: {self.minutes:g} min of training per trained method and clip.", ""]
+        if self.checkpoint == "best":
+            lines += [
+                "Trained methods: the best checkpoint of each run (its best periodic evaluation from frame 0, "
+                "progress then contact F1; the evaluations are not counted in its minutes).",
+                "",
+            ]
         lines += [
             "Minutes: a run's training time (log.csv wall_s: rollouts and updates, evaluations and checkpoints "
             "excluded), the sampler's wall time; plan minutes: the sampler's time for the plan a run trained on.",
@@ -280,6 +311,8 @@ def _run_minutes(run: Path) -> float | None:
 def _train_config(spec: Method, budget: Budget) -> TrainConfig:
     cfg = with_overrides(preset_config({("run", "preset"): spec.preset}), spec.overrides)
     timed: dict[tuple[str, ...], Any] = {("run", "max_minutes"): budget.minutes} if budget.minutes > 0 else {}
+    if budget.checkpoint == "best":
+        timed[("run", "eval_every")] = budget.eval_every
     return with_overrides(
         cfg,
         {
@@ -304,20 +337,31 @@ def _trained(
     plan: Path | None = None,
 ) -> tuple[dict | None, str]:
     cfg = _train_config(method_spec(method), budget)
+    which = budget.checkpoint
     if checkpoint_path(run).is_file():
         state = load_checkpoint(checkpoint_path(run))
-        diffs = "; ".join(config_differences(state["config"], cfg))
+        found = config_differences(state["config"], cfg)
+        want_plan = None if plan is None else str(plan.resolve())
+        if state.get("plan") != want_plan:
+            found.insert(0, f"plan {state.get('plan')} in the run, {want_plan} now")
+        if which == "best" and not checkpoint_path(run, "best").is_file():
+            found.append("no best checkpoint (trained without --eval-every)")
+        diffs = "; ".join(found)
         if diffs and run_missing and overwrite:
             log(f"report: {run} was trained with other settings ({diffs}): training it again (--overwrite)")
-        elif state["finished"]:
+        elif state["finished"] and not (which == "best" and not checkpoint_path(run, "best").is_file()):
             if diffs:
                 log(
                     f"report: {run} was trained with other settings than this report's ({diffs}): "
                     "reported as it is (--run-missing --overwrite trains it again)"
                 )
-            if (run / "eval.json").is_file():
-                return _read_json(run / "eval.json"), "disk"
-            return evaluate_run(run), "disk (evaluated now)"
+            stored = run / _eval_name("eval", which)
+            if stored.is_file():
+                return _read_json(stored), "disk"
+            return evaluate_run(run, checkpoint=which), "disk (evaluated now)"
+        elif state["finished"]:
+            log(f"report: {run} has no best checkpoint: left out (--run-missing --overwrite trains it again)")
+            return None, "missing"
         else:
             log(
                 f"report: {run} is unfinished (update {state['update']} of {state['config']['run']['updates']})"
@@ -328,7 +372,12 @@ def _trained(
     what = f"{budget.minutes:g} min" if budget.minutes > 0 else f"{budget.updates} updates"
     log(f"report: training {method} on {clip.stem} ({what}, {budget.envs} envs{', on a plan' if plan else ''})")
     train_run(str(clip), cfg, run, overwrite=overwrite, plan=plan)
-    return evaluate_run(run), "computed now"
+    return evaluate_run(run, checkpoint=which), "computed now"
+
+
+def _eval_name(stem: str, checkpoint: str) -> str:
+    """The file name :func:`~contrack.train.evaluate_run.evaluate_run` writes a checkpoint's metrics to."""
+    return f"{stem}.json" if checkpoint == "last" else f"{stem}_{checkpoint}.json"
 
 
 def _spider(
@@ -420,11 +469,11 @@ def build_report(
             row = {"method": method, "clip": name, "metrics": metrics, "source": source, "minutes": minutes}
             rows.append({**row, "plan_minutes": plan_minutes})
             if perturb is not None:
-                p_metrics, p_source = _perturbed(method, spec, clip, results_dir, perturb, log)
+                p_metrics, p_source = _perturbed(method, spec, clip, results_dir, perturb, log, budget.checkpoint)
                 perturbed.append({"method": method, "clip": name, "metrics": p_metrics, "source": p_source})
     table = aggregate(rows, key="method") if rows else {}
     p_table = aggregate(perturbed, key="method") if perturbed else {}
-    return Report(rows, missing, table, budget.minutes, perturb, perturbed, p_table)
+    return Report(rows, missing, table, budget.minutes, budget.checkpoint, perturb, perturbed, p_table)
 
 
 def _perturbed(
@@ -434,6 +483,7 @@ def _perturbed(
     results_dir: Path,
     config: PerturbationConfig,
     log: Callable[[str], None],
+    checkpoint: str = "last",
 ) -> tuple[dict[str, Any], str]:
     """The perturbed metrics of a result that exists (module docstring): from disk when recorded with the
     same settings, else evaluated now and stored."""
@@ -443,7 +493,7 @@ def _perturbed(
     elif spec.kind == "sampling":
         path = results_dir / method / f"{name}.perturbed.json"
     else:
-        path = results_dir / method / name / "eval_perturbed.json"
+        path = results_dir / method / name / _eval_name("eval_perturbed", checkpoint)
     cached = _read_json(path)
     same_protocol = cached is not None and cached.get("protocol") == PERTURBED_PROTOCOL
     if cached is not None and same_protocol and cached.get("perturbation") == dataclasses.asdict(config):
@@ -454,6 +504,7 @@ def _perturbed(
     elif spec.kind == "sampling":
         metrics = evaluate_trajectory_perturbed(results_dir / method / f"{name}.traj.h5", config)
     else:
-        return evaluate_run(results_dir / method / name, perturb=config), "computed now"  # writes its file
+        run = results_dir / method / name
+        return evaluate_run(run, checkpoint=checkpoint, perturb=config), "computed now"  # writes its file
     write_text_atomic(path, json.dumps(metrics, indent=2) + "\n")
     return metrics, "computed now"

@@ -10,6 +10,7 @@ import pytest
 from contrack.cli.main import main
 from contrack.datasets.clip import write_clip
 from contrack.datasets.toy import make_toy_clip
+from contrack.train.checkpointing import checkpoint_path, load_checkpoint
 
 
 @pytest.mark.slow
@@ -53,22 +54,24 @@ def _one_line(capsys) -> str:
 def test_budgeted_report_times_every_method_and_trains_on_the_plan(tmp_path, capsys):
     clip = str(write_clip(make_toy_clip(seconds=1.0), tmp_path / "toy.h5"))
     results = tmp_path / "results"
-    argv = ["bench", "report", clip, "--methods", "replay,spider,contrack,contrack-plan", "--results", str(results)]
+    argv = ["bench", "report", clip, "--methods", "replay,spider-contact,contrack,contrack-plan", "--results"]
+    argv.append(str(results))
     budget = ["--run-missing", "--minutes", "0.02", "--envs", "4", "--spider-samples", "8", "--spider-iterations", "2"]
     assert main([*argv, *budget, "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["missing"] == [] and out["budget_minutes"] == 0.02
     rows = {r["method"]: r for r in out["per_clip"]}
-    assert set(rows) == {"replay", "spider", "contrack", "contrack-plan"}
+    assert set(rows) == {"replay", "spider-contact", "contrack", "contrack-plan"}
     for method in ("contrack", "contrack-plan"):  # the clock stopped them, not --updates
         # minutes = the training loop's time (rollouts + updates), a little under the 1.2 s clock it ran by
         assert 0.01 <= rows[method]["minutes"] < 0.2, rows[method]
         assert (
             json.loads((results / method / "toy" / "config.json").read_text())["config"]["run"]["max_minutes"] == 0.02
         )
-    assert rows["spider"]["minutes"] > 0 and rows["contrack-plan"]["plan_minutes"] == rows["spider"]["minutes"]
+    sampler = rows["spider-contact"]["minutes"]
+    assert sampler > 0 and rows["contrack-plan"]["plan_minutes"] == sampler
     meta = json.loads((results / "contrack-plan" / "toy" / "config.json").read_text())
-    assert meta["plan"] == str((results / "spider" / "toy.traj.h5").resolve())
+    assert meta["plan"] == str((results / "spider-contact" / "toy.traj.h5").resolve())  # the winning plan
     assert json.loads((results / "contrack" / "toy" / "config.json").read_text())["plan"] is None
     md = (results / "report.md").read_text()
     assert "## Per clip" in md and "| ConTrack on the SPIDER-like plan | toy |" in md and "Budget: 0.02 min" in md
@@ -85,8 +88,40 @@ def test_budgeted_report_times_every_method_and_trains_on_the_plan(tmp_path, cap
     assert json.loads((results / "contrack" / "toy" / "config.json").read_text())["config"]["env"]["num_envs"] == 2
     assert main([*argv, "--perturb", "--perturb-episodes", "2", "--json"]) == 0  # every method, the plan run too
     perturbed = json.loads(capsys.readouterr().out)["perturbed"]
-    assert set(perturbed["methods"]) == {"replay", "spider", "contrack", "contrack-plan"}
+    assert set(perturbed["methods"]) == {"replay", "spider-contact", "contrack", "contrack-plan"}
     assert (results / "contrack-plan" / "toy" / "eval_perturbed.json").is_file()
+
+
+@pytest.mark.slow
+def test_report_of_best_checkpoints(tmp_path, capsys):
+    clip = str(write_clip(make_toy_clip(seconds=1.0), tmp_path / "toy.h5"))
+    results = tmp_path / "results"
+    argv = ["bench", "report", clip, "--methods", "contrack", "--results", str(results), "--json"]
+    budget = ["--run-missing", "--updates", "4", "--envs", "4"]
+    assert main([*argv, *budget]) == 0  # the last checkpoint, trained without periodic evaluations
+    assert json.loads(capsys.readouterr().out)["checkpoint"] == "last"
+    assert main([*argv, "--checkpoint", "best"]) == 0  # that run has no best checkpoint: said, left out
+    captured = capsys.readouterr()
+    assert "no best checkpoint" in captured.err
+    assert json.loads(captured.out)["missing"] == [{"method": "contrack", "clip": "toy"}]
+    best = [*argv, *budget, "--checkpoint", "best", "--eval-every", "2", "--overwrite"]
+    assert main(best) == 0  # trained again with an evaluation every 2 updates; its best checkpoint reported
+    out = json.loads(capsys.readouterr().out)
+    row = out["per_clip"][0]
+    assert out["checkpoint"] == "best" and row["source"] == "computed now"
+    run = results / "contrack" / "toy"
+    assert json.loads((run / "config.json").read_text())["config"]["run"]["eval_every"] == 2
+    stored = json.loads((run / "eval_best.json").read_text())
+    assert stored["checkpoint"] == "best" and stored["progress"] == row["progress"]
+    last = load_checkpoint(checkpoint_path(run))  # the curve's best point is the one reported
+    assert max(p["progress"] for p in last["eval_curve"]) == pytest.approx(row["progress"])
+    assert last["best"]["update"] == stored["updates"]
+    assert "best checkpoint of each run" in (results / "report.md").read_text()
+    assert main([*argv, "--checkpoint", "best", "--perturb", "--perturb-episodes", "2"]) == 0
+    assert json.loads((run / "eval_perturbed_best.json").read_text())["checkpoint"] == "best"
+    capsys.readouterr()
+    assert main([*argv, "--checkpoint", "best", "--eval-every", "0"]) == 1
+    assert "--eval-every" in _one_line(capsys)
 
 
 def test_report_refuses_a_sampler_mode_this_build_lacks(tmp_path, capsys, monkeypatch):
