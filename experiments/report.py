@@ -55,7 +55,7 @@ from contrack.evaluation.tables import aggregate, markdown_table
 from contrack.evaluation.trajectory_eval import evaluate_trajectory
 from contrack.train.checkpointing import checkpoint_path, load_checkpoint
 from contrack.train.config import TrainConfig, preset_config, with_overrides
-from contrack.train.evaluate_run import evaluate_run, train_run
+from contrack.train.evaluate_run import evaluate_run, evaluation_file_name, train_run
 from contrack.train.run_folder import config_differences
 from contrack.train.variants import variant_overrides
 
@@ -344,18 +344,19 @@ def _trained(
         want_plan = None if plan is None else str(plan.resolve())
         if state.get("plan") != want_plan:
             found.insert(0, f"plan {state.get('plan')} in the run, {want_plan} now")
-        if which == "best" and not checkpoint_path(run, "best").is_file():
+        has_checkpoint = checkpoint_path(run, which).is_file()
+        if not has_checkpoint:
             found.append("no best checkpoint (trained without --eval-every)")
         diffs = "; ".join(found)
         if diffs and run_missing and overwrite:
             log(f"report: {run} was trained with other settings ({diffs}): training it again (--overwrite)")
-        elif state["finished"] and not (which == "best" and not checkpoint_path(run, "best").is_file()):
+        elif state["finished"] and has_checkpoint:
             if diffs:
                 log(
                     f"report: {run} was trained with other settings than this report's ({diffs}): "
                     "reported as it is (--run-missing --overwrite trains it again)"
                 )
-            stored = run / _eval_name("eval", which)
+            stored = run / evaluation_file_name(which)
             if stored.is_file():
                 return _read_json(stored), "disk"
             return evaluate_run(run, checkpoint=which), "disk (evaluated now)"
@@ -374,10 +375,6 @@ def _trained(
     train_run(str(clip), cfg, run, overwrite=overwrite, plan=plan)
     return evaluate_run(run, checkpoint=which), "computed now"
 
-
-def _eval_name(stem: str, checkpoint: str) -> str:
-    """The file name :func:`~contrack.train.evaluate_run.evaluate_run` writes a checkpoint's metrics to."""
-    return f"{stem}.json" if checkpoint == "last" else f"{stem}_{checkpoint}.json"
 
 
 def _spider(
@@ -493,7 +490,7 @@ def _perturbed(
     elif spec.kind == "sampling":
         path = results_dir / method / f"{name}.perturbed.json"
     else:
-        path = results_dir / method / name / _eval_name("eval_perturbed", checkpoint)
+        path = results_dir / method / name / evaluation_file_name(checkpoint, perturbed=True)
     cached = _read_json(path)
     same_protocol = cached is not None and cached.get("protocol") == PERTURBED_PROTOCOL
     if cached is not None and same_protocol and cached.get("perturbation") == dataclasses.asdict(config):

@@ -204,10 +204,16 @@ def evaluate_run(
     out.update(extra)
     out["physics"] = cfg.env.sim.physics
     if write and clip is None and own_physics:
-        stem = "eval" if perturb is None else "eval_perturbed"
-        name = f"{stem}.json" if checkpoint == "last" else f"{stem}_{checkpoint}.json"
+        name = evaluation_file_name(checkpoint, perturbed=perturb is not None)
         write_text_atomic(Path(run_dir) / name, json.dumps(out, indent=2) + "\n")
     return out
+
+
+def evaluation_file_name(checkpoint: str = "last", perturbed: bool = False) -> str:
+    """The file in a run folder that :func:`evaluate_run` writes a checkpoint's metrics to: ``eval.json``,
+    ``eval_perturbed.json``, and ``_best`` before ``.json`` for the best checkpoint."""
+    stem = "eval_perturbed" if perturbed else "eval"
+    return f"{stem}.json" if checkpoint == "last" else f"{stem}_{checkpoint}.json"
 
 
 def format_metrics(m: dict[str, Any]) -> str:
