@@ -376,7 +376,6 @@ def _trained(
     return evaluate_run(run, checkpoint=which), "computed now"
 
 
-
 def _spider(
     clip: Path, traj: Path, budget: Budget, run_missing: bool, log: Callable[[str], None], guidance: str = "object"
 ) -> tuple[dict | None, str]:
