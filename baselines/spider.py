@@ -394,7 +394,7 @@ def run_spider(
                 knots = np.concatenate([plan[shift:], np.zeros((shift, dim))], axis=0)
                 frame += n_commit
                 if bar is not None:
-                    bar.set_postfix(frame=frame, cost=f"{log.committed_cost:.4f}", iters=log.iterations)
+                    bar.set_postfix(frame=frame, **_cost_postfix(log), iters=log.iterations)
                     bar.update(1)
         finally:
             if bar is not None:
@@ -454,6 +454,14 @@ def run_spider(
         resim_exact=resim_exact,
         path=path,
     )
+
+
+def _cost_postfix(log: WindowLog) -> dict[str, str]:
+    """The progress bar's cost of a window: the committed plan's horizon cost where it was evaluated (commit
+    best), else the mean's cost at the last iteration (commit mean: SPIDER never evaluates what it commits)."""
+    if log.committed_cost is not None:
+        return {"cost": f"{log.committed_cost:.4f}"}
+    return {"mean_cost": f"{log.nominal_costs[-1]:.4f}"} if log.nominal_costs else {}
 
 
 def _progress(total: int, enabled: bool, desc: str):

@@ -56,7 +56,9 @@ def toy_path(tmp_path_factory):
 @pytest.fixture(scope="module")
 def contact_run(toy_path):
     out = toy_path.parent / "contact.h5"
-    return run_spider(toy_path, CONTACT, out=out, progress=False), out
+    # with the progress bar: SPIDER's commit rule leaves the committed cost unevaluated (None), which the bar
+    # must show without failing
+    return run_spider(toy_path, CONTACT, out=out, progress=True), out
 
 
 def test_config_names_and_defaults():
