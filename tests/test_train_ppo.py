@@ -166,6 +166,16 @@ def test_kl_reduction_mean_is_the_sum_over_the_action_dims():
     assert total["kl"] > 0 and total["kl"] == pytest.approx(5 * mean["kl"], rel=1e-6)
 
 
+def test_learning_rate_mean_is_the_mean_over_the_minibatch_steps():
+    # minibatch 1: KL 0 (the rollout's own parameters), the rate stays 0.5; minibatch 2: KL > 2 x 1e-9, the
+    # schedule divides it by 1.5 before that step. The update's last rate is 1/3, the steps' mean 5/12.
+    adaptive = _ppo_run(learning_rate=0.5, desired_kl=1e-9)
+    assert adaptive["learning_rate"] == pytest.approx(0.5 / 1.5)
+    assert adaptive["learning_rate_mean"] == pytest.approx((0.5 + 0.5 / 1.5) / 2)
+    fixed = _ppo_run(learning_rate=0.5, desired_kl=1e-9, schedule="fixed")
+    assert fixed["learning_rate"] == fixed["learning_rate_mean"] == 0.5
+
+
 def test_log_std_starts_at_the_init_std_and_steps_multiplicatively():
     policy = ActorCritic(3, 3, 4, init_std=0.5, std_type="log")
     torch.testing.assert_close(policy.std.detach(), torch.full((4,), float(np.log(0.5))))

@@ -23,7 +23,16 @@ EVAL_COLUMNS = ("eval_progress", "eval_success_rate", "eval_obj_pos_err_m", "eva
 def _tb_tag(key: str) -> str:
     groups = {
         "dual": ("w_task", "lambda", "J", "J_star", "ratio", "w_task_next"),
-        "loss": ("policy_loss", "value_loss", "entropy", "kl", "clip_frac", "learning_rate", "action_std"),
+        "loss": (
+            "policy_loss",
+            "value_loss",
+            "entropy",
+            "kl",
+            "clip_frac",
+            "learning_rate",
+            "learning_rate_mean",
+            "action_std",
+        ),
         "perf": ("steps_per_s", "env_steps", "wall_s", "rollout_s", "update_s"),
     }
     for group, keys in groups.items():

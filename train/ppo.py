@@ -88,18 +88,23 @@ class PPO:
             torch.set_num_threads(n)
         try:
             t0 = time.perf_counter()
-            kls, diagnostics = self._epochs(storage, w_task)
+            kls, diagnostics, rates = self._epochs(storage, w_task)
             if self.threads is not None:
                 self.threads.record(n, time.perf_counter() - t0)
         finally:
             torch.set_num_threads(outer)
-        return self._stats(storage, kls, diagnostics)
+        stats = self._stats(storage, kls, diagnostics)
+        stats["learning_rate_mean"] = sum(rates) / len(rates) if rates else self.learning_rate
+        return stats
 
-    def _epochs(self, storage: RolloutStorage, w_task: float) -> tuple[list[float], list[torch.Tensor]]:
-        """The minibatch steps; per step the KL and the stacked loss diagnostics."""
+    def _epochs(self, storage: RolloutStorage, w_task: float) -> tuple[list[float], list[torch.Tensor], list[float]]:
+        """The minibatch steps; per step the KL, the stacked loss diagnostics and the learning rate it used
+        (the adaptive schedule moves the rate every minibatch, so the update's last rate, ``learning_rate``,
+        can sit at the floor while most steps ran far above it: docs/training.md#budget)."""
         c = self.cfg
         mixed = mix_advantages(storage.advantages, w_task, c.advantage_mode)
         kls: list[float] = []
+        rates: list[float] = []
         diagnostics: list[torch.Tensor] = []  # per minibatch: policy loss, value loss, entropy, clip fraction
         for mb in storage.minibatches(mixed, c.num_minibatches, self.generator, c.num_epochs):
             loss, (surrogate, value_loss, entropy, ratio), kl = self._loss(mb)
@@ -109,12 +114,13 @@ class PPO:
             loss.backward()
             torch.nn.utils.clip_grad_norm_(self._params, c.max_grad_norm, foreach=True)
             self.optimizer.step()
+            rates.append(self.learning_rate)
 
             with torch.no_grad():
                 clip_frac = ((ratio - 1.0).abs() > c.clip_param).float().mean()
                 diagnostics.append(torch.stack([surrogate, value_loss, entropy, clip_frac]))
             kls.append(kl)
-        return kls, diagnostics
+        return kls, diagnostics, rates
 
     def _loss(self, mb: dict[str, torch.Tensor]) -> tuple[torch.Tensor, tuple[torch.Tensor, ...], float]:
         """One minibatch's loss, its parts (surrogate, value loss, entropy, ratio) and the KL (host float)."""
