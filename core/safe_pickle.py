@@ -43,7 +43,6 @@ import os
 import pickle
 import pickletools
 import tokenize
-import types
 import zipfile
 import zlib
 from collections.abc import Callable
@@ -295,29 +294,6 @@ def first_unlisted(data: bytes, allowed: Callable[[str, str], bool]) -> str | No
         if not allowed(module, name):
             return f"{module}.{name}"
     return None
-
-
-class _AllowlistUnpickler(pickle.Unpickler):
-    """Resolves a global only where the subclass's ``allowed(module, name)`` accepts it."""
-
-    allowed: Callable[[str, str], bool] = staticmethod(lambda module, name: False)
-
-    def find_class(self, module: str, name: str) -> Any:
-        if not type(self).allowed(module, name):
-            raise pickle.UnpicklingError(f"GLOBAL {module}.{name} refused (not on the allowlist)")
-        return super().find_class(module, name)
-
-
-def restricted_pickle_module(allowed: Callable[[str, str], bool], name: str) -> types.ModuleType:
-    """A stand-in for the :mod:`pickle` module (``load`` and ``Unpickler``) whose unpickler resolves only
-    the globals ``allowed(module, name)`` accepts and refuses the rest with :class:`pickle.UnpicklingError`
-    (``GLOBAL module.name ...``). For loaders that take a ``pickle_module`` (``torch.load``), so the
-    unpickling itself is restricted to the same allowlist :func:`first_unlisted` scanned the file with."""
-    unpickler = type("Unpickler", (_AllowlistUnpickler,), {"allowed": staticmethod(allowed)})
-    module = types.ModuleType(name)
-    module.Unpickler = unpickler  # type: ignore[attr-defined]
-    module.load = lambda file, **kw: unpickler(file, **kw).load()  # type: ignore[attr-defined]
-    return module
 
 
 def check_pickle(data: bytes, path: str | Path, expected: str = "a data pickle", field: str = "file") -> None:

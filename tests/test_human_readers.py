@@ -10,6 +10,7 @@ from _synth_data import arctic_dir, grab_dir
 from scipy.spatial.transform import Rotation
 
 from contrack.core.errors import UserError
+from contrack.core.safe_pickle import load_npy, save_npy
 from contrack.datasets.arctic import read_arctic
 from contrack.datasets.grab import load_grab_npz, read_grab
 from contrack.datasets.keypoints import read_keypoints, write_keypoints
@@ -199,21 +200,21 @@ def test_arctic_bad_inputs(tmp_path):
         read_arctic("s01/box_use_01", root=root, mano=tmp_path / "none")
     with pytest.raises(UserError, match=r"frames: range \[50, 20\) out of bounds"):
         read_arctic("s01/box_use_01", root=root, frames=(50, 20))
-    hands = np.load(raw / "box_use_01.mano.npy", allow_pickle=True).item()
+    hands = load_npy(raw / "box_use_01.mano.npy").item()
     obj = np.load(raw / "box_use_01.object.npy")
     np.save(raw / "box_use_02.object.npy", obj[:, :6])
-    np.save(raw / "box_use_02.mano.npy", np.array(hands, dtype=object), allow_pickle=True)
+    save_npy(raw / "box_use_02.mano.npy", np.array(hands, dtype=object))
     with pytest.raises(UserError, match=r"box_use_02\.object\.npy: object: shape \(120, 6\) \(expected \(T, 7\)"):
         read_arctic("s01/box_use_02", root=root)
     hands["left"]["pose"] = hands["left"]["pose"].copy()
     hands["left"]["pose"][11, 0] = np.nan
     np.save(raw / "box_use_03.object.npy", obj)
-    np.save(raw / "box_use_03.mano.npy", np.array(hands, dtype=object), allow_pickle=True)
+    save_npy(raw / "box_use_03.mano.npy", np.array(hands, dtype=object))
     with pytest.raises(UserError, match=r"left\.pose: non-finite value at frame 11"):
         read_arctic("s01/box_use_03", root=root)
     hands["left"]["pose"] = hands["left"]["pose"][:, :44]
     np.save(raw / "box_use_04.object.npy", obj)
-    np.save(raw / "box_use_04.mano.npy", np.array(hands, dtype=object), allow_pickle=True)
+    save_npy(raw / "box_use_04.mano.npy", np.array(hands, dtype=object))
     with pytest.raises(UserError, match=r"left\.pose: shape \(120, 44\) \(expected \(120, 45\)\)"):
         read_arctic("s01/box_use_04", root=root)
     (root / "data/body_models/mano/MANO_LEFT.pkl").unlink()

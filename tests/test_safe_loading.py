@@ -230,7 +230,9 @@ def test_python2_era_mano_pickle_loads(tmp_path, monkeypatch, protocol):
     )
 
 
-def test_npy_npz_reader_matches_numpy(tmp_path):
+def test_npy_npz_reader_round_trips_what_numpy_writes(tmp_path):
+    """What ``np.savez`` writes comes back equal, dtype and shape included (compared with the arrays written,
+    not with numpy's own pickle-allowing reader)."""
     arrays = {
         "f": np.asfortranarray(np.arange(12.0).reshape(3, 4)),
         "s": np.array("text"),
@@ -241,16 +243,15 @@ def test_npy_npz_reader_matches_numpy(tmp_path):
     }
     np.savez(tmp_path / "a.npz", **arrays)
     ours = load_npz(tmp_path / "a.npz")
-    with np.load(tmp_path / "a.npz", allow_pickle=True) as ref:
-        assert sorted(ours) == sorted(ref.files)
-        for key in ref.files:
-            if key == "obj":
-                a, b = ours[key].item(), ref[key].item()
-                assert a.keys() == b.keys() and a["set"] == b["set"] and a["b"] == b["b"] and a["n"] == b["n"]
-                np.testing.assert_array_equal(a["k"], b["k"])
-            else:
-                assert ours[key].dtype == ref[key].dtype and ours[key].shape == ref[key].shape
-                np.testing.assert_array_equal(ours[key], ref[key])
+    assert sorted(ours) == sorted(arrays)
+    for key, ref in arrays.items():
+        if key == "obj":
+            a, b = ours[key].item(), ref.item()
+            assert a.keys() == b.keys() and a["set"] == b["set"] and a["b"] == b["b"] and a["n"] == b["n"]
+            np.testing.assert_array_equal(a["k"], b["k"])
+        else:
+            assert ours[key].dtype == ref.dtype and ours[key].shape == ref.shape
+            np.testing.assert_array_equal(ours[key], ref)
     np.save(tmp_path / "f.npy", arrays["f"])
     np.testing.assert_array_equal(load_npy(tmp_path / "f.npy"), arrays["f"])
     assert load_npy(tmp_path / "f.npy").flags.writeable
@@ -330,8 +331,8 @@ def test_checkpoint_allowlist_holds_what_torch_save_writes_and_nothing_that_runs
 
 
 def test_checkpoint_unpickler_refuses_on_its_own(tmp_path, monkeypatch):
-    """The second restriction holds without the first: with the scan switched off, torch's loader runs our
-    restricted unpickler, which refuses the payload before it runs."""
+    """The second restriction holds without the first: with the scan switched off, torch's weights-only
+    loader refuses the payload before it runs."""
     marker, path = tmp_path / "ran", tmp_path / "last.pt"
     torch.save({"format": checkpoint.CHECKPOINT_FORMAT, "x": _Payload(marker)}, path)
     monkeypatch.setattr(checkpoint, "_scan", lambda p: None)

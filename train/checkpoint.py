@@ -1,4 +1,4 @@
-"""Checkpoint files: tensors and plain Python values only, read through a restricted unpickler.
+"""Checkpoint files: tensors and plain Python values only, read through restricted unpicklers only.
 
 A checkpoint is a tree of dicts, lists and tuples whose leaves are tensors, numbers, strings, booleans
 and None. Numpy arrays in the trainer's state are written as tensors of the same dtype wrapped in a
@@ -10,9 +10,9 @@ functions, torch's storage classes and dtypes, ``OrderedDict`` and ``torch.Size`
 to). First the file must be torch's zip format with its one ``ROOT/data.pkl`` (no TorchScript members),
 and that pickle is scanned without running it (:func:`contrack.core.safe_pickle.first_unlisted`); a file
 that refers to anything else (``os.system``, a numpy function, a class) is refused there. Then torch's
-loader reads it with our restricted unpickler as its ``pickle_module``
-(:func:`contrack.core.safe_pickle.restricted_pickle_module`), which resolves only the same allowlist. A
-truncated or foreign file is reported in one line (:class:`~contrack.core.errors.UserError`).
+weights-only loader (``torch.load(weights_only=True)``, whose unpickler resolves only tensors, storages
+and plain containers) reads it, so the read is restricted on its own too. A truncated or foreign file is
+reported in one line (:class:`~contrack.core.errors.UserError`).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ import torch
 
 from contrack.core.atomic import atomic_path
 from contrack.core.errors import UserError
-from contrack.core.safe_pickle import first_unlisted, restricted_pickle_module
+from contrack.core.safe_pickle import first_unlisted
 
 CHECKPOINT_FORMAT = "contrack-train-checkpoint/3"
 """Version 3: the config holds the whole env configuration (:class:`contrack.train.config.TrainEnvConfig`).
@@ -105,11 +105,6 @@ def checkpoint_global_allowed(module: str, name: str) -> bool:
     )
 
 
-_CHECKPOINT_PICKLE = restricted_pickle_module(checkpoint_global_allowed, "contrack_checkpoint_pickle")
-"""The unpickler torch's loader runs for our checkpoints: it resolves only :func:`checkpoint_global_allowed`
-(torch adds the tensor storages, which it reads from the archive by their record names)."""
-
-
 def _scan(path: Path) -> None:
     """Refuse (UserError) a checkpoint whose pickles refer to anything :func:`checkpoint_global_allowed` rejects."""
     try:
@@ -156,8 +151,8 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # torch warns about pickle protocols of foreign files
-            state = torch.load(path, map_location="cpu", weights_only=False, pickle_module=_CHECKPOINT_PICKLE)
-    except pickle.UnpicklingError as exc:  # the same allowlist, now resolving: the second restriction
+            state = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:  # torch's weights-only unpickler refused a global: the second restriction
         found = re.search(r"GLOBAL ([\w.]+)", str(exc))
         if found:
             raise _refused(path, found.group(1)) from None
