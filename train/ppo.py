@@ -93,9 +93,7 @@ class PPO:
                 self.threads.record(n, time.perf_counter() - t0)
         finally:
             torch.set_num_threads(outer)
-        stats = self._stats(storage, kls, diagnostics)
-        stats["learning_rate_mean"] = sum(rates) / len(rates) if rates else self.learning_rate
-        return stats
+        return self._stats(storage, kls, diagnostics, rates)
 
     def _epochs(self, storage: RolloutStorage, w_task: float) -> tuple[list[float], list[torch.Tensor], list[float]]:
         """The minibatch steps; per step the KL, the stacked loss diagnostics and the learning rate it used
@@ -172,8 +170,11 @@ class PPO:
         first = results[0]
         return all(len(r) == len(first) and all(map(torch.equal, first, r)) for r in results[1:])
 
-    def _stats(self, storage: RolloutStorage, kls: list[float], diagnostics: list[torch.Tensor]) -> dict[str, float]:
-        """Mean diagnostics over the minibatch steps, the learning rate, the action std, explained variances."""
+    def _stats(
+        self, storage: RolloutStorage, kls: list[float], diagnostics: list[torch.Tensor], rates: list[float]
+    ) -> dict[str, float]:
+        """Mean diagnostics over the minibatch steps, the last and the mean learning rate, the action std,
+        explained variances."""
         c = self.cfg
         sums = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "kl": 0.0, "clip_frac": 0.0}
         rows = torch.stack(diagnostics).tolist() if diagnostics else []
@@ -186,6 +187,7 @@ class PPO:
         n = len(kls)
         stats = {k: v / max(n, 1) for k, v in sums.items()}
         stats["learning_rate"] = self.learning_rate
+        stats["learning_rate_mean"] = sum(rates) / len(rates) if rates else self.learning_rate
         stats["action_std"] = float(self.policy.action_std().mean().item())
         for i, name in enumerate(CHANNELS[c.advantage_mode]):
             stats[f"explained_var_{name}"] = explained_variance(storage.values[..., i], storage.returns[..., i])
